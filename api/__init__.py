@@ -1,0 +1,1 @@
+"""FastAPI service: sample, edit and evaluate controls; runs; health."""

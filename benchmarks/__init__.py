@@ -1,0 +1,1 @@
+"""Speed and quality benchmarks: `python -m benchmarks.NAME [--quick] [--json PATH]`."""

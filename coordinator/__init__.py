@@ -1,0 +1,1 @@
+"""Runs an optimization: iteration loop, dispatch, SQLite store, checkpoints, CLI."""

@@ -1,0 +1,1 @@
+"""DUO: diffusion-based uncertainty-aware optimization (pure algorithm, no I/O)."""

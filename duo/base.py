@@ -1,0 +1,59 @@
+"""The ask/tell optimizer contract that every method in ``duo`` implements.
+
+The coordinator drives DUO, its ablations and the baselines through this one
+interface, so it can persist, dispatch and resume them all the same way.
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import Any
+
+import numpy as np
+
+
+class Optimizer(abc.ABC):
+    """Maximise a batched black-box objective on ``[-1, 1]^d`` by ask/tell.
+
+    Contract:
+      * ``ask(n)`` returns an (n, d) float64 array in [-1, 1]. Calling ``ask``
+        again before ``tell`` is allowed and returns new candidates.
+      * ``tell(u, y)`` appends evaluated pairs: u (B, d), y (B,) float64 where
+        NaN marks a failed evaluation. What a method does with failures is its
+        documented rule (it must not crash on them).
+      * ``state_dict()`` returns everything needed to continue *exactly*: data,
+        model weights, RNG streams, counters. It must be picklable with
+        ``torch.save`` (tensors, numpy arrays, python scalars, dicts, lists).
+        ``load_state_dict`` on a freshly constructed optimizer with the same
+        config restores it so that the next ``ask`` gives the same candidates as
+        the uninterrupted optimizer would.
+    """
+
+    dim: int
+
+    @abc.abstractmethod
+    def ask(self, n: int) -> np.ndarray:
+        """Propose n candidates, (n, d) float64 in [-1, 1]."""
+
+    @abc.abstractmethod
+    def tell(self, controls: np.ndarray, values: np.ndarray) -> None:
+        """Report evaluated candidates; NaN values are failed evaluations."""
+
+    @abc.abstractmethod
+    def state_dict(self) -> dict[str, Any]:
+        """A picklable snapshot from which ``load_state_dict`` resumes exactly."""
+
+    @abc.abstractmethod
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a snapshot produced by ``state_dict``."""
+
+    @staticmethod
+    def check_told(controls: np.ndarray, values: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
+        """Validate a ``tell`` and return (u (B, d) float64, y (B,) float64)."""
+        u = np.asarray(controls, dtype=np.float64)
+        y = np.asarray(values, dtype=np.float64).reshape(-1)
+        if u.ndim != 2 or u.shape[1] != dim:
+            raise ValueError(f"tell: controls must have shape (B, {dim}), got {u.shape}")
+        if len(y) != len(u):
+            raise ValueError(f"tell: {len(u)} controls but {len(y)} values")
+        return u, y

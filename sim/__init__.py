@@ -1,0 +1,1 @@
+"""The CyberOctopus simulator: batched Cosserat rods (numba), muscles, suckers, contact."""

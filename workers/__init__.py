@@ -1,0 +1,1 @@
+"""Ray actors that hold a compiled simulator and evaluate batches of controls."""
