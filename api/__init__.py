@@ -1,1 +1,3 @@
 """FastAPI service: sample, edit and evaluate controls; runs; health."""
+
+__version__ = "1.0.0"

@@ -1,1 +1,11 @@
-"""DUO: diffusion-based uncertainty-aware optimization (pure algorithm, no I/O)."""
+"""DUO: diffusion-based uncertainty-aware optimization (pure algorithm, no I/O).
+
+Public entry points: :class:`DUOConfig` (presets ``test``/``local``/``paper``),
+:class:`DUO` (an :class:`~duo.base.Optimizer`), :func:`make_benchmark`.
+"""
+
+from duo.benchmarks import BENCHMARKS, make_benchmark
+from duo.config import DUOConfig
+from duo.optimizer import DUO
+
+__all__ = ["BENCHMARKS", "DUO", "DUOConfig", "make_benchmark"]

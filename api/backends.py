@@ -1,0 +1,184 @@
+"""The real pieces behind the service: the coordinator's store and checkpoints,
+DUO models restored from them, and the coordinator's evaluator.
+
+Everything here is read-only towards the store (``Store(readonly=True)``):
+only the coordinator writes runs.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections import OrderedDict
+from pathlib import Path
+
+import numpy as np
+
+from api import schemas
+from api.deps import Services
+from api.errors import InvalidRequest, NotFound, NotReady
+from api.service import JobManager, ModelRegistry, RunCatalog, ServedModel
+from api.settings import ApiSettings
+from duo.problem import EvaluationBatch
+
+log = logging.getLogger(__name__)
+
+
+def _opt(x: float | None) -> float | None:
+    return None if x is None or not np.isfinite(x) else float(x)
+
+
+class StoreCatalog(RunCatalog):
+    """Runs under ``runs_dir`` (``<runs_dir>/duo.sqlite`` and one folder per run).
+
+    The store is opened on first use, so a server started before the first
+    run exists becomes ready once the coordinator has created it.
+    """
+
+    def __init__(self, runs_dir: Path) -> None:
+        self.runs_dir = Path(runs_dir)
+        self._store = None
+        self._lock = threading.Lock()
+
+    def _open(self):
+        from coordinator.store import StorageError, Store
+
+        with self._lock:
+            if self._store is None:
+                try:
+                    self._store = Store(self.runs_dir, readonly=True)
+                except StorageError as err:
+                    raise NotReady(str(err)) from err
+            return self._store
+
+    def close(self) -> None:
+        with self._lock:
+            if self._store is not None:
+                self._store.close()
+                self._store = None
+
+    def ping(self) -> str:
+        store = self._open()
+        return f"{store.path}: {len(store.list_runs())} runs"
+
+    def _record(self, name: str):
+        """The run with id ``name``, else the newest run labelled ``name``."""
+        from coordinator.store import StorageError
+
+        store = self._open()
+        try:
+            return store.get_run(name)
+        except StorageError:
+            named = [r for r in store.list_runs() if r.name == name]
+            if not named:
+                raise NotFound(f"no run with id or name {name!r} in {store.path}") from None
+            return named[-1]
+
+    def _summary(self, run) -> schemas.RunSummary:
+        from coordinator.store.records import COMPLETE, FAILED, ITERATION_COMPLETE, PENDING
+
+        store = self._open()
+        iters = store.iterations(run.id)
+        counts = store.status_counts(run.id)
+        bests = [i.best_so_far for i in iters if i.best_so_far is not None]
+        return schemas.RunSummary(
+            run=run.id, name=run.name, status=run.status, objective=run.objective, method=run.method,
+            dim=run.dim, iterations_done=sum(1 for i in iters if i.phase == ITERATION_COMPLETE),
+            iterations_planned=run.iterations_planned,
+            evaluations_done=counts[COMPLETE] + counts[FAILED], evaluations_planned=run.evals_planned,
+            failed=counts[FAILED], pending=counts[PENDING], best=_opt(max(bests)) if bests else None,
+            created_at=run.created_at, updated_at=run.updated_at, error=run.error,
+        )
+
+    def list_runs(self) -> list[schemas.RunSummary]:
+        runs = self._open().list_runs()
+        return [self._summary(r) for r in reversed(runs)]
+
+    def run(self, name: str) -> schemas.RunDetail:
+        run = self._record(name)
+        iterations = [
+            schemas.IterationStats(
+                iteration=i.index, phase=i.phase, n_candidates=i.n_candidates, n_ok=i.n_ok,
+                n_failed=i.n_failed, y_min=_opt(i.y_min), y_max=_opt(i.y_max), y_mean=_opt(i.y_mean),
+                best_so_far=_opt(i.best_so_far), train_s=i.train_s, propose_s=i.propose_s,
+                simulate_s=i.simulate_s, persist_s=i.persist_s, checkpoint_s=i.checkpoint_s,
+                started_at=i.started_at, finished_at=i.finished_at,
+            )
+            for i in self._open().iterations(run.id)
+        ]
+        return schemas.RunDetail(summary=self._summary(run), iterations=iterations)
+
+    def load_model(self, name: str, device: str = "cpu") -> ServedModel:
+        from coordinator.checkpoint import load_checkpoint
+        from duo import DUO
+
+        store = self._open()
+        run = self._record(name)
+        if run.method != "duo":
+            raise InvalidRequest(f"run {run.id} uses {run.method!r}; only DUO runs can serve")
+        live = [c for c in store.checkpoints(run.id) if not c.deleted]
+        if not live:
+            raise NotReady(f"run {run.id} has no checkpoint yet")
+        ckpt = live[-1]
+        model = DUO.from_state_dict(load_checkpoint(store.root, ckpt), device=device)
+        try:
+            model.predict(np.zeros((1, model.dim)))
+        except ValueError as err:  # a checkpoint of the initial design, before any training
+            raise NotReady(f"run {run.id}, iteration {ckpt.iteration}: no trained model yet ({err})") from err
+        _, y = model.data
+        return ServedModel(
+            run=run.id, iteration=ckpt.iteration, objective=run.objective,
+            preset=run.config.optimizer.preset, observations=int(np.isfinite(y).sum()),
+            diffusion_steps=model.config.diffusion_steps, guidance_scale=model.config.guidance_scale,
+            model=model,
+        )
+
+
+class CoordinatorEvaluation:
+    """``(controls, sim_preset, Modifiers) -> EvaluationBatch`` through the coordinator's
+    in-process evaluator of the octopus objective, one evaluator per distinct plant
+    (kept, so the simulator is built and warmed once per plant)."""
+
+    def __init__(self, keep: int = 8) -> None:
+        self._evaluators: OrderedDict[str, object] = OrderedDict()
+        self._keep = keep
+        self._lock = threading.Lock()
+
+    def _evaluator(self, sim_preset: str, modifiers: schemas.Modifiers):
+        from coordinator.config import OctopusObjective, PlantModifiersSpec
+        from workers import make_evaluator
+
+        spec = OctopusObjective(preset=sim_preset, modifiers=PlantModifiersSpec(**modifiers.model_dump()))
+        key = spec.model_dump_json()
+        with self._lock:
+            if key in self._evaluators:
+                self._evaluators.move_to_end(key)
+                return self._evaluators[key]
+        evaluator = make_evaluator(spec)
+        with self._lock:
+            self._evaluators[key] = evaluator
+            while len(self._evaluators) > self._keep:
+                self._evaluators.popitem(last=False)[1].close()
+        return evaluator
+
+    def __call__(self, controls: np.ndarray, sim_preset: str, modifiers: schemas.Modifiers) -> EvaluationBatch:
+        return self._evaluator(sim_preset, modifiers).evaluate(controls)
+
+    def close(self) -> None:
+        with self._lock:
+            for ev in self._evaluators.values():
+                ev.close()
+            self._evaluators.clear()
+
+
+def build_services(settings: ApiSettings) -> Services:
+    """Open the store, load the served runs' models, start the job pool."""
+    catalog = StoreCatalog(settings.runs_dir)
+    registry = ModelRegistry()
+    for name in settings.serve_runs:
+        try:
+            registry.add(catalog.load_model(name, device=settings.device), alias=name)
+        except Exception as err:  # readiness reports it; the rest of the service still runs
+            log.error("cannot serve run %s: %s", name, err)
+            registry.errors[name] = f"{type(err).__name__}: {err}"
+    return Services(models=registry, catalog=catalog, jobs=JobManager(CoordinatorEvaluation(), settings))

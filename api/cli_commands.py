@@ -1,0 +1,47 @@
+"""``duo serve``: run the API with uvicorn."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    app.command("serve")(serve)
+
+
+def serve(
+    run: Annotated[
+        list[str], typer.Option("--run", help="run to serve (its latest checkpoint); repeat for several")
+    ],
+    host: Annotated[str, typer.Option(help="interface to listen on")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(min=0, max=65535, help="TCP port (0: any free one)")] = 8000,
+    runs_dir: Annotated[
+        Path | None, typer.Option(help="directory of the runs; default DUO_API_RUNS_DIR or ./runs")
+    ] = None,
+    log_level: Annotated[str, typer.Option(help="uvicorn log level")] = "info",
+) -> None:
+    """Serve sampling, editing and evaluation of a run's DUO model over HTTP.
+
+    API keys, the mode and the limits come from DUO_API_* environment
+    variables or the TOML file named by DUO_API_SETTINGS_FILE (docs/api.md).
+    """
+    import uvicorn
+    from pydantic import ValidationError
+
+    from api.app import create_app
+    from api.settings import ApiSettings
+
+    overrides: dict = {"serve_runs": tuple(run)}
+    if runs_dir is not None:
+        overrides["runs_dir"] = runs_dir
+    try:
+        settings = ApiSettings(**overrides)
+    except (ValidationError, ValueError) as err:
+        typer.echo(f"duo serve: refusing to start: {err}", err=True)
+        raise typer.Exit(2) from None
+    if settings.mode == "development" and not settings.api_keys:
+        typer.echo("duo serve: development mode, accepting only the development key (docs/api.md)", err=True)
+    uvicorn.run(create_app(settings), host=host, port=port, log_level=log_level)

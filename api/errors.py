@@ -1,0 +1,118 @@
+"""Errors of the service and their one mapping onto HTTP (RFC 9457 problems).
+
+The service layer raises the domain errors below (or ``ValueError`` from the
+optimizer and the simulator for input they refuse); nothing outside the api
+layer knows about status codes. :func:`install` registers the handlers that
+turn every error, including request validation and unexpected ones, into an
+``application/problem+json`` body ``{type, title, status, detail, instance,
+errors?}``.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+log = logging.getLogger(__name__)
+
+PROBLEM_MEDIA_TYPE = "application/problem+json"
+
+
+class ServiceError(Exception):
+    """Base of the domain errors; ``status`` and ``title`` say how it maps."""
+
+    status = 500
+    title = "Internal error"
+
+    def __init__(self, detail: str, **extra: Any) -> None:
+        super().__init__(detail)
+        self.detail = detail
+        self.extra = extra
+
+
+class NotFound(ServiceError):
+    status, title = 404, "Not found"
+
+
+class InvalidRequest(ServiceError):
+    status, title = 422, "Invalid request"
+
+
+class NotReady(ServiceError):
+    status, title = 503, "Service not ready"
+
+
+class TooManyJobs(ServiceError):
+    status, title = 429, "Too many pending jobs"
+
+
+class Unauthorized(ServiceError):
+    status, title = 401, "Unauthorized"
+
+
+class ProblemResponse(JSONResponse):
+    media_type = PROBLEM_MEDIA_TYPE
+
+
+def problem(
+    status: int, title: str, detail: str, request: Request, headers: dict[str, str] | None = None,
+    **extra: Any,
+) -> ProblemResponse:
+    body = {
+        "type": "about:blank",
+        "title": title,
+        "status": status,
+        "detail": detail,
+        "instance": request.url.path,
+        **extra,
+    }
+    return ProblemResponse(body, status_code=status, headers=headers)
+
+
+def _jsonable_errors(errors: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    # pydantic puts the offending input and exception objects in ``input`` and
+    # ``ctx``; they may be huge or not JSON (NaN), so keep the location and text.
+    return [
+        {"loc": [str(p) for p in e.get("loc", ())], "msg": str(e.get("msg", "")), "type": str(e.get("type", ""))}
+        for e in errors[:50]
+    ]
+
+
+def install(app: FastAPI) -> None:
+    """Register the problem+json handlers on ``app``."""
+
+    @app.exception_handler(ServiceError)
+    async def _service(request: Request, exc: ServiceError) -> ProblemResponse:
+        headers = {"WWW-Authenticate": "ApiKey"} if exc.status == 401 else None
+        return problem(exc.status, exc.title, exc.detail, request, headers, **exc.extra)
+
+    @app.exception_handler(ValueError)
+    async def _value(request: Request, exc: ValueError) -> ProblemResponse:
+        # The optimizer and the simulator validate at their edges with
+        # ValueError; for the client that is a request it cannot fulfil.
+        return problem(422, "Invalid request", str(exc), request)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, exc: RequestValidationError) -> ProblemResponse:
+        errors = _jsonable_errors(list(exc.errors()))
+        first = errors[0] if errors else {"loc": [], "msg": "invalid request"}
+        detail = f"{'.'.join(first['loc'])}: {first['msg']}"
+        if len(errors) > 1:
+            detail += f" (and {len(errors) - 1} more)"
+        return problem(422, "Request validation failed", detail, request, errors=errors)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException) -> ProblemResponse:
+        detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
+        title = {404: "Not found", 405: "Method not allowed"}.get(exc.status_code, "HTTP error")
+        return problem(exc.status_code, title, detail, request, dict(exc.headers or {}))
+
+    @app.exception_handler(Exception)
+    async def _unexpected(request: Request, exc: Exception) -> ProblemResponse:
+        log.exception("unhandled error on %s %s", request.method, request.url.path)
+        return problem(500, "Internal error", f"{type(exc).__name__}: {exc}", request)

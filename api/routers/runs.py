@@ -1,0 +1,35 @@
+"""The coordinator's runs: list, progress, per-iteration statistics."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Path
+
+from api import schemas
+from api.deps import ServicesDep, require_api_key
+from api.errors import NotReady
+from api.routers._responses import problems
+
+router = APIRouter(
+    prefix="/v1/runs", tags=["runs"], dependencies=[Depends(require_api_key)],
+    responses=problems(401, 404, 503),
+)
+
+RunName = Annotated[str, Path(min_length=1, max_length=200)]
+
+
+def _catalog(services: ServicesDep):
+    if services.catalog is None:
+        raise NotReady("this server has no run store")
+    return services.catalog
+
+
+@router.get("", response_model=schemas.RunList, summary="All runs, newest first")
+def list_runs(services: ServicesDep) -> schemas.RunList:
+    return schemas.RunList(runs=_catalog(services).list_runs())
+
+
+@router.get("/{run}", response_model=schemas.RunDetail, summary="One run's progress and iterations")
+def get_run(run: RunName, services: ServicesDep) -> schemas.RunDetail:
+    return _catalog(services).run(run)

@@ -1,0 +1,336 @@
+"""Request and response models of the v1 API (pydantic v2).
+
+Families, per resource: ``*Request`` (what a client sends, validated
+strictly: extra fields are refused, control vectors have exactly 216 finite
+entries in [-1, 1], counts and steps are bounded) and ``*Response`` / plain
+records (what the service returns). The hard bounds here are the schema's;
+the deployment may lower them further in :class:`api.settings.ApiSettings`.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from sim.control import CONSTRAINT_PRESETS, DIM, N_ARMS
+
+#: hard schema bounds (settings may only lower them)
+MAX_N = 4096
+MAX_BATCH = 4096
+MAX_RESAMPLE = 100
+MAX_JUMP = 1024
+MAX_SEED = 2**63 - 1
+
+Unit = Annotated[float, Field(ge=-1.0, le=1.0, allow_inf_nan=False)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Control = Annotated[
+    list[Unit],
+    Field(min_length=DIM, max_length=DIM, description=f"flat control, {DIM} values in [-1, 1], arm-major"),
+]
+ConstraintPreset = Literal[CONSTRAINT_PRESETS]  # type: ignore[valid-type]
+Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+# --- health and models -------------------------------------------------------
+
+
+class Health(Strict):
+    status: Literal["ok"] = "ok"
+    version: str
+
+
+class Check(Strict):
+    name: str
+    ok: bool
+    detail: str
+
+
+class Readiness(Strict):
+    ready: bool
+    checks: list[Check]
+
+
+class ModelInfo(Strict):
+    """One model that can serve: the latest DUO checkpoint of a run."""
+
+    run: str
+    iteration: int = Field(description="optimizer iteration of the checkpoint")
+    objective: str = Field(description="name of the run's objective, e.g. octopus-fast")
+    preset: str = Field(description="DUO configuration preset of the run")
+    dim: int
+    observations: int = Field(description="evaluated controls the model was trained on")
+    y_min: float = Field(description="lowest objective value observed by the run")
+    y_max: float = Field(description="highest objective value observed by the run")
+    diffusion_steps: int = Field(description="K, reverse steps of one sample")
+
+
+class ModelList(Strict):
+    models: list[ModelInfo]
+
+
+# --- controls as returned ------------------------------------------------------
+
+
+class Prediction(Strict):
+    """The surrogate ensemble's opinion of f(u): mean and spread (std) over members."""
+
+    mean: float
+    std: float
+
+
+Structured = dict[str, dict[str, dict[str, float]]]
+"""``{"arm1": {"LM1": {"amp": .., "width": .., "phase": ..}, ...}, ...}``"""
+
+
+# --- sample -------------------------------------------------------------------
+
+
+class SampleRequest(Strict):
+    """N controls for a commanded direction at a target objective value.
+
+    Give exactly one of ``target`` (absolute objective value) and
+    ``target_fraction`` (``y_min + fraction (y_max - y_min)`` of the run's
+    observed range). Without either, the target is the observed ``y_max``.
+    """
+
+    n: int = Field(8, ge=1, le=MAX_N, description="number of controls")
+    direction_deg: Finite = Field(
+        0.0, ge=-360.0, le=360.0, description="commanded crawling direction [deg], 0 = canonical"
+    )
+    target: Finite | None = Field(None, description="absolute target objective value y")
+    target_fraction: Annotated[float, Field(ge=0.0, le=1.0)] | None = Field(
+        None, description="target as a fraction of the run's observed range"
+    )
+    guidance_scale: Annotated[float, Field(ge=0.0, le=20.0)] | None = Field(
+        None, description="classifier-free guidance w; default: the model's"
+    )
+    seed: Seed | None = Field(None, description="seed of the sampler; same seed, same controls")
+    run: str | None = Field(None, description="model to use; default: the first served run")
+
+    @model_validator(mode="after")
+    def _one_target(self) -> SampleRequest:
+        if self.target is not None and self.target_fraction is not None:
+            raise ValueError("give either target or target_fraction, not both")
+        return self
+
+
+class SampledControl(Strict):
+    control: list[float] = Field(description="canonical control u (direction 0), flat")
+    control_phi: list[float] = Field(description="direction-rotated control u_phi = A_delta P^gamma u, flat")
+    structured: Structured = Field(description="u_phi per arm / element / parameter")
+    prediction: Prediction = Field(description="surrogates' f(u) (direction-independent by symmetry)")
+
+
+class SampleResponse(Strict):
+    run: str
+    iteration: int
+    direction_deg: float
+    gamma: int = Field(description="whole arm steps of the direction")
+    delta_deg: float = Field(description="blend offset of the direction [deg]")
+    target: float
+    guidance_scale: float
+    seed: int = Field(description="the seed used (drawn at random when the request gave none)")
+    samples: list[SampledControl]
+
+
+# --- edit ---------------------------------------------------------------------
+
+
+class ChannelConstraint(Strict):
+    """A constraint on some channels.
+
+    ``channels`` selects them by index (0..215), by name (``"arm3.LM1.amp"``)
+    or by a shell-style pattern over the names (``"arm3.*.amp"``,
+    ``"arm*.S?.amp"``). Then exactly one of: ``value`` (hold every selected
+    channel at this control value), ``scale`` (amplitude channels only: scale
+    the activation, ``a' = s a``, as the presets do), or bounds
+    ``lower``/``upper`` (keep the channel inside; either may be omitted).
+    """
+
+    channels: Annotated[list[int | str], Field(min_length=1, max_length=DIM)]
+    value: Unit | None = None
+    scale: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
+    lower: Unit | None = None
+    upper: Unit | None = None
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> ChannelConstraint:
+        kinds = [self.value is not None, self.scale is not None, self.lower is not None or self.upper is not None]
+        if sum(kinds) != 1:
+            raise ValueError("give exactly one of value, scale, or lower/upper bounds")
+        if self.lower is not None and self.upper is not None and self.lower > self.upper:
+            raise ValueError(f"lower ({self.lower}) is above upper ({self.upper})")
+        return self
+
+
+class EditRequest(Strict):
+    """Edit controls so that they satisfy constraints, keeping them good.
+
+    Give ``preset`` (one of the paper's three scenarios), ``constraints``, or
+    both (then the constraints are applied after the preset, later ones
+    overriding earlier ones on the same channel).
+    """
+
+    controls: Annotated[list[Control], Field(min_length=1, max_length=MAX_BATCH)]
+    preset: ConstraintPreset | None = None
+    constraints: Annotated[list[ChannelConstraint], Field(max_length=DIM)] | None = None
+    target: Finite | None = Field(None, description="target objective of the edit; default the run's y_max")
+    target_fraction: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
+    noise_level: Annotated[float, Field(gt=0.0, le=1.0)] = Field(
+        0.5, description="fraction of the K diffusion steps the control is noised to (k0 = round(fraction K))"
+    )
+    resample_steps: Annotated[int, Field(ge=1, le=MAX_RESAMPLE)] = Field(
+        4, description="RePaint r: traversals of each segment (1 = no resampling)"
+    )
+    jump: Annotated[int, Field(ge=1, le=MAX_JUMP)] = Field(4, description="RePaint jump length j [steps]")
+    guidance_scale: Annotated[float, Field(ge=0.0, le=20.0)] | None = None
+    seed: Seed | None = None
+    run: str | None = None
+
+    @model_validator(mode="after")
+    def _something_to_do(self) -> EditRequest:
+        if self.preset is None and not self.constraints:
+            raise ValueError("give a preset or at least one constraint")
+        if self.target is not None and self.target_fraction is not None:
+            raise ValueError("give either target or target_fraction, not both")
+        return self
+
+
+class EditedControl(Strict):
+    original: list[float]
+    constrained: list[float] = Field(
+        description="original with the constraint imposed naively (channels replaced / clipped)"
+    )
+    edited: list[float] = Field(description="DUO's edit; satisfies the constraint exactly")
+    structured: Structured = Field(description="the edited control per arm / element / parameter")
+    prediction_original: Prediction
+    prediction_constrained: Prediction
+    prediction_edited: Prediction
+    max_violation: float = Field(description="largest constraint violation of the edited control")
+
+
+class EditResponse(Strict):
+    run: str
+    iteration: int
+    constrained_channels: list[str] = Field(description="names of the channels under a constraint")
+    target: float
+    seed: int
+    controls: list[EditedControl]
+
+
+# --- evaluate -----------------------------------------------------------------
+
+
+class Modifiers(Strict):
+    """Changes to the simulated plant (the robot and its floor)."""
+
+    muscle_scale: Annotated[float, Field(ge=0.0, le=2.0)] = 1.0
+    suction_scale: Annotated[float, Field(ge=0.0, le=2.0)] = 1.0
+    disabled_arms: Annotated[list[Annotated[int, Field(ge=1, le=N_ARMS)]], Field(max_length=N_ARMS)] = []
+    friction: Annotated[float, Field(gt=0.0, le=10.0)] | None = Field(
+        None, description="scale of the floor's friction coefficients; default nominal"
+    )
+
+
+class EvaluateRequest(Strict):
+    controls: Annotated[list[Control], Field(min_length=1, max_length=MAX_BATCH)]
+    modifiers: Modifiers | None = None
+    sim_preset: Literal["fast", "paper"] | None = Field(
+        None, description="simulator fidelity; default: the served run's, else fast"
+    )
+    run: str | None = Field(None, description="run whose simulator preset is the default")
+    wait_s: Annotated[float, Field(ge=0.0, le=600.0)] = Field(
+        0.0, description="wait up to this long for the result before answering 202"
+    )
+
+
+class EvaluationResult(Strict):
+    index: int
+    status: Literal["ok", "failed"]
+    value: float | None = Field(description="f(u); null when the simulation failed")
+    reason: str
+    info: dict[str, float | None]
+
+
+class Job(Strict):
+    id: str
+    status: Literal["queued", "running", "done", "failed"]
+    created_at: float = Field(description="UNIX time [s]")
+    started_at: float | None
+    finished_at: float | None
+    n_controls: int
+    sim_preset: str
+    modifiers: Modifiers
+    error: str | None = None
+    results: list[EvaluationResult] | None = None
+
+
+# --- runs ---------------------------------------------------------------------
+
+
+class RunSummary(Strict):
+    """A run as the coordinator's store records it."""
+
+    run: str = Field(description="run id")
+    name: str | None
+    status: str = Field(description="RUNNING, COMPLETE or FAILED")
+    objective: str
+    method: str
+    dim: int
+    iterations_done: int
+    iterations_planned: int
+    evaluations_done: int = Field(description="evaluations finished (complete or failed)")
+    evaluations_planned: int
+    failed: int
+    pending: int
+    best: float | None = Field(description="best objective value so far")
+    created_at: datetime
+    updated_at: datetime
+    error: str | None
+
+
+class RunList(Strict):
+    runs: list[RunSummary]
+
+
+class IterationStats(Strict):
+    """One iteration: timings [s] and statistics of the successful evaluations' y."""
+
+    iteration: int
+    phase: str
+    n_candidates: int
+    n_ok: int | None
+    n_failed: int | None
+    y_min: float | None
+    y_max: float | None
+    y_mean: float | None
+    best_so_far: float | None
+    train_s: float | None
+    propose_s: float | None
+    simulate_s: float | None
+    persist_s: float | None
+    checkpoint_s: float | None
+    started_at: datetime
+    finished_at: datetime | None
+
+
+class RunDetail(Strict):
+    summary: RunSummary
+    iterations: list[IterationStats]
+
+
+class Problem(BaseModel):
+    """RFC 9457 problem details, the body of every error."""
+
+    type: str = "about:blank"
+    title: str
+    status: int
+    detail: str
+    instance: str
+    errors: list[dict[str, Any]] | None = None

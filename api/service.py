@@ -1,0 +1,306 @@
+"""The service layer: what the routers call, with no HTTP in it.
+
+Three narrow seams connect the service to the rest of the project:
+
+* a *model*: any object with DUO's serving methods (``sample``, ``predict``,
+  ``edit``, ``y_range``; CONTRACTS.md "DUO -> COORD / API"), wrapped with its
+  run's metadata in :class:`ServedModel`;
+* a :class:`RunCatalog`: the coordinator's read API over runs, their
+  per-iteration statistics and their checkpoints;
+* an *evaluate function* ``(controls (B, 216), sim_preset, Modifiers) ->
+  EvaluationBatch`` run by :class:`JobManager` in background threads.
+
+:mod:`api.backends` builds the real ones; unit tests of the routers may pass
+in-process fakes of these three and nothing else.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+import secrets
+import threading
+import time
+import uuid
+from collections import OrderedDict
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from api import schemas
+from api.controls import build_constraint, channel_list, structured
+from api.errors import InvalidRequest, NotFound, NotReady, TooManyJobs
+from api.settings import ApiSettings
+from duo.problem import EvalStatus, EvaluationBatch
+from sim.symmetry import direction_control, split_direction
+
+
+@dataclass
+class ServedModel:
+    """A loaded model and its run's metadata.
+
+    Calls into the model are serialised by a lock: the torch modules and the
+    sampler's RNG are not meant to be shared between threads, and on a CPU
+    the batched sampling already uses every core.
+    """
+
+    run: str
+    iteration: int
+    objective: str
+    preset: str
+    observations: int
+    diffusion_steps: int
+    guidance_scale: float
+    model: Any
+    lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def info(self) -> schemas.ModelInfo:
+        y_min, y_max = self.y_range()
+        return schemas.ModelInfo(
+            run=self.run, iteration=self.iteration, objective=self.objective, preset=self.preset,
+            dim=int(self.model.dim), observations=self.observations, y_min=y_min, y_max=y_max,
+            diffusion_steps=self.diffusion_steps,
+        )
+
+    def y_range(self) -> tuple[float, float]:
+        y_min, y_max = self.model.y_range
+        return float(y_min), float(y_max)
+
+    def sim_preset(self) -> str | None:
+        """The simulator preset of an ``octopus-<preset>`` objective, else None."""
+        return self.objective.removeprefix("octopus-") if self.objective.startswith("octopus-") else None
+
+
+class RunCatalog(abc.ABC):
+    """Read access to the coordinator's runs (the store and the checkpoints)."""
+
+    @abc.abstractmethod
+    def ping(self) -> str:
+        """Check the store answers; return a short description, raise if not."""
+
+    @abc.abstractmethod
+    def list_runs(self) -> list[schemas.RunSummary]:
+        """Every run, newest first."""
+
+    @abc.abstractmethod
+    def run(self, name: str) -> schemas.RunDetail:
+        """One run with its per-iteration statistics; :class:`NotFound` if absent."""
+
+    @abc.abstractmethod
+    def load_model(self, name: str, device: str = "cpu") -> ServedModel:
+        """The run's latest optimizer checkpoint as a servable model."""
+
+    def close(self) -> None:
+        """Release connections (nothing by default)."""
+
+
+class ModelRegistry:
+    """The models this process serves, by run name; the first one is the default."""
+
+    def __init__(self, models: list[ServedModel] | None = None) -> None:
+        self._models: dict[str, ServedModel] = {m.run: m for m in models or ()}
+        self._aliases: dict[str, str] = {}
+        self.errors: dict[str, str] = {}
+
+    def add(self, model: ServedModel, alias: str | None = None) -> None:
+        """Serve ``model`` under its run id (and ``alias``, e.g. the run's name)."""
+        self._models[model.run] = model
+        if alias is not None and alias != model.run:
+            self._aliases[alias] = model.run
+
+    def get(self, run: str | None) -> ServedModel:
+        if not self._models:
+            raise NotReady("no model is loaded: start the server with --run RUN")
+        if run is None:
+            return next(iter(self._models.values()))
+        try:
+            return self._models[self._aliases.get(run, run)]
+        except KeyError:
+            raise NotFound(f"run {run!r} is not served; served: {sorted(self._models)}") from None
+
+    def all(self) -> list[ServedModel]:
+        return list(self._models.values())
+
+
+def _seed(seed: int | None) -> int:
+    return secrets.randbits(62) if seed is None else seed
+
+
+def _target(model: ServedModel, target: float | None, fraction: float | None) -> float:
+    y_min, y_max = model.y_range()
+    if target is not None:
+        return float(target)
+    if fraction is not None:
+        return y_min + fraction * (y_max - y_min)
+    return y_max
+
+
+def _predictions(mu: np.ndarray, sigma: np.ndarray) -> list[schemas.Prediction]:
+    return [schemas.Prediction(mean=float(m), std=float(s)) for m, s in zip(mu, sigma, strict=True)]
+
+
+def sample(settings: ApiSettings, model: ServedModel, req: schemas.SampleRequest) -> schemas.SampleResponse:
+    """N controls at a target and direction (see :class:`schemas.SampleRequest`)."""
+    if req.n > settings.max_samples:
+        raise InvalidRequest(f"n = {req.n} is above this server's limit of {settings.max_samples}")
+    target = _target(model, req.target, req.target_fraction)
+    seed = _seed(req.seed)
+    phi = math.radians(req.direction_deg)
+    gamma, delta = split_direction(phi)
+    with model.lock:
+        u = np.asarray(model.model.sample(req.n, target, guidance_scale=req.guidance_scale, seed=seed))
+        mu, sigma = model.model.predict(u)
+    u_phi = direction_control(u, phi)
+    w = model.guidance_scale if req.guidance_scale is None else req.guidance_scale
+    return schemas.SampleResponse(
+        run=model.run, iteration=model.iteration, direction_deg=req.direction_deg, gamma=gamma,
+        delta_deg=math.degrees(delta), target=target, guidance_scale=w, seed=seed,
+        samples=[
+            schemas.SampledControl(
+                control=u[i].tolist(), control_phi=u_phi[i].tolist(), structured=structured(u_phi[i]),
+                prediction=p,
+            )
+            for i, p in enumerate(_predictions(mu, sigma))
+        ],
+    )
+
+
+def edit(settings: ApiSettings, model: ServedModel, req: schemas.EditRequest) -> schemas.EditResponse:
+    """Edited controls that satisfy the request's constraints exactly."""
+    if len(req.controls) > settings.max_edit_controls:
+        raise InvalidRequest(
+            f"{len(req.controls)} controls is above this server's limit of {settings.max_edit_controls}"
+        )
+    if req.resample_steps > settings.max_resample_steps:
+        raise InvalidRequest(
+            f"resample_steps = {req.resample_steps} is above this server's limit of {settings.max_resample_steps}"
+        )
+    u = np.asarray(req.controls, dtype=np.float64)
+    con = build_constraint(u, req.preset, req.constraints or [])
+    target = _target(model, req.target, req.target_fraction)
+    seed = _seed(req.seed)
+    b = len(u)
+    constrained = con.impose(u)
+    lower, upper = con.box()
+    k0 = max(1, round(req.noise_level * model.diffusion_steps))
+    with model.lock:
+        edited = np.asarray(
+            model.model.edit(
+                u, con.channels, lower=lower, upper=upper, target_y=target, noise_level=k0,
+                resample_steps=req.resample_steps, jump=req.jump, seed=seed, guidance_scale=req.guidance_scale,
+            )
+        )
+        mu, sigma = model.model.predict(np.concatenate([u, constrained, edited]))
+    preds = _predictions(mu, sigma)
+    violation = con.violation(edited)
+    return schemas.EditResponse(
+        run=model.run, iteration=model.iteration, constrained_channels=channel_list(con.channels),
+        target=target, seed=seed,
+        controls=[
+            schemas.EditedControl(
+                original=u[i].tolist(), constrained=constrained[i].tolist(), edited=edited[i].tolist(),
+                structured=structured(edited[i]), prediction_original=preds[i],
+                prediction_constrained=preds[b + i], prediction_edited=preds[2 * b + i],
+                max_violation=float(violation[i]),
+            )
+            for i in range(b)
+        ],
+    )
+
+
+EvaluateFn = Callable[[np.ndarray, str, schemas.Modifiers], EvaluationBatch]
+
+
+@dataclass
+class _JobState:
+    job: schemas.Job
+    done: threading.Event = field(default_factory=threading.Event)
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def _results(batch: EvaluationBatch) -> list[schemas.EvaluationResult]:
+    return [
+        schemas.EvaluationResult(
+            index=i,
+            status="ok" if batch.status[i] == EvalStatus.OK else "failed",
+            value=_finite_or_none(batch.values[i]),
+            reason=batch.reasons[i],
+            info={k: _finite_or_none(v[i]) for k, v in batch.info.items()},
+        )
+        for i in range(len(batch))
+    ]
+
+
+class JobManager:
+    """Evaluation jobs run in a small thread pool, kept in memory for polling.
+
+    A job that raises ends ``failed`` with the error text; per-control
+    failures are ``ok`` jobs with ``failed`` results (the objective's
+    contract: one bad control never raises).
+    """
+
+    def __init__(self, evaluate: EvaluateFn, settings: ApiSettings) -> None:
+        self._evaluate = evaluate
+        self._settings = settings
+        self._pool = ThreadPoolExecutor(max_workers=settings.eval_workers, thread_name_prefix="duo-eval")
+        self._jobs: OrderedDict[str, _JobState] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def submit(self, controls: np.ndarray, sim_preset: str, modifiers: schemas.Modifiers) -> schemas.Job:
+        if len(controls) > self._settings.max_eval_controls:
+            raise InvalidRequest(
+                f"{len(controls)} controls is above this server's limit of {self._settings.max_eval_controls}"
+            )
+        with self._lock:
+            pending = sum(1 for s in self._jobs.values() if not s.done.is_set())
+            if pending >= self._settings.max_pending_jobs:
+                raise TooManyJobs(f"{pending} evaluation jobs are pending; retry later")
+            job = schemas.Job(
+                id=uuid.uuid4().hex, status="queued", created_at=time.time(), started_at=None,
+                finished_at=None, n_controls=len(controls), sim_preset=sim_preset, modifiers=modifiers,
+            )
+            state = _JobState(job)
+            self._jobs[job.id] = state
+            self._forget_old()
+        self._pool.submit(self._run, state, np.array(controls, dtype=np.float64))
+        return job.model_copy()
+
+    def _forget_old(self) -> None:
+        finished = [k for k, s in self._jobs.items() if s.done.is_set()]
+        for k in finished[: max(0, len(finished) - self._settings.keep_finished_jobs)]:
+            del self._jobs[k]
+
+    def _run(self, state: _JobState, controls: np.ndarray) -> None:
+        job = state.job
+        with self._lock:
+            job.status, job.started_at = "running", time.time()
+        try:
+            batch = self._evaluate(controls, job.sim_preset, job.modifiers)
+            results, status, error = _results(batch), "done", None
+        except Exception as err:  # a job's failure is its result, never the server's
+            results, status, error = None, "failed", f"{type(err).__name__}: {err}"
+        with self._lock:
+            job.results, job.status, job.error, job.finished_at = results, status, error, time.time()
+        state.done.set()
+
+    def get(self, job_id: str, wait_s: float = 0.0) -> schemas.Job:
+        with self._lock:
+            state = self._jobs.get(job_id)
+        if state is None:
+            raise NotFound(f"no evaluation job {job_id!r} (finished jobs are kept for a while only)")
+        if wait_s > 0:
+            state.done.wait(wait_s)
+        with self._lock:
+            return state.job.model_copy(deep=True)
+
+    def shutdown(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        close = getattr(self._evaluate, "close", None)
+        if close is not None:
+            close()

@@ -1,0 +1,128 @@
+"""Configuration of the API service (pydantic-settings).
+
+Values come, highest priority first, from: keyword arguments (tests, the CLI),
+environment variables ``DUO_API_*``, a TOML settings file named by
+``DUO_API_SETTINGS_FILE``, then the defaults below. Unsafe set-ups are refused
+when the settings are built, so a misconfigured server never starts:
+
+* ``mode = "production"`` requires at least one API key, refuses the
+  development key :data:`DEV_API_KEY` and any key shorter than
+  :data:`MIN_PRODUCTION_KEY_LEN` characters;
+* ``mode = "development"`` with no key configured accepts only the
+  development key (printed in the docs), so an unconfigured server is still
+  never open.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, SecretStr, field_validator, model_validator
+from pydantic_settings import (
+    BaseSettings,
+    NoDecode,
+    PydanticBaseSettingsSource,
+    SettingsConfigDict,
+    TomlConfigSettingsSource,
+)
+
+#: the request header that carries the key
+API_KEY_HEADER = "X-API-Key"
+#: key accepted in development mode when none is configured; refused in production
+DEV_API_KEY = "duo-dev-key"
+MIN_PRODUCTION_KEY_LEN = 16
+SETTINGS_FILE_ENV = "DUO_API_SETTINGS_FILE"
+
+
+class ApiSettings(BaseSettings):
+    """Everything the service needs to know; one instance per app."""
+
+    model_config = SettingsConfigDict(env_prefix="DUO_API_", extra="forbid", frozen=True)
+
+    mode: Literal["development", "production"] = "development"
+    """``production`` refuses the development key and short keys."""
+
+    api_keys: Annotated[tuple[SecretStr, ...], NoDecode] = ()
+    """Accepted keys; in the environment a comma-separated list."""
+
+    runs_dir: Path = Path("runs")
+    """Directory holding the coordinator's runs (store + checkpoints)."""
+
+    serve_runs: Annotated[tuple[str, ...], NoDecode] = ()
+    """Runs whose latest DUO checkpoint is loaded at start-up; empty: none."""
+
+    device: str = "cpu"
+    """torch device the served models run on (``cpu``, ``cuda``, ``cuda:1``)."""
+
+    max_samples: int = Field(256, ge=1, le=4096)
+    """Largest N of one sample request."""
+
+    max_edit_controls: int = Field(256, ge=1, le=4096)
+    """Largest number of controls in one edit request."""
+
+    max_resample_steps: int = Field(20, ge=1, le=100)
+    """Largest RePaint resampling count r of one edit request."""
+
+    max_eval_controls: int = Field(64, ge=1, le=4096)
+    """Largest number of controls in one evaluation job."""
+
+    max_pending_jobs: int = Field(16, ge=1, le=1000)
+    """Queued or running evaluation jobs beyond which new ones get 429."""
+
+    keep_finished_jobs: int = Field(256, ge=1, le=100_000)
+    """Finished jobs kept for polling; the oldest are forgotten first."""
+
+    eval_workers: int = Field(1, ge=1, le=64)
+    """Evaluation jobs run at the same time (threads of this process)."""
+
+    max_wait_s: float = Field(30.0, ge=0.0, le=600.0)
+    """Longest a client may ask an evaluation request to wait inline [s]."""
+
+    @classmethod
+    def settings_customise_sources(
+        cls,
+        settings_cls: type[BaseSettings],
+        init_settings: PydanticBaseSettingsSource,
+        env_settings: PydanticBaseSettingsSource,
+        dotenv_settings: PydanticBaseSettingsSource,
+        file_secret_settings: PydanticBaseSettingsSource,
+    ) -> tuple[PydanticBaseSettingsSource, ...]:
+        sources: list[PydanticBaseSettingsSource] = [init_settings, env_settings]
+        path = os.environ.get(SETTINGS_FILE_ENV)
+        if path:
+            if not Path(path).is_file():
+                raise ValueError(f"{SETTINGS_FILE_ENV}={path!r}: no such settings file")
+            sources.append(TomlConfigSettingsSource(settings_cls, toml_file=Path(path)))
+        return tuple(sources)
+
+    @field_validator("api_keys", "serve_runs", mode="before")
+    @classmethod
+    def _split_commas(cls, value: object) -> object:
+        if isinstance(value, str):
+            return tuple(part.strip() for part in value.split(",") if part.strip())
+        return value
+
+    @model_validator(mode="after")
+    def _refuse_unsafe_keys(self) -> ApiSettings:
+        keys = [k.get_secret_value() for k in self.api_keys]
+        if any(not k for k in keys):
+            raise ValueError("api_keys: empty key")
+        if self.mode == "production":
+            if not keys:
+                raise ValueError("production mode needs at least one API key (DUO_API_API_KEYS)")
+            if DEV_API_KEY in keys:
+                raise ValueError("production mode refuses the development API key")
+            short = [k for k in keys if len(k) < MIN_PRODUCTION_KEY_LEN]
+            if short:
+                raise ValueError(
+                    f"production mode needs keys of at least {MIN_PRODUCTION_KEY_LEN} characters"
+                )
+        return self
+
+    def accepted_keys(self) -> tuple[str, ...]:
+        """The keys a request may present: the configured ones, else the dev key."""
+        if self.api_keys:
+            return tuple(k.get_secret_value() for k in self.api_keys)
+        return (DEV_API_KEY,)

@@ -1,0 +1,205 @@
+"""``duo run``, ``duo runs [show RUN]``, ``duo report RUN`` and ``duo db upgrade|check``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from coordinator.config import ConfigError
+from coordinator.store import StorageError
+
+RunDir = Annotated[
+    Path | None,
+    typer.Option("--run-dir", help="folder holding duo.sqlite and the runs (default: $DUO_RUN_DIR or ./runs)"),
+]
+
+
+def _fail(err: Exception, code: int) -> None:
+    typer.echo(f"error: {err}", err=True)
+    raise typer.Exit(code)
+
+
+def _root(run_dir: Path | None) -> Path:
+    from coordinator.loop import default_root
+
+    return run_dir if run_dir is not None else default_root()
+
+
+def run(
+    config: Annotated[Path | None, typer.Option("--config", "-c", help="TOML or YAML run configuration")] = None,
+    preset: Annotated[str | None, typer.Option("--preset", "-p", help="base settings: local | paper")] = None,
+    address: Annotated[
+        str | None, typer.Option("--address", help="join a Ray cluster: auto | HOST:PORT (default: start Ray here)")
+    ] = None,
+    workers: Annotated[int | None, typer.Option("--workers", "-w", help="simulation actors")] = None,
+    overrides: Annotated[
+        list[str] | None, typer.Option("--set", "-s", help="override a setting: section.key=value (repeatable)")
+    ] = None,
+    resume: Annotated[str | None, typer.Option("--resume", help="continue the interrupted run RUN")] = None,
+    run_dir: RunDir = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress output")] = False,
+) -> None:
+    """Run an optimisation (or resume one); results go to RUN_DIR/duo.sqlite."""
+    from coordinator.loop import load_run_config, resume_run, start_run
+    from coordinator.progress import RunProgress
+
+    items = list(overrides or [])
+    dispatch = []
+    if address is not None:
+        dispatch += ["dispatch.backend=ray", f"dispatch.address={address!r}"]
+    if workers is not None:
+        dispatch.append(f"dispatch.num_workers={workers}")
+    try:
+        if resume is not None:
+            if config is not None or preset is not None or items:
+                raise ConfigError("--resume continues a stored run: --config, --preset and --set do not apply "
+                                  "(only --address/--workers may change where it runs)")
+            root = _root(run_dir)
+            from coordinator.read_api import get_run
+
+            run_record = get_run(root, resume)
+            progress = RunProgress(run_record.evals_planned, quiet=quiet) if quiet else None
+            result = resume_run(root, resume, dispatch_overrides=tuple(dispatch), progress=progress)
+        else:
+            if config is None and preset is None:
+                raise ConfigError("give --config FILE and/or --preset NAME (local | paper), or --resume RUN")
+            if run_dir is not None:
+                items.append(f"run_dir={str(run_dir)!r}")
+            cfg = load_run_config(config, preset, tuple(items + dispatch))
+            progress = RunProgress(cfg.budget.total_evals, quiet=quiet) if quiet else None
+            result = start_run(cfg, progress=progress)
+    except ConfigError as err:
+        _fail(err, 2)
+    except StorageError as err:
+        _fail(err, 1)
+    typer.echo(f"run {result.run_id}: {result.evaluations} evaluations ({result.failed} failed), "
+               f"best y {result.best_y}")
+    typer.echo(f"store: {result.store_path}")
+    typer.echo(f"checkpoints: {result.run_folder / 'checkpoints'}")
+    typer.echo(f"figures: duo report {result.run_id} --run-dir {result.store_path.parent}")
+
+
+runs_app = typer.Typer(help="List stored runs, or show one.", no_args_is_help=False, invoke_without_command=True)
+
+
+@runs_app.callback()
+def runs_list(ctx: typer.Context, run_dir: RunDir = None) -> None:
+    """List the runs in the store."""
+    if ctx.invoked_subcommand is not None:
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    from coordinator.read_api import list_runs, run_progress
+
+    root = _root(run_dir)
+    try:
+        records = list_runs(root)
+        table = Table(title=f"runs in {root}")
+        for col in ("run", "status", "objective", "method", "iterations", "evals", "failed", "best y", "created"):
+            table.add_column(col)
+        for r in records:
+            p = run_progress(root, r.id)
+            table.add_row(r.id, r.status, r.objective, r.method,
+                          f"{max(p.iterations_done - 1, 0)}/{r.iterations_planned}",
+                          f"{p.evals_done}/{r.evals_planned}", str(p.evals_failed),
+                          "—" if p.best_y is None else f"{p.best_y:.5g}", f"{r.created_at:%Y-%m-%d %H:%M}")
+    except StorageError as err:
+        _fail(err, 1)
+    Console().print(table)
+
+
+@runs_app.command("show")
+def runs_show(run_id: Annotated[str, typer.Argument(help="run id")], run_dir: RunDir = None) -> None:
+    """Show one run: status, configuration, per-iteration statistics and timings."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from coordinator.read_api import iteration_stats, run_progress
+
+    root = _root(run_dir)
+    try:
+        p = run_progress(root, run_id)
+        its = iteration_stats(root, run_id)
+    except StorageError as err:
+        _fail(err, 1)
+    con = Console()
+    r = p.run
+    con.print(f"[bold]{r.id}[/bold] {r.status}  objective {r.objective}  method {r.method}  seed {r.seed}")
+    con.print(f"evaluations {p.evals_done}/{p.evals_planned} ({p.evals_failed} failed, {p.evals_pending} pending)"
+              f"  best y {p.best_y}")
+    if r.error:
+        con.print(f"[red]error:[/red] {r.error}")
+    table = Table()
+    for col in ("it", "phase", "n", "ok", "min y", "max y", "mean y", "best", "train s", "propose s",
+                "simulate s", "persist s"):
+        table.add_column(col, justify="right")
+
+    def f(v: float | None, fmt: str = ".4g") -> str:
+        return "—" if v is None else format(v, fmt)
+
+    for it in its:
+        table.add_row(str(it.index), it.phase, str(it.n_candidates), f(it.n_ok, "d"), f(it.y_min), f(it.y_max),
+                      f(it.y_mean), f(it.best_so_far), f(it.train_s, ".2f"), f(it.propose_s, ".2f"),
+                      f(it.simulate_s, ".2f"), f(it.persist_s, ".3f"))
+    con.print(table)
+    con.print("configuration:")
+    con.print_json(r.config_json)
+
+
+def report(
+    run_id: Annotated[str, typer.Argument(help="run id")],
+    run_dir: RunDir = None,
+    out: Annotated[Path | None, typer.Option("--out", help="output folder (default RUN_DIR/RUN/report)")] = None,
+) -> None:
+    """Write PNG figures and an HTML page for a run."""
+    from coordinator.report import write_report
+
+    try:
+        index = write_report(_root(run_dir), run_id, out)
+    except StorageError as err:
+        _fail(err, 1)
+    typer.echo(f"report: {index}")
+
+
+db_app = typer.Typer(help="The run store's schema.", no_args_is_help=True)
+
+
+@db_app.command("check")
+def db_check(path: Annotated[Path, typer.Argument(help="duo.sqlite or its folder")]) -> None:
+    """Say whether a store is at this code's schema revision."""
+    from coordinator.store import Store, head_revision
+
+    try:
+        Store(path, readonly=True).close()
+    except StorageError as err:
+        _fail(err, 1)
+    typer.echo(f"{path}: schema revision {head_revision()} (current)")
+
+
+@db_app.command("upgrade")
+def db_upgrade(path: Annotated[Path, typer.Argument(help="duo.sqlite or its folder")]) -> None:
+    """Migrate a store to this code's schema revision (back it up first)."""
+    from coordinator.store import head_revision, upgrade
+    from coordinator.store.db import make_engine
+
+    db = path if path.suffix == ".sqlite" else path / "duo.sqlite"
+    if not db.is_file():
+        _fail(StorageError(f"no store at {db}"), 1)
+    engine = make_engine(db)
+    try:
+        upgrade(engine)
+    except StorageError as err:
+        _fail(err, 1)
+    finally:
+        engine.dispose()
+    typer.echo(f"{db}: now at schema revision {head_revision()}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("run")(run)
+    app.add_typer(runs_app, name="runs")
+    app.command("report")(report)
+    app.add_typer(db_app, name="db")

@@ -1,0 +1,343 @@
+"""The run configuration: one typed, validated object per run.
+
+A run is fully described by a :class:`RunConfig` (CleanRL's habit): what to
+optimise (:class:`OctopusObjective`, :class:`BenchmarkObjective` or a
+:class:`PythonObjective` factory), with which method (:class:`OptimizerSpec`),
+for how long (:class:`BudgetSpec`), where the simulations run
+(:class:`DispatchSpec`) and where results go (``run_dir``). It is built from
+a named preset, a TOML or YAML file and ``key=value`` overrides, in that order
+of precedence (later wins), validated once, printed at the start of the run and
+stored with it (``runs.config_json`` and ``<run>/config.json``).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+
+class ConfigError(ValueError):
+    """A run configuration that cannot be used; the message says where and why."""
+
+
+class _Spec(BaseModel):
+    # Unknown keys are errors: a typo such as ``iteratons`` must not be ignored.
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class PlantModifiersSpec(_Spec):
+    """Changes to the simulated octopus (``sim.octopus.PlantModifiers``)."""
+
+    muscle_scale: float = Field(1.0, ge=0.0, description="factor on every muscle's maximum stress")
+    suction_scale: float = Field(1.0, ge=0.0, description="factor on every sucker's adhesion")
+    disabled_arms: tuple[int, ...] = Field((), description="arms (1..8) whose actuators are off")
+    friction: float | None = Field(None, gt=0.0, description="ground friction coefficient; None = preset's")
+
+    @field_validator("disabled_arms")
+    @classmethod
+    def _arms_in_range(cls, arms: tuple[int, ...]) -> tuple[int, ...]:
+        bad = [a for a in arms if not 1 <= a <= 8]
+        if bad:
+            raise ValueError(f"arms are numbered 1..8, got {bad}")
+        return tuple(sorted(set(arms)))
+
+
+class OctopusObjective(_Spec):
+    """The CyberOctopus crawling objective ``sim.objective.CrawlObjective`` (d = 216)."""
+
+    kind: Literal["octopus"] = "octopus"
+    preset: str = Field("fast", description="simulator fidelity preset (sim.octopus presets)")
+    lam: float = Field(0.5, ge=0.0, description="penalty weight λ on angular deviation and rotation")
+    modifiers: PlantModifiersSpec = Field(default_factory=PlantModifiersSpec)
+
+
+class BenchmarkObjective(_Spec):
+    """A negated test function on [-1, 1]^d from ``duo.benchmarks.make_benchmark``."""
+
+    kind: Literal["benchmark"] = "benchmark"
+    name: Literal["ackley", "rastrigin", "rosenbrock", "levy"] = "ackley"
+    dim: int = Field(8, ge=1, le=10_000, description="dimension d")
+    delay_s: float = Field(
+        0.0,
+        ge=0.0,
+        le=60.0,
+        description="artificial latency per control [s], to emulate an expensive simulator "
+        "in dispatch benchmarks and crash tests; 0 in real use",
+    )
+
+
+class PythonObjective(_Spec):
+    """Any ``BatchObjective`` built by ``factory(**kwargs)``, given as ``"module:callable"``.
+
+    The module must be importable wherever the objective is built (the
+    coordinator and every Ray worker).
+    """
+
+    kind: Literal["python"] = "python"
+    factory: str = Field(..., description='import path "package.module:callable"')
+    kwargs: dict[str, Any] = Field(default_factory=dict, description="keyword arguments of the factory")
+
+    @field_validator("factory")
+    @classmethod
+    def _has_colon(cls, value: str) -> str:
+        module, sep, attr = value.partition(":")
+        if not sep or not module or not attr:
+            raise ValueError(f'factory must look like "package.module:callable", got {value!r}')
+        return value
+
+
+ObjectiveSpec = Annotated[
+    OctopusObjective | BenchmarkObjective | PythonObjective, Field(discriminator="kind")
+]
+
+
+class OptimizerSpec(_Spec):
+    """The method and its options."""
+
+    method: Literal["duo", "random"] = Field("duo", description="DUO or uniform random search")
+    preset: Literal["test", "local", "paper"] = Field(
+        "local", description="DUOConfig preset (network size, ensemble sizes, training steps)"
+    )
+    ablation: Literal["target_ymax", "no_control_score", "no_target_score"] | None = Field(
+        None, description="DUO ablation of the paper's Table 'DUO ablation'; None = full DUO"
+    )
+    device: str = Field("cpu", description='torch device for training and sampling: "cpu", "cuda", "auto"')
+    options: dict[str, Any] = Field(
+        default_factory=dict, description="DUOConfig fields overriding the preset (e.g. train_steps)"
+    )
+
+    @field_validator("device")
+    @classmethod
+    def _known_device(cls, value: str) -> str:
+        if value not in ("cpu", "auto") and not value.startswith("cuda"):
+            raise ValueError(f'device must be "cpu", "auto" or "cuda[:N]", got {value!r}')
+        return value
+
+
+class BudgetSpec(_Spec):
+    """How many simulator evaluations, in which rhythm."""
+
+    iterations: int = Field(3, ge=1, description="L: optimisation iterations after the initial dataset")
+    evals_per_iteration: int = Field(16, ge=1, description="I: candidates evaluated per iteration")
+    initial_evals: int | None = Field(
+        None, ge=1, description="size of the initial dataset D_0 (uniform random); None = I"
+    )
+
+    @property
+    def n_initial(self) -> int:
+        return self.initial_evals if self.initial_evals is not None else self.evals_per_iteration
+
+    @property
+    def total_evals(self) -> int:
+        return self.n_initial + self.iterations * self.evals_per_iteration
+
+
+class DispatchSpec(_Spec):
+    """Where and how candidate batches are evaluated."""
+
+    backend: Literal["ray", "inprocess"] = Field(
+        "ray", description="Ray actors, or the coordinator's own process (debugging)"
+    )
+    address: str | None = Field(
+        None, description='Ray cluster: None = start Ray in-process, "auto" or "HOST:PORT" = join'
+    )
+    num_workers: int | None = Field(
+        None, ge=1, description="simulation actors; None = one per CPU the cluster offers"
+    )
+    cpus_per_worker: float = Field(1.0, gt=0.0, description="CPUs Ray reserves per actor")
+    local_num_cpus: int | None = Field(
+        None, ge=1, description="CPUs of an in-process Ray; None = all of this machine"
+    )
+    batch_size: int = Field(4, ge=1, description="controls per Ray task")
+    max_in_flight: int = Field(2, ge=1, description="tasks queued per actor at once (backpressure)")
+    max_restarts: int = Field(3, ge=-1, description="Ray restarts of a dead actor (-1 = unlimited)")
+    max_task_retries: int = Field(3, ge=-1, description="Ray retries of a task whose actor died (-1 = unlimited)")
+    resubmits: int = Field(
+        2, ge=0, description="coordinator-level resubmissions of a batch after Ray gave up on it"
+    )
+
+    @field_validator("address")
+    @classmethod
+    def _address_form(cls, value: str | None) -> str | None:
+        if value is None or value == "auto":
+            return value
+        if value.startswith("ray://"):
+            return value
+        host, sep, port = value.rpartition(":")
+        if not sep or not host or not port.isdigit():
+            raise ValueError(f'address must be "auto", "HOST:PORT" or "ray://HOST:PORT", got {value!r}')
+        return value
+
+
+class CheckpointSpec(_Spec):
+    """Which checkpoint files stay on disk."""
+
+    keep_last: int = Field(
+        4, ge=0, description="checkpoint files kept per run (older ones are deleted); 0 = keep all"
+    )
+
+
+class RunConfig(_Spec):
+    """Everything that defines a run; stored with it."""
+
+    name: str | None = Field(None, description="human label; the run id is generated")
+    run_dir: Path = Field(
+        Path("runs"), description="root folder: the SQLite store duo.sqlite and one folder per run"
+    )
+    seed: int = Field(0, ge=0, description="seed of the optimizer (its RNG streams and network inits)")
+    torch_threads: int | None = Field(
+        None, ge=1, description="torch intra-op threads of the coordinator; None = torch's default"
+    )
+    objective: ObjectiveSpec = Field(default_factory=BenchmarkObjective)
+    optimizer: OptimizerSpec = Field(default_factory=OptimizerSpec)
+    budget: BudgetSpec = Field(default_factory=BudgetSpec)
+    dispatch: DispatchSpec = Field(default_factory=DispatchSpec)
+    checkpoint: CheckpointSpec = Field(default_factory=CheckpointSpec)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _objective_kind_default(cls, data: Any) -> Any:
+        # The default objective is a benchmark; a table without ``kind`` refines it.
+        if isinstance(data, dict) and isinstance(data.get("objective"), dict) and "kind" not in data["objective"]:
+            data = {**data, "objective": {"kind": "benchmark", **data["objective"]}}
+        return data
+
+    @model_validator(mode="after")
+    def _address_needs_ray(self) -> RunConfig:
+        if self.dispatch.address is not None and self.dispatch.backend != "ray":
+            raise ValueError("dispatch.address is set but dispatch.backend is not 'ray'")
+        return self
+
+    def to_json(self) -> str:
+        return self.model_dump_json(indent=2)
+
+    @classmethod
+    def from_json(cls, text: str) -> RunConfig:
+        return validate(json.loads(text))
+
+
+# --------------------------------------------------------------------------- presets
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # The two-core demo: the CyberOctopus at the fast fidelity preset, DUO's
+    # small "local" networks, sized to finish in under 10 minutes here.
+    "local": {
+        "name": "local-demo",
+        "objective": {"kind": "octopus", "preset": "fast"},
+        "optimizer": {"method": "duo", "preset": "local"},
+        "budget": {"iterations": 6, "evals_per_iteration": 32, "initial_evals": 64},
+        "dispatch": {"backend": "ray", "num_workers": 2, "batch_size": 4},
+        "torch_threads": 2,
+    },
+    # The paper's scale: L = 100 iterations of I = 1,800 evaluations, DUO's
+    # paper preset (E = J = 8 models, 10,000 training steps per iteration).
+    "paper": {
+        "name": "paper",
+        "objective": {"kind": "octopus", "preset": "paper"},
+        "optimizer": {"method": "duo", "preset": "paper", "device": "auto"},
+        "budget": {"iterations": 100, "evals_per_iteration": 1800, "initial_evals": 1800},
+        "dispatch": {"backend": "ray", "batch_size": 8, "max_in_flight": 2},
+        "checkpoint": {"keep_last": 3},
+    },
+}
+
+
+def preset(name: str) -> dict[str, Any]:
+    """The raw settings of a named preset (a fresh copy)."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; known presets: {', '.join(sorted(PRESETS))}")
+    return copy.deepcopy(PRESETS[name])
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def read_file(path: Path) -> dict[str, Any]:
+    """Parse a TOML (.toml) or YAML (.yaml/.yml) config file into a dict."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {path} does not exist")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".toml":
+            data = tomllib.loads(path.read_text())
+        elif suffix in (".yaml", ".yml"):
+            data = yaml.safe_load(path.read_text()) or {}
+        else:
+            raise ConfigError(f"config file {path}: use .toml, .yaml or .yml, not {suffix!r}")
+    except (tomllib.TOMLDecodeError, yaml.YAMLError) as err:
+        raise ConfigError(f"config file {path} is not valid {suffix[1:].upper()}: {err}") from err
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {path}: the top level must be a table/mapping")
+    return data
+
+
+def parse_override(item: str) -> tuple[list[str], Any]:
+    """``"budget.iterations=3"`` -> (["budget", "iterations"], 3); values are TOML literals.
+
+    A value that is not a TOML literal is taken as a string, so
+    ``objective.preset=fast`` works without quotes.
+    """
+    key, sep, raw = item.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError(f"override {item!r} must look like section.key=value")
+    raw = raw.strip()
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    if raw.lower() in ("none", "null"):
+        value = None
+    return key.split("."), value
+
+
+def merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
+    """Recursive dict merge; tables merge, everything else is replaced."""
+    out = copy.deepcopy(base)
+    for key, value in update.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict) and key != "kwargs":
+            # An objective of another kind replaces the whole table: the
+            # fields of one kind are meaningless for another.
+            if key == "objective" and value.get("kind", out[key].get("kind")) != out[key].get("kind"):
+                out[key] = copy.deepcopy(value)
+            else:
+                out[key] = merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def validate(data: dict[str, Any]) -> RunConfig:
+    """Validate raw settings; errors name each offending field."""
+    try:
+        return RunConfig.model_validate(data)
+    except ValidationError as err:
+        lines = []
+        for e in err.errors():
+            where = ".".join(str(p) for p in e["loc"]) or "(top level)"
+            got = f" (got {e['input']!r})" if "input" in e and not isinstance(e["input"], dict) else ""
+            lines.append(f"  {where}: {e['msg']}{got}")
+        raise ConfigError("invalid run configuration:\n" + "\n".join(lines)) from None
+
+
+def load_config(
+    path: Path | None = None, preset_name: str | None = None, overrides: list[str] | tuple[str, ...] = ()
+) -> RunConfig:
+    """Build a run configuration: preset, then file, then ``key=value`` overrides."""
+    data: dict[str, Any] = preset(preset_name) if preset_name else {}
+    if path is not None:
+        data = merge(data, read_file(path))
+    for item in overrides:
+        keys, value = parse_override(item)
+        update: dict[str, Any] = {keys[-1]: value}
+        for k in reversed(keys[:-1]):
+            update = {k: update}
+        data = merge(data, update)
+    return validate(data)

@@ -1,0 +1,304 @@
+"""The iteration loop: train → propose → persist PENDING → dispatch → collect → tell → checkpoint.
+
+Crash safety rests on two commit points per iteration, each one SQLite
+transaction that also records the checkpoint file written just before it:
+
+* **proposed** — the candidates (PENDING rows) together with the optimizer's
+  state *after* ``ask``. A crash before it repeats the iteration from the
+  previous TOLD checkpoint; ``ask`` is deterministic given the state, so the
+  same candidates come out.
+* **told** — the iteration's statistics together with the state *after*
+  ``tell``. A crash between the two resumes from PROPOSED: the candidates are
+  read back from the store and only the PENDING ones are dispatched again.
+
+Results are written one batch at a time in completion order, each over a
+PENDING row only (idempotent). ``tell`` is called once per iteration with
+all candidates in candidate order and y read back from the store, so an
+interrupted and an uninterrupted run feed the optimizer identical data.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import secrets
+import time
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+from coordinator.checkpoint import delete_checkpoint_file, load_checkpoint, save_checkpoint
+from coordinator.config import RunConfig, load_config, merge, parse_override, validate
+from coordinator.lock import RunLock
+from coordinator.optimizers import build_optimizer, objective_dim, restore_optimizer
+from coordinator.progress import RunProgress
+from coordinator.store import COMPLETE, PENDING, PROPOSED, TOLD, RunRecord, StorageError, Store
+from coordinator.store.records import RUN_COMPLETE, RUN_FAILED, RUNNING
+from duo.base import Optimizer
+from workers import Evaluator, make_evaluator
+
+log = logging.getLogger(__name__)
+
+__all__ = ["RunResult", "objective_label", "resume_run", "run_folder", "start_run"]
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What a finished (or resumed-to-completion) run produced."""
+
+    run_id: str
+    store_path: Path
+    run_folder: Path
+    best_y: float | None
+    evaluations: int
+    failed: int
+
+
+def objective_label(config: RunConfig) -> str:
+    spec = config.objective
+    if spec.kind == "octopus":
+        return f"octopus-{spec.preset}"
+    if spec.kind == "benchmark":
+        return f"{spec.name}-{spec.dim}d"
+    return spec.factory
+
+
+def run_folder(config_root: Path, run_id: str) -> Path:
+    return Path(config_root) / run_id
+
+
+def _new_run_id(config: RunConfig) -> str:
+    stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
+    label = "".join(c if c.isalnum() or c in "-_" else "-" for c in (config.name or "run"))[:40]
+    return f"{label}-{stamp}-{secrets.token_hex(2)}"
+
+
+def _code_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("duo-cyberoctopus")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def start_run(
+    config: RunConfig, *, evaluator: Evaluator | None = None, progress: RunProgress | None = None,
+    run_id: str | None = None,
+) -> RunResult:
+    """Create a run in ``config.run_dir`` and drive it to completion.
+
+    Everything that can be refused (optimizer options, the store's schema) is
+    checked before the run is created, so a bad configuration leaves nothing
+    behind. ``evaluator`` overrides the one ``config.dispatch`` describes (and
+    is then not closed here).
+    """
+    dim = objective_dim(config.objective)
+    optimizer = build_optimizer(config, dim)
+    store = Store(config.run_dir, create=True)
+    try:
+        run_id = run_id or _new_run_id(config)
+        folder = run_folder(store.root, run_id)
+        with RunLock(folder):
+            (folder / "config.json").write_text(config.to_json())
+            run = store.create_run(
+                run_id, config.to_json(), name=config.name, objective=objective_label(config),
+                method=config.optimizer.method, dim=dim, seed=config.seed,
+                iterations_planned=config.budget.iterations, evals_planned=config.budget.total_evals,
+                code_version=_code_version(),
+            )
+            return _drive(store, run, config, optimizer, None, evaluator, progress)
+    finally:
+        store.close()
+
+
+def resume_run(
+    root: Path | str, run_id: str, *, dispatch_overrides: tuple[str, ...] = (),
+    evaluator: Evaluator | None = None, progress: RunProgress | None = None,
+) -> RunResult:
+    """Continue an interrupted run from its latest checkpoint.
+
+    ``dispatch_overrides`` (``"dispatch.address=auto"`` …) may change where
+    simulations run; nothing else of the stored configuration can change.
+    The checkpoint is loaded and verified before anything is written.
+    """
+    store = Store(root)
+    try:
+        run = store.get_run(run_id)
+        config = run.config
+        for item in dispatch_overrides:
+            keys, value = parse_override(item)
+            if keys[0] != "dispatch":
+                raise StorageError(f"resume may only override dispatch.* settings, not {item!r}")
+            update: dict = {keys[-1]: value}
+            for k in reversed(keys[:-1]):
+                update = {k: update}
+            config = validate(merge(config.model_dump(mode="json"), update))
+        if run.status == RUN_COMPLETE:
+            raise StorageError(f"run {run_id} is already complete; nothing to resume")
+        with RunLock(run_folder(store.root, run_id)):
+            latest = store.latest_checkpoint(run_id)
+            if latest is None:
+                optimizer = build_optimizer(config, run.dim)
+            else:
+                optimizer = restore_optimizer(config, run.dim, load_checkpoint(store.root, latest))
+            store.set_run_status(run_id, RUNNING)
+            return _drive(store, run, config, optimizer, latest, evaluator, progress)
+    finally:
+        store.close()
+
+
+def _train(optimizer: Optimizer) -> float:
+    """Fit the optimizer's models if it has any and its data changed; wall time [s].
+
+    Splitting ``fit`` from ``ask`` only serves the time breakdown: DUO's
+    ``ask`` fits when its data changed, so this is the same computation.
+    """
+    fit = getattr(optimizer, "fit", None)
+    if fit is None or getattr(optimizer, "is_fitted", True):
+        return 0.0
+    try:
+        optimizer.y_range  # noqa: B018 - raises while there is nothing successful to learn from
+    except ValueError:
+        return 0.0
+    t0 = time.perf_counter()
+    fit()
+    return time.perf_counter() - t0
+
+
+def _prune(store: Store, run_id: str, keep_last: int) -> None:
+    if keep_last <= 0:
+        return
+    live = store.checkpoints(run_id)
+    old = live[:-keep_last]
+    if old:
+        store.mark_checkpoints_deleted(run_id, [(c.iteration, c.phase) for c in old])
+        for c in old:
+            delete_checkpoint_file(store.root, c)
+
+
+def _drive(
+    store: Store, run: RunRecord, config: RunConfig, optimizer: Optimizer, resume_from, evaluator,
+    progress: RunProgress | None,
+) -> RunResult:
+    run_id, root = run.id, store.root
+    if config.torch_threads is not None:
+        import torch
+
+        torch.set_num_threads(config.torch_threads)
+    budget = config.budget
+    counts = store.status_counts(run_id)
+    progress = progress or RunProgress(budget.total_evals, done_evals=counts[COMPLETE] + counts["FAILED"])
+    progress.say(f"run [bold]{run_id}[/bold] → store {store.path}")
+    progress.say(config.to_json())
+    prior_best = [it.best_so_far for it in store.iterations(run_id) if it.best_so_far is not None]
+    progress.best = max(prior_best) if prior_best else None
+
+    if resume_from is None:
+        first, has_candidates = 0, False
+    elif resume_from.phase == TOLD:
+        first, has_candidates = resume_from.iteration + 1, False
+    else:
+        first, has_candidates = resume_from.iteration, True
+
+    owns_evaluator = evaluator is None
+    try:
+        if owns_evaluator and first <= budget.iterations:
+            progress.say(f"starting {config.dispatch.backend} evaluator …")
+            evaluator = make_evaluator(config.objective, config.dispatch)
+        for index in range(first, budget.iterations + 1):
+            _iteration(store, run_id, root, config, optimizer, evaluator, progress, index,
+                       resume=has_candidates and index == first)
+        store.set_run_status(run_id, RUN_COMPLETE)
+    except BaseException as err:
+        status = RUN_FAILED if isinstance(err, Exception) else RUNNING
+        try:
+            store.set_run_status(run_id, status, error=f"{type(err).__name__}: {err}")
+        except StorageError:
+            log.exception("could not record the run's failure")
+        raise
+    finally:
+        if owns_evaluator and evaluator is not None:
+            evaluator.close()
+    counts = store.status_counts(run_id)
+    its = store.iterations(run_id)
+    best = its[-1].best_so_far if its else None
+    progress.say(f"run {run_id} complete: best y {best}, store {store.path}, folder {root / run_id}")
+    return RunResult(run_id, store.path, root / run_id, best, counts[COMPLETE] + counts["FAILED"],
+                     counts["FAILED"])
+
+
+def _iteration(
+    store: Store, run_id: str, root: Path, config: RunConfig, optimizer: Optimizer, evaluator: Evaluator,
+    progress: RunProgress, index: int, resume: bool,
+) -> None:
+    budget, method = config.budget, config.optimizer.method
+    n = budget.n_initial if index == 0 else budget.evals_per_iteration
+    label = f"iteration {index}/{budget.iterations}"
+    t_start = time.perf_counter()
+    persist_s = checkpoint_s = 0.0
+    if resume:
+        records = store.evaluations(run_id, iteration=index)
+        controls = np.stack([r.control for r in records])
+        progress.phase(label, f"resumed with {len(records)} stored candidates")
+    else:
+        progress.phase(label, "training" if index else "initial dataset")
+        store.begin_iteration(run_id, index, n)
+        train_s = _train(optimizer)
+        t0 = time.perf_counter()
+        controls = np.asarray(optimizer.ask(n), dtype=np.float64)
+        propose_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        ckpt = save_checkpoint(root, run_id, index, PROPOSED, method, optimizer.state_dict())
+        checkpoint_s += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        store.add_candidates(run_id, index, controls, train_s=train_s, propose_s=propose_s, checkpoint=ckpt)
+        persist_s += time.perf_counter() - t0
+        records = None
+
+    pending = (np.arange(len(controls)) if records is None
+               else np.array([r.candidate for r in records if r.status == PENDING], dtype=np.int64))
+    size = config.dispatch.batch_size
+    chunks = [tuple(int(c) for c in pending[i : i + size]) for i in range(0, len(pending), size)]
+    progress.start_dispatch(len(controls), len(controls) - len(pending))
+    t_dispatch = time.perf_counter()
+    result_write_s = 0.0
+    try:
+        for res in evaluator.map_batches((chunk, controls[list(chunk)]) for chunk in chunks):
+            t0 = time.perf_counter()
+            store.record_results(run_id, index, res.key, res.result, worker=res.worker,
+                                 wall_s=res.wall_s, attempts=res.attempts)
+            result_write_s += time.perf_counter() - t0
+            ok = np.isfinite(res.result.values)
+            progress.evaluated(len(res.key), float(res.result.values[ok].max()) if ok.any() else None)
+    finally:
+        progress.end_dispatch()
+    # Results are written while other batches are still simulating; only the
+    # coordinator's own write time is subtracted from the dispatch wall time.
+    simulate_s = time.perf_counter() - t_dispatch - result_write_s
+    persist_s += result_write_s
+
+    stored = store.evaluations(run_id, iteration=index)
+    if len(stored) != len(controls) or any(r.status == PENDING for r in stored):
+        raise StorageError(f"run {run_id} iteration {index}: evaluations missing after dispatch")
+    y = np.array([r.y if r.status == COMPLETE else np.nan for r in stored], dtype=np.float64)
+    optimizer.tell(np.stack([r.control for r in stored]), y)
+    t0 = time.perf_counter()
+    ckpt = save_checkpoint(root, run_id, index, TOLD, method, optimizer.state_dict())
+    checkpoint_s += time.perf_counter() - t0
+    it = store.finish_iteration(run_id, index, simulate_s=simulate_s, persist_s=persist_s,
+                                checkpoint_s=checkpoint_s, checkpoint=ckpt)
+    _prune(store, run_id, config.checkpoint.keep_last)
+    progress.iteration_done(index, it.y_max, it.best_so_far, time.perf_counter() - t_start)
+
+
+def load_run_config(path: Path | None, preset_name: str | None, overrides: tuple[str, ...]) -> RunConfig:
+    """CLI helper: the validated configuration of a new run."""
+    return load_config(path, preset_name, list(overrides))
+
+
+def default_root() -> Path:
+    """Where ``duo runs`` looks when not told: ``$DUO_RUN_DIR`` or ``./runs``."""
+    return Path(os.environ.get("DUO_RUN_DIR", "runs"))

@@ -1,0 +1,54 @@
+"""Build the optimizer a run configuration names, fresh or from a checkpoint's state."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from coordinator.config import ConfigError, ObjectiveSpec, RunConfig
+from duo.base import Optimizer
+
+
+def objective_dim(spec: ObjectiveSpec) -> int:
+    """d of the objective, without building a simulator when the spec says it."""
+    if spec.kind == "benchmark":
+        return spec.dim
+    if spec.kind == "octopus":
+        from sim.control import DIM
+
+        return DIM
+    from workers.objectives import build_objective
+
+    return build_objective(spec).dim
+
+
+def build_optimizer(config: RunConfig, dim: int) -> Optimizer:
+    """A fresh optimizer; bad DUO options raise :class:`ConfigError` naming the field."""
+    opt = config.optimizer
+    if opt.method == "random":
+        from duo.random_search import RandomSearch
+
+        if opt.options:
+            raise ConfigError(f"optimizer.options: random search takes no options, got {sorted(opt.options)}")
+        return RandomSearch(dim, seed=config.seed)
+    from duo import DUO, DUOConfig
+
+    reserved = {"dim", "seed", "ablation", "device"} & set(opt.options)
+    if reserved:
+        raise ConfigError(f"optimizer.options: set {sorted(reserved)} with their own fields "
+                          "(seed, optimizer.ablation, optimizer.device), not in options")
+    try:
+        duo_config = DUOConfig.preset(opt.preset, dim=dim, seed=config.seed, ablation=opt.ablation,
+                                      device=opt.device, **opt.options)
+        return DUO(duo_config)
+    except (ValueError, TypeError) as err:
+        raise ConfigError(f"optimizer: {err}") from err
+
+
+def restore_optimizer(config: RunConfig, dim: int, state: dict[str, Any]) -> Optimizer:
+    """The optimizer of ``config`` with ``state`` loaded (exact continuation)."""
+    optimizer = build_optimizer(config, dim)
+    try:
+        optimizer.load_state_dict(state)
+    except (ValueError, KeyError) as err:
+        raise ConfigError(f"checkpoint state does not fit the run's optimizer: {err}") from err
+    return optimizer

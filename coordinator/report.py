@@ -1,0 +1,151 @@
+"""``duo report RUN``: PNG figures and a small HTML page from the store (read-only).
+
+Figures:
+  * ``progress.png`` — per iteration the min–max range of the successful
+    evaluations (band), the batch maximum and the best value so far.
+  * ``pca.png`` — all evaluated controls projected on the first two principal
+    components of the whole run, one colour per iteration (how the generated
+    controls move and contract).
+  * ``timings.png`` — per-iteration wall time split into train, propose,
+    simulate and persist.
+"""
+
+from __future__ import annotations
+
+import html
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from coordinator.read_api import evaluation_arrays, iteration_stats, run_progress  # noqa: E402
+from coordinator.store import COMPLETE, Store  # noqa: E402
+
+
+def pca_2d(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Project (N, d) rows on their first two principal components.
+
+    Returns (scores (N, 2), explained variance ratio (2,)); fewer than 2
+    components (N < 2 or d < 2) are padded with zeros.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if len(x) < 2:
+        return np.zeros((len(x), 2)), np.zeros(2)
+    centred = x - x.mean(axis=0)
+    _, s, vt = np.linalg.svd(centred, full_matrices=False)
+    k = min(2, vt.shape[0])
+    scores = np.zeros((len(x), 2))
+    scores[:, :k] = centred @ vt[:k].T
+    var = s**2
+    ratio = np.zeros(2)
+    ratio[:k] = var[:k] / var.sum() if var.sum() > 0 else 0.0
+    return scores, ratio
+
+
+def _progress_figure(its, path: Path, title: str) -> None:
+    done = [it for it in its if it.y_max is not None]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    if done:
+        x = np.array([it.index for it in done])
+        lo = np.array([it.y_min for it in done])
+        hi = np.array([it.y_max for it in done])
+        best = np.array([it.best_so_far for it in done])
+        ax.fill_between(x, lo, hi, alpha=0.25, label="batch min–max")
+        ax.plot(x, hi, "o-", label="batch max")
+        ax.plot(x, best, "k--", label="best so far")
+    ax.set_xlabel("iteration (0 = initial dataset)")
+    ax.set_ylabel("objective y")
+    ax.set_title(title)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _pca_figure(arrays, path: Path, title: str) -> None:
+    fig, ax = plt.subplots(figsize=(6, 5))
+    if len(arrays.controls):
+        scores, ratio = pca_2d(arrays.controls)
+        iters = arrays.iteration
+        sc = ax.scatter(scores[:, 0], scores[:, 1], c=iters, cmap="viridis", s=10, alpha=0.8)
+        fig.colorbar(sc, ax=ax, label="iteration")
+        ax.set_xlabel(f"PC1 ({100 * ratio[0]:.1f} % of variance)")
+        ax.set_ylabel(f"PC2 ({100 * ratio[1]:.1f} % of variance)")
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _timings_figure(its, path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    x = np.array([it.index for it in its])
+    bottom = np.zeros(len(its))
+    for name in ("train_s", "propose_s", "simulate_s", "persist_s"):
+        v = np.array([getattr(it, name) or 0.0 for it in its])
+        ax.bar(x, v, bottom=bottom, label=name[:-2])
+        bottom += v
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("wall time [s]")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write_report(root: Path | str, run_id: str, out: Path | None = None) -> Path:
+    """Write the figures and ``index.html``; return the page's path."""
+    p = run_progress(root, run_id)
+    its = iteration_stats(root, run_id)
+    arrays = evaluation_arrays(root, run_id)
+    if out is None:
+        with Store(root, readonly=True) as s:
+            out = s.root / run_id / "report"
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    title = f"{run_id}: {p.run.objective}, {p.run.method}"
+    _progress_figure(its, out / "progress.png", title)
+    _pca_figure(arrays, out / "pca.png", "controls, PCA of the whole run")
+    _timings_figure(its, out / "timings.png")
+
+    ok = arrays.status == COMPLETE
+    best_line = "none yet"
+    if ok.any():
+        i = int(np.flatnonzero(ok)[np.argmax(arrays.y[ok])])
+        best_line = (f"{arrays.y[i]:.6g} (iteration {arrays.iteration[i]}, candidate {arrays.candidate[i]})")
+    rows = "\n".join(
+        f"<tr><td>{it.index}</td><td>{it.phase}</td><td>{it.n_candidates}</td><td>{it.n_failed or 0}</td>"
+        f"<td>{_f(it.y_min)}</td><td>{_f(it.y_max)}</td><td>{_f(it.y_mean)}</td><td>{_f(it.best_so_far)}</td>"
+        f"<td>{_f(it.train_s)}</td><td>{_f(it.propose_s)}</td><td>{_f(it.simulate_s)}</td>"
+        f"<td>{_f(it.persist_s)}</td></tr>"
+        for it in its
+    )
+    page = f"""<!doctype html>
+<html><head><meta charset="utf-8"><title>{html.escape(run_id)}</title>
+<style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}
+table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:2px 6px;text-align:right}}</style>
+</head><body>
+<h1>{html.escape(title)}</h1>
+<p>status <b>{p.run.status}</b>; evaluations {p.evals_done}/{p.evals_planned}
+({p.evals_failed} failed); best y {html.escape(best_line)}</p>
+<img src="progress.png" alt="per-iteration range, batch max and best so far">
+<img src="pca.png" alt="PCA of the evaluated controls">
+<img src="timings.png" alt="per-iteration time breakdown">
+<h2>Iterations</h2>
+<table><tr><th>it</th><th>phase</th><th>n</th><th>failed</th><th>min y</th><th>max y</th><th>mean y</th>
+<th>best</th><th>train s</th><th>propose s</th><th>simulate s</th><th>persist s</th></tr>
+{rows}
+</table>
+<h2>Configuration</h2><pre>{html.escape(p.run.config_json)}</pre>
+</body></html>
+"""
+    index = out / "index.html"
+    index.write_text(page)
+    return index
+
+
+def _f(v: float | None) -> str:
+    return "—" if v is None else f"{v:.4g}"

@@ -1,0 +1,22 @@
+"""The SQLite run store: models, migrations, the session helper and frozen records."""
+
+from coordinator.store.db import StorageError, head_revision, upgrade
+from coordinator.store.records import (
+    COMPLETE,
+    FAILED,
+    PENDING,
+    PROPOSED,
+    TOLD,
+    CheckpointRecord,
+    EvaluationArrays,
+    EvaluationRecord,
+    IterationRecord,
+    RunRecord,
+)
+from coordinator.store.store import DB_NAME, NotFoundError, Store
+
+__all__ = [
+    "COMPLETE", "DB_NAME", "FAILED", "PENDING", "PROPOSED", "TOLD", "CheckpointRecord",
+    "EvaluationArrays", "EvaluationRecord", "IterationRecord", "NotFoundError", "RunRecord",
+    "StorageError", "Store", "head_revision", "upgrade",
+]

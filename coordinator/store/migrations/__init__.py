@@ -1,0 +1,1 @@
+"""Alembic migrations of the run store (script location for ``coordinator.store.db``)."""

@@ -1,0 +1,134 @@
+"""Frozen records that the store returns (never ORM objects, which are tied to a session)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from datetime import datetime
+from typing import Any
+
+import numpy as np
+
+#: evaluation states in the store
+PENDING, COMPLETE, FAILED = "PENDING", "COMPLETE", "FAILED"
+#: run states
+RUNNING, RUN_COMPLETE, RUN_FAILED = "RUNNING", "COMPLETE", "FAILED"
+#: iteration phases, in order
+TRAINING, DISPATCHING, ITERATION_COMPLETE = "TRAINING", "DISPATCHING", "COMPLETE"
+#: checkpoint phases: after ask (candidates fixed) and after tell (results absorbed)
+PROPOSED, TOLD = "PROPOSED", "TOLD"
+
+
+def control_to_bytes(u: np.ndarray) -> bytes:
+    """(d,) float64 -> little-endian bytes (exact round trip)."""
+    return np.ascontiguousarray(u, dtype="<f8").tobytes()
+
+
+def control_from_bytes(raw: bytes) -> np.ndarray:
+    out = np.frombuffer(raw, dtype="<f8").astype(np.float64)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    id: str
+    name: str | None
+    status: str
+    config_json: str
+    objective: str
+    method: str
+    dim: int
+    seed: int
+    iterations_planned: int
+    evals_planned: int
+    code_version: str
+    error: str | None
+    created_at: datetime
+    updated_at: datetime
+
+    @property
+    def config(self) -> Any:
+        """The run's :class:`coordinator.config.RunConfig`."""
+        from coordinator.config import RunConfig
+
+        return RunConfig.from_json(self.config_json)
+
+
+@dataclass(frozen=True)
+class IterationRecord:
+    """Per-iteration timings [s] and statistics of the successful evaluations' y."""
+
+    run_id: str
+    index: int
+    phase: str
+    n_candidates: int
+    train_s: float | None
+    propose_s: float | None
+    simulate_s: float | None
+    persist_s: float | None
+    checkpoint_s: float | None
+    n_ok: int | None
+    n_failed: int | None
+    y_min: float | None
+    y_max: float | None
+    y_mean: float | None
+    best_so_far: float | None
+    started_at: datetime
+    finished_at: datetime | None
+
+
+@dataclass(frozen=True)
+class EvaluationRecord:
+    """One candidate. ``control`` is a read-only (d,) float64 array in [-1, 1]."""
+
+    run_id: str
+    iteration: int
+    candidate: int
+    control: np.ndarray = field(repr=False)
+    status: str
+    reason: str | None
+    y: float | None
+    dx_m: float | None
+    dy_m: float | None
+    dphi_rad: float | None
+    info: dict[str, float]
+    worker: str | None
+    attempts: int | None
+    wall_s: float | None
+    created_at: datetime
+    finished_at: datetime | None
+
+    @staticmethod
+    def parse_info(raw: str | None) -> dict[str, float]:
+        return json.loads(raw) if raw else {}
+
+
+@dataclass(frozen=True)
+class CheckpointRecord:
+    run_id: str
+    iteration: int
+    phase: str
+    path: str
+    sha256: str
+    size_bytes: int
+    deleted: bool
+    created_at: datetime
+
+
+@dataclass(frozen=True)
+class EvaluationArrays:
+    """All evaluations of a run as arrays, ordered by (iteration, candidate).
+
+    Attributes:
+        iteration, candidate: (N,) int64.
+        controls: (N, d) float64.
+        y: (N,) float64, NaN where not COMPLETE.
+        status: (N,) str array of PENDING/COMPLETE/FAILED.
+    """
+
+    iteration: np.ndarray
+    candidate: np.ndarray
+    controls: np.ndarray
+    y: np.ndarray
+    status: np.ndarray

@@ -1,0 +1,96 @@
+# A long-lived Ray cluster for DUO on Kubernetes (KubeRay v1.4.2, API ray.io/v1).
+#
+#   kubectl apply -f deploy/kuberay/pvc.yaml
+#   kubectl apply -f deploy/kuberay/raycluster.yaml
+#   kubectl exec -it duo-octopus-head-xxxxx -- duo run --preset paper --address auto ...
+#
+# (the exact commands, with resuming, are in docs/cluster.md). For one run
+# from start to finish, with automatic retries, use rayjob.yaml instead: it
+# creates a cluster with this same spec (a test keeps the two in sync).
+#
+# Validated by tests/deploy/test_kuberay_manifests.py against the RayCluster
+# CRD schema of KubeRay v1.4.2, with unknown fields rejected.
+apiVersion: ray.io/v1
+kind: RayCluster
+metadata:
+  name: duo-octopus
+  labels:
+    app.kubernetes.io/name: duo-cyberoctopus
+spec:
+  # Must equal the Ray in the image (pinned in pyproject.toml).
+  rayVersion: "2.61.0"
+  # Fixed size: during a run every simulation actor is busy, so there is
+  # nothing for an autoscaler to do; size the worker group with the
+  # arithmetic of docs/cluster.md ("Sizing").
+  enableInTreeAutoscaling: false
+  headGroupSpec:
+    rayStartParams:
+      # No simulation actors on the head: its cores train DUO's ensembles.
+      num-cpus: "0"
+      dashboard-host: "0.0.0.0"
+    template:
+      metadata:
+        labels:
+          app.kubernetes.io/name: duo-cyberoctopus
+          app.kubernetes.io/component: ray-head
+      spec:
+        securityContext:
+          # The image runs as uid/gid 1000; this makes the volume writable for it.
+          fsGroup: 1000
+        containers:
+          - name: ray-head
+            image: ghcr.io/your-org/duo-cyberoctopus:0.1.0
+            imagePullPolicy: IfNotPresent
+            ports:
+              - containerPort: 6379
+                name: gcs-server
+              - containerPort: 8265
+                name: dashboard
+              - containerPort: 10001
+                name: client
+            # requests == limits: Guaranteed QoS, so the head -- which holds
+            # the GCS and the coordinator -- is the last pod evicted.
+            resources:
+              requests:
+                cpu: "8"
+                memory: 32Gi
+              limits:
+                cpu: "8"
+                memory: 32Gi
+            volumeMounts:
+              # The run directory: SQLite store + checkpoints (see pvc.yaml).
+              - name: duo-runs
+                mountPath: /home/ray/runs
+        volumes:
+          - name: duo-runs
+            persistentVolumeClaim:
+              claimName: duo-runs
+  workerGroupSpecs:
+    - groupName: sim
+      replicas: 8
+      minReplicas: 8
+      maxReplicas: 8
+      rayStartParams:
+        # One simulation actor per CPU (the coordinator starts one actor per
+        # CPU the cluster offers). Give physical cores: the simulator is
+        # compute-bound numba code and gains little from hyperthreads.
+        num-cpus: "16"
+      template:
+        metadata:
+          labels:
+            app.kubernetes.io/name: duo-cyberoctopus
+            app.kubernetes.io/component: ray-worker
+        spec:
+          containers:
+            - name: ray-worker
+              image: ghcr.io/your-org/duo-cyberoctopus:0.1.0
+              imagePullPolicy: IfNotPresent
+              # requests == limits, CPU equal to num-cpus above: each actor
+              # gets a whole core, not a CFS-throttled share of one.
+              resources:
+                requests:
+                  cpu: "16"
+                  memory: 32Gi
+                limits:
+                  cpu: "16"
+                  memory: 32Gi

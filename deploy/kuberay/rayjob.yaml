@@ -1,0 +1,113 @@
+# One DUO run at the paper's scale as a KubeRay RayJob (KubeRay v1.4.2, ray.io/v1).
+#
+#   kubectl apply -f deploy/kuberay/pvc.yaml
+#   kubectl apply -f deploy/kuberay/rayjob.yaml
+#   kubectl get rayjob duo-paper -w
+#
+# KubeRay creates a Ray cluster (the spec below, the same as raycluster.yaml),
+# submits the entrypoint from a small submitter pod, and deletes the cluster
+# when the job ends. The entrypoint runs on the Ray head, where the run
+# directory (SQLite store + checkpoints) lives on the PersistentVolumeClaim of
+# pvc.yaml, which outlives the job.
+#
+# Restarts: if the job fails (say the head pod is lost), KubeRay retries it
+# up to backoffLimit times, each time with a new cluster. The entrypoint is
+# written so that a retry resumes the run instead of starting a new one:
+# DUO_RUN_ID names the run, and `duo run --resume` continues it from its
+# latest checkpoint when it exists (see "Resuming" in docs/cluster.md).
+#
+# Validated by tests/deploy/test_kuberay_manifests.py against the RayJob CRD
+# schema of KubeRay v1.4.2, with unknown fields rejected.
+apiVersion: ray.io/v1
+kind: RayJob
+metadata:
+  name: duo-paper
+  labels:
+    app.kubernetes.io/name: duo-cyberoctopus
+spec:
+  entrypoint: ENTRYPOINT_PENDING
+  # Each retry creates a new RayCluster; the run resumes from the volume.
+  backoffLimit: 3
+  shutdownAfterJobFinishes: true
+  # Keep the finished cluster for an hour, to look at it; the run directory
+  # stays on the volume either way.
+  ttlSecondsAfterFinished: 3600
+  submissionMode: K8sJobMode
+  # The submitter pod only runs `ray job submit` and follows the logs.
+  submitterPodTemplate:
+    spec:
+      restartPolicy: Never
+      containers:
+        - name: ray-job-submitter
+          image: ghcr.io/your-org/duo-cyberoctopus:0.1.0
+          resources:
+            requests:
+              cpu: 500m
+              memory: 512Mi
+            limits:
+              cpu: "1"
+              memory: 1Gi
+  rayClusterSpec:
+    rayVersion: "2.61.0"
+    enableInTreeAutoscaling: false
+    headGroupSpec:
+      rayStartParams:
+        num-cpus: "0"
+        dashboard-host: "0.0.0.0"
+      template:
+        metadata:
+          labels:
+            app.kubernetes.io/name: duo-cyberoctopus
+            app.kubernetes.io/component: ray-head
+        spec:
+          securityContext:
+            fsGroup: 1000
+          containers:
+            - name: ray-head
+              image: ghcr.io/your-org/duo-cyberoctopus:0.1.0
+              imagePullPolicy: IfNotPresent
+              ports:
+                - containerPort: 6379
+                  name: gcs-server
+                - containerPort: 8265
+                  name: dashboard
+                - containerPort: 10001
+                  name: client
+              resources:
+                requests:
+                  cpu: "8"
+                  memory: 32Gi
+                limits:
+                  cpu: "8"
+                  memory: 32Gi
+              volumeMounts:
+                - name: duo-runs
+                  mountPath: /home/ray/runs
+          volumes:
+            - name: duo-runs
+              persistentVolumeClaim:
+                claimName: duo-runs
+    workerGroupSpecs:
+      - groupName: sim
+        replicas: 8
+        minReplicas: 8
+        maxReplicas: 8
+        rayStartParams:
+          num-cpus: "16"
+        template:
+          metadata:
+            labels:
+              app.kubernetes.io/name: duo-cyberoctopus
+              app.kubernetes.io/component: ray-worker
+          spec:
+            containers:
+              - name: ray-worker
+                image: ghcr.io/your-org/duo-cyberoctopus:0.1.0
+                imagePullPolicy: IfNotPresent
+                resources:
+                  requests:
+                    cpu: "16"
+                    memory: 32Gi
+                  limits:
+                    cpu: "16"
+                    memory: 32Gi

@@ -1,0 +1,103 @@
+# Ray cluster launcher config: DUO at the paper's scale on AWS.
+#
+#   ray up deploy/ray-cluster.aws.yaml            # start head + workers
+#   ray attach deploy/ray-cluster.aws.yaml        # shell on the head (inside the container)
+#   ray down deploy/ray-cluster.aws.yaml          # stop everything (the run dir goes with it!)
+#
+# docs/cluster.md walks through a run, the sizing arithmetic and resuming.
+# Validated by tests/deploy/test_launcher_yaml.py against the schema of the
+# installed ray (ray/autoscaler/ray-schema.json) and ray's own config checks.
+#
+# How nodes get the package: every node runs the project's container image
+# (deploy/Dockerfile), so head and workers have the same code, the same Ray
+# (pinned in pyproject.toml) and the same torch. Build it, push it to a
+# registry the instances can pull from, and put its name under docker.image.
+
+cluster_name: duo-octopus
+
+# Upper bound on worker nodes, over all worker types.
+max_workers: 16
+upscaling_speed: 1.0
+# Workers idle for this long are terminated (between runs; during a run the
+# simulation actors keep every worker busy).
+idle_timeout_minutes: 10
+
+provider:
+  type: aws
+  region: us-east-1
+  # Let Ray pick an availability zone in the region.
+  cache_stopped_nodes: false
+
+auth:
+  ssh_user: ubuntu
+
+docker:
+  # The image built from deploy/Dockerfile (replace with your registry's name).
+  image: ghcr.io/your-org/duo-cyberoctopus:0.1.0
+  container_name: duo
+  pull_before_run: true
+  # (Ray sizes the container's /dev/shm, where its object store lives, itself.)
+  run_options:
+    - --ulimit nofile=65536:65536
+  # The run directory (SQLite file + checkpoints) must outlive the container:
+  # it is a folder of the head instance's disk, mounted where `duo run` writes.
+  head_run_options:
+    - -v /home/ubuntu/duo-runs:/home/ray/runs
+
+available_node_types:
+  # The head runs the GCS, the dashboard and the coordinator (`duo run`),
+  # which trains DUO's denoiser and surrogate ensembles with torch between
+  # iterations. It advertises CPU: 0, so Ray places no simulation actor there
+  # and training keeps the head's cores (and a GPU, if you pick a GPU type,
+  # e.g. g6.4xlarge, and set the run's device to cuda).
+  head:
+    resources: {"CPU": 0}
+    node_config:
+      InstanceType: m7i.4xlarge      # 16 vCPU, 64 GiB
+      BlockDeviceMappings:
+        # The run directory (SQLite file + checkpoints) lives on this disk.
+        - DeviceName: /dev/sda1
+          Ebs:
+            VolumeSize: 200
+            VolumeType: gp3
+  # Simulation workers: one simulation actor per CPU. The CyberOctopus
+  # simulator is compute-bound numba code, so Ray is told the number of
+  # physical cores (c7i.8xlarge: 32 vCPU = 16 cores x 2 hyperthreads): a
+  # second thread per core adds little throughput and doubles the memory.
+  # Workers needed: see "Sizing" in docs/cluster.md.
+  sim:
+    min_workers: 8
+    max_workers: 16
+    resources: {"CPU": 16}
+    node_config:
+      InstanceType: c7i.8xlarge      # 32 vCPU, 64 GiB
+      BlockDeviceMappings:
+        - DeviceName: /dev/sda1
+          Ebs:
+            VolumeSize: 100
+            VolumeType: gp3
+
+head_node_type: head
+
+# Nothing to copy or install: the image has the package. (To try local code
+# changes without rebuilding, mount the checkout and reinstall it, e.g.
+# file_mounts: {"/home/ray/duo-src": "."} and a setup command
+# `pip install --no-deps /home/ray/duo-src`.)
+file_mounts: {}
+setup_commands: []
+head_setup_commands: []
+worker_setup_commands: []
+
+# Start Ray. --num-cpus matches the node type's resources above (physical cores).
+# These run on the cluster's own nodes, inside the container.
+head_start_ray_commands:
+  - ray stop
+  - >-
+    ulimit -n 65536;
+    ray start --head --port=6379 --num-cpus=0 --dashboard-host=0.0.0.0
+    --object-manager-port=8076 --autoscaling-config=~/ray_bootstrap_config.yaml
+worker_start_ray_commands:
+  - ray stop
+  - >-
+    ulimit -n 65536;
+    ray start --address=$RAY_HEAD_IP:6379 --num-cpus=16 --object-manager-port=8076

@@ -1,0 +1,166 @@
+"""DUOConfig: every setting of one DUO run, validated, with presets.
+
+Presets (``DUOConfig.preset(name, dim=...)``):
+  * ``paper``: the paper's settings where it states them (K = 64, E = J = 8,
+    10,000 steps per model per iteration, dropout 0.15, w = 2, κ = 1,
+    η = 0.25, Î/I = 3, targets in [0.6 y_max, y_max]); width 512 and 2
+    residual blocks are ours (the paper defers them to its code). Needs a GPU
+    at d = 216 (about 45 min per iteration on 2 CPU cores).
+  * ``local``: the same algorithm sized for 2 CPU cores: width 128, 1,000
+    denoiser and 500 surrogate steps per fit with warm start; one fit + one
+    proposal of a few hundred candidates at d = 216 takes ~15-20 s on 2 cores
+    (``python -m benchmarks.duo_training`` prints the figure).
+  * ``test``: tiny (width 32, a few hundred steps), seconds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+ABLATIONS = (None, "target_ymax", "no_control_score", "no_target_score")
+FAILED_RULES = ("impute_min", "drop")
+DEVICES = ("cpu", "cuda", "auto")
+
+
+@dataclass(frozen=True)
+class DUOConfig:
+    """One DUO run's configuration (defaults = the ``paper`` preset)."""
+
+    #: control dimension d (the box is [-1, 1]^d)
+    dim: int
+    #: seed of all random streams (numpy and torch)
+    seed: int = 0
+    #: K, diffusion steps (paper: 64)
+    diffusion_steps: int = 64
+    #: β_1; None = 1e-4·1000/K (see duo.schedule)
+    beta_start: float | None = None
+    #: β_K; None = 0.02·1000/K
+    beta_end: float | None = None
+    #: E, denoisers in the ensemble (paper: 8)
+    n_denoisers: int = 8
+    #: hidden width of the denoiser (ours)
+    denoiser_width: int = 512
+    #: residual blocks of the denoiser (ours)
+    denoiser_blocks: int = 2
+    #: sinusoidal features of the step index (ours)
+    step_embedding_dim: int = 64
+    #: Adam steps per denoiser per fit (paper: 10,000)
+    denoiser_steps: int = 10_000
+    #: per-sample probability of replacing y by the null token (paper: 0.15)
+    cond_dropout: float = 0.15
+    #: classifier-free guidance scale w (paper: 2)
+    guidance_scale: float = 2.0
+    #: J, surrogates in the ensemble (paper: 8)
+    n_surrogates: int = 8
+    #: hidden width of the surrogates (ours: same as the denoiser)
+    surrogate_width: int = 512
+    #: residual blocks of the surrogates (ours)
+    surrogate_blocks: int = 2
+    #: Adam steps per surrogate per fit (paper silent; ours)
+    surrogate_steps: int = 10_000
+    #: minibatch rows per member per step (ours)
+    batch_size: int = 256
+    #: Adam learning rate (ours)
+    lr: float = 1e-3
+    #: start each fit from the previous fit's weights (ours); False re-initialises
+    warm_start: bool = False
+    #: bf16 autocast for the network passes (training and sampling)
+    bf16: bool = False
+    #: "cpu", "cuda" or "auto" (cuda when available)
+    device: str = "cpu"
+    #: κ of α_control = μ + κσ (paper: 1)
+    kappa: float = 1.0
+    #: η of α = α_control + η α_target (paper: 0.25)
+    eta: float = 0.25
+    #: Î/I, candidates generated per evaluation kept (paper: 3)
+    proposal_ratio: float = 3.0
+    #: lower end of the target range as a fraction of y_max (paper: 0.6)
+    target_low: float = 0.6
+    #: size G of the finite target grid (ours)
+    n_targets: int = 16
+    #: None (full DUO) or one of the paper's ablations
+    ablation: str | None = None
+    #: what failed (NaN) evaluations become for training: "impute_min" (the
+    #: smallest successful value in the data) or "drop"
+    failed_rule: str = "impute_min"
+
+    def __post_init__(self) -> None:
+        positive_ints = (
+            "dim", "diffusion_steps", "n_denoisers", "denoiser_width", "denoiser_blocks",
+            "step_embedding_dim", "n_surrogates", "surrogate_width", "surrogate_blocks",
+            "batch_size", "n_targets",
+        )
+        for name in positive_ints:
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"DUOConfig.{name} must be an integer >= 1, got {v!r}")
+        for name in ("denoiser_steps", "surrogate_steps"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 0:
+                raise ValueError(f"DUOConfig.{name} must be an integer >= 0, got {v!r}")
+        if self.step_embedding_dim % 2:
+            raise ValueError(f"DUOConfig.step_embedding_dim must be even, got {self.step_embedding_dim}")
+        if self.n_denoisers < 2:
+            raise ValueError("DUOConfig.n_denoisers must be >= 2 (Δ_epi is a variance over members)")
+        if self.n_surrogates < 2:
+            raise ValueError("DUOConfig.n_surrogates must be >= 2 (σ is a spread over members)")
+        if not 0.0 <= self.cond_dropout < 1.0:
+            raise ValueError(f"DUOConfig.cond_dropout must be in [0, 1), got {self.cond_dropout}")
+        for name in ("guidance_scale", "kappa", "eta"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"DUOConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if self.lr <= 0:
+            raise ValueError(f"DUOConfig.lr must be > 0, got {self.lr}")
+        if self.proposal_ratio < 1.0:
+            raise ValueError(f"DUOConfig.proposal_ratio must be >= 1, got {self.proposal_ratio}")
+        if not 0.0 <= self.target_low <= 1.0:
+            raise ValueError(f"DUOConfig.target_low must be in [0, 1], got {self.target_low}")
+        if self.ablation not in ABLATIONS:
+            raise ValueError(f"DUOConfig.ablation must be one of {ABLATIONS}, got {self.ablation!r}")
+        if self.failed_rule not in FAILED_RULES:
+            raise ValueError(f"DUOConfig.failed_rule must be one of {FAILED_RULES}, got {self.failed_rule!r}")
+        if self.device not in DEVICES:
+            raise ValueError(f"DUOConfig.device must be one of {DEVICES}, got {self.device!r}")
+
+    PRESETS = ("test", "local", "paper")
+
+    @classmethod
+    def preset(cls, name: str, dim: int, **overrides: Any) -> DUOConfig:
+        """The named preset at dimension ``dim``, with field overrides."""
+        sized: dict[str, dict[str, Any]] = {
+            "paper": {},
+            "local": {
+                "denoiser_width": 128, "surrogate_width": 128, "denoiser_blocks": 2,
+                "surrogate_blocks": 2, "denoiser_steps": 1000, "surrogate_steps": 500,
+                "batch_size": 128, "warm_start": True,
+            },
+            "test": {
+                "denoiser_width": 32, "surrogate_width": 32, "denoiser_blocks": 1,
+                "surrogate_blocks": 1, "denoiser_steps": 300, "surrogate_steps": 200,
+                "batch_size": 64, "step_embedding_dim": 16, "n_targets": 4, "warm_start": True,
+            },
+        }
+        if name not in sized:
+            raise ValueError(f"unknown DUO preset {name!r}; choose one of {cls.PRESETS}")
+        unknown = set(overrides) - {f.name for f in dataclasses.fields(cls)}
+        if unknown:
+            raise ValueError(f"unknown DUOConfig fields: {sorted(unknown)}")
+        return cls(dim=dim, **{**sized[name], **overrides})
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict of all fields (goes into state_dict and run records)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> DUOConfig:
+        """Inverse of :meth:`to_dict`; unknown keys raise ValueError."""
+        unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
+        if unknown:
+            raise ValueError(f"unknown DUOConfig fields: {sorted(unknown)}")
+        return cls(**data)
+
+    def replace(self, **changes: Any) -> DUOConfig:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)

@@ -1,0 +1,465 @@
+"""DUO as an ask/tell optimizer (paper, Algorithm 1).
+
+One iteration ℓ: ``ask(I)`` trains both ensembles on D_ℓ if it changed
+(``fit``), then ``propose(I)`` samples Î = 3I candidates on the target grid
+from every denoiser, scores them by α = α_control + η α_target and returns
+the top I; ``tell`` appends the evaluated pairs, giving D_{ℓ+1}.
+
+Rules that are ours (see docs/optimizer.md):
+  * D_0: the first ``ask`` with no successful data returns uniform controls.
+  * Failed evaluations (NaN, or ±inf) are stored as NaN. For training, the
+    "impute_min" rule gives them the smallest successful value in the data
+    (the region is taught as bad without widening y's range); "drop"
+    leaves them out. y_min, y_max and ``best`` use successful rows only.
+  * Two random streams: a numpy Generator (initial design, tie-breaking) and
+    torch Generators (initialisation on CPU, training and sampling on the
+    device); all are in ``state_dict`` so a resumed run proposes exactly what
+    the uninterrupted one would.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+import torch
+
+from duo import acquisition as acq
+from duo.base import Optimizer
+from duo.config import DUOConfig
+from duo.networks import EnsembleDenoiser, EnsembleSurrogate
+from duo.sampling import inpaint, sample
+from duo.schedule import DDPMScheduler
+from duo.training import autocast, train_denoisers, train_surrogates
+
+STATE_VERSION = 1
+_PREDICT_CHUNK = 4096
+
+
+class DUO(Optimizer):
+    """Diffusion-based uncertainty-aware optimizer over ``[-1, 1]^d``.
+
+    Args:
+        config: a :class:`DUOConfig` (``DUOConfig.preset("local", dim=216)``).
+    """
+
+    def __init__(self, config: DUOConfig) -> None:
+        if not isinstance(config, DUOConfig):
+            raise ValueError(f"DUO needs a DUOConfig, got {type(config).__name__}")
+        self.config = config
+        self.dim = config.dim
+        if config.device == "auto":
+            self.device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        else:
+            if config.device == "cuda" and not torch.cuda.is_available():
+                raise ValueError("DUOConfig.device is 'cuda' but no CUDA device is available")
+            self.device = torch.device(config.device)
+        self.scheduler = DDPMScheduler(config.diffusion_steps, config.beta_start, config.beta_end)
+        self._rng = np.random.default_rng(config.seed)
+        self._init_gen = torch.Generator().manual_seed(config.seed)
+        self._gen = torch.Generator(device=self.device).manual_seed(config.seed + 1)
+        self._u = np.zeros((0, self.dim))
+        self._y = np.zeros(0)
+        self._denoiser: EnsembleDenoiser | None = None
+        self._surrogate: EnsembleSurrogate | None = None
+        self._stats: dict[str, float] | None = None
+        self._fitted_rows = -1
+        #: diagnostics of the last fit: losses (E,), (J,), wall time [s]
+        self.last_fit: dict[str, Any] = {}
+        #: diagnostics of the last propose (per returned candidate and per target)
+        self.last_proposal: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------ data
+    @property
+    def data(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of all told (u (N, d), y (N,)); failed rows have y = NaN."""
+        return self._u.copy(), self._y.copy()
+
+    @property
+    def y_range(self) -> tuple[float, float]:
+        """(y_min, y_max) over successful evaluations."""
+        ok = np.isfinite(self._y)
+        if not ok.any():
+            raise ValueError("y_range: no successful evaluation yet")
+        return float(self._y[ok].min()), float(self._y[ok].max())
+
+    def best(self) -> tuple[np.ndarray, float]:
+        """(control (d,), value) of the best successful evaluation."""
+        ok = np.isfinite(self._y)
+        if not ok.any():
+            raise ValueError("best: no successful evaluation yet")
+        i = int(np.argmax(np.where(ok, self._y, -np.inf)))
+        return self._u[i].copy(), float(self._y[i])
+
+    @property
+    def is_fitted(self) -> bool:
+        """True when the ensembles were trained on exactly the current data."""
+        return self._fitted_rows == len(self._y)
+
+    def tell(self, controls: np.ndarray, values: np.ndarray) -> None:
+        """Append evaluated pairs; non-finite values are stored as NaN (failed)."""
+        u, y = self.check_told(controls, values, self.dim)
+        if not np.all(np.isfinite(u)):
+            raise ValueError("tell: controls contain NaN or inf")
+        if u.size and (u.min() < -1.0 - 1e-9 or u.max() > 1.0 + 1e-9):
+            raise ValueError("tell: controls must lie in [-1, 1]")
+        y = np.where(np.isfinite(y), y, np.nan)
+        self._u = np.concatenate([self._u, np.clip(u, -1.0, 1.0)])
+        self._y = np.concatenate([self._y, y])
+
+    # ---------------------------------------------------------------- models
+    def _training_set(self) -> tuple[np.ndarray, np.ndarray]:
+        ok = np.isfinite(self._y)
+        if not ok.any():
+            raise ValueError("fit: no successful evaluation to train on")
+        if self.config.failed_rule == "drop":
+            return self._u[ok], self._y[ok]
+        return self._u, np.where(ok, self._y, self._y[ok].min())
+
+    def _new_models(self) -> None:
+        c = self.config
+        self._denoiser = EnsembleDenoiser(
+            c.n_denoisers, c.dim, c.denoiser_width, c.denoiser_blocks, c.diffusion_steps,
+            c.step_embedding_dim, generator=self._init_gen,
+        ).to(self.device)
+        self._surrogate = EnsembleSurrogate(
+            c.n_surrogates, c.dim, c.surrogate_width, c.surrogate_blocks, generator=self._init_gen
+        ).to(self.device)
+
+    def _normalise(self, y: np.ndarray) -> np.ndarray:
+        """y -> (y - y_min)/(y_max - y_min) with the fitted range (1 at y_max)."""
+        s = self._require_fitted_stats()
+        span = s["y_max"] - s["y_min"]
+        return 1.0 + (np.asarray(y, dtype=np.float64) - s["y_max"]) / (span if span > 0 else 1.0)
+
+    def _require_fitted_stats(self) -> dict[str, float]:
+        if self._stats is None or self._denoiser is None:
+            raise ValueError("DUO has no trained models yet: tell data and call fit() (or ask)")
+        return self._stats
+
+    def fit(self) -> dict[str, Any]:
+        """Train the E denoisers and J surrogates on the current data (Alg. 1, lines 2-3).
+
+        Warm-starts from the previous weights when ``config.warm_start``.
+        Returns (and keeps in ``last_fit``) per-member final losses and the
+        wall time [s].
+        """
+        c = self.config
+        u_np, y_np = self._training_set()
+        ok = np.isfinite(self._y)
+        y_min, y_max = float(self._y[ok].min()), float(self._y[ok].max())
+        mean, std = float(y_np.mean()), float(y_np.std())
+        self._stats = {"y_min": y_min, "y_max": y_max, "y_mean": mean, "y_std": std if std > 0 else 1.0}
+        if self._denoiser is None or not c.warm_start:
+            self._new_models()
+        t0 = time.perf_counter()
+        u_t = torch.as_tensor(u_np, dtype=torch.float32, device=self.device)
+        yn = torch.as_tensor(self._normalise(y_np), dtype=torch.float32, device=self.device)
+        ys = torch.as_tensor((y_np - mean) / self._stats["y_std"], dtype=torch.float32, device=self.device)
+        d_loss = train_denoisers(
+            self._denoiser, self.scheduler, u_t, yn, steps=c.denoiser_steps, batch_size=c.batch_size,
+            lr=c.lr, cond_dropout=c.cond_dropout, generator=self._gen, bf16=c.bf16,
+        )
+        s_loss = train_surrogates(
+            self._surrogate, u_t, ys, steps=c.surrogate_steps, batch_size=c.batch_size, lr=c.lr,
+            generator=self._gen, bf16=c.bf16,
+        )
+        self._fitted_rows = len(self._y)
+        self.last_fit = {
+            "denoiser_loss": d_loss, "surrogate_loss": s_loss, "rows": len(y_np),
+            "wall_s": time.perf_counter() - t0,
+        }
+        return self.last_fit
+
+    @torch.no_grad()
+    def predict(self, controls: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Surrogate moments μ(u), σ(u) over the J members, in objective units.
+
+        controls: (B, d). Returns (mu (B,), sigma (B,)) float64 (σ: population
+        standard deviation over members, paper's Var_j).
+        """
+        s = self._require_fitted_stats()
+        u = np.asarray(controls, dtype=np.float64)
+        if u.ndim != 2 or u.shape[1] != self.dim:
+            raise ValueError(f"predict: controls must have shape (B, {self.dim}), got {u.shape}")
+        outs = []
+        for lo in range(0, len(u), _PREDICT_CHUNK):
+            chunk = torch.as_tensor(u[lo : lo + _PREDICT_CHUNK], dtype=torch.float32, device=self.device)
+            with autocast(self.device, self.config.bf16):
+                pred = self._surrogate(chunk.unsqueeze(0).expand(self.config.n_surrogates, -1, -1))
+            outs.append(pred.float().cpu().numpy().astype(np.float64))
+        pred = np.concatenate(outs, axis=1) if outs else np.zeros((self.config.n_surrogates, 0))
+        pred = pred * s["y_std"] + s["y_mean"]
+        return pred.mean(axis=0), pred.std(axis=0)
+
+    # ------------------------------------------------------------- proposing
+    def ask(self, n: int) -> np.ndarray:
+        """n candidates (n, d): uniform while no successful data, else fit (if the
+        data changed) and :meth:`propose`."""
+        if not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"ask: n must be an integer >= 1, got {n!r}")
+        if not np.isfinite(self._y).any():
+            return self._rng.uniform(-1.0, 1.0, size=(int(n), self.dim))
+        if not self.is_fitted:
+            self.fit()
+        return self.propose(int(n))
+
+    def propose(self, n: int) -> np.ndarray:
+        """Sample ≥ Î = ⌈ratio·n⌉ candidates on the target grid and return the top n.
+
+        Every member samples m = ⌈Î/(G·E)⌉ controls at each of the G grid
+        targets (G = min(n_targets, Î // E), at least 1), which estimates
+        Δ_epi per target and gives the pool (Alg. 1, lines 4-7). No training.
+        """
+        if n < 1:
+            raise ValueError(f"propose: n must be >= 1, got {n}")
+        c = self.config
+        s = self._require_fitted_stats()
+        e = c.n_denoisers
+        pool = math.ceil(c.proposal_ratio * n)
+        ymax_only = c.ablation == "target_ymax"
+        g = 1 if ymax_only else min(c.n_targets, max(1, pool // e))
+        m = math.ceil(pool / (g * e))
+        grid = acq.target_grid(s["y_min"], s["y_max"], g, c.target_low, ymax_only)
+        y_rows = np.repeat(self._normalise(grid), m)  # (G*m,) target of each row
+        y_t = torch.as_tensor(y_rows, dtype=torch.float32, device=self.device).expand(e, -1).contiguous()
+        u = sample(self._denoiser, self.scheduler, y_t, guidance_scale=c.guidance_scale,
+                   generator=self._gen, bf16=c.bf16)
+        u = u.cpu().numpy().astype(np.float64).reshape(e, g, m, self.dim).transpose(1, 0, 2, 3)
+        norms = np.linalg.norm(u, axis=-1) / math.sqrt(self.dim)  # (G, E, m)
+        delta = acq.epistemic_uncertainty(norms)
+        a_target_grid = acq.target_score(grid, s["y_min"], s["y_max"], delta)
+        cand = u.reshape(-1, self.dim)
+        target_idx = np.repeat(np.arange(g), e * m)
+        member = np.tile(np.repeat(np.arange(e), m), g)
+        mu, sigma = self.predict(cand)
+        a_control = acq.control_score(mu, sigma, c.kappa)
+        a_target = a_target_grid[target_idx]
+        score = acq.combined_score(a_control, a_target, c.eta, c.ablation)
+        top = acq.top_indices(score, n, self._rng)
+        self.last_proposal = {
+            "pool_size": len(cand), "grid": grid, "delta_epi": delta, "alpha_target_grid": a_target_grid,
+            "target": grid[target_idx[top]], "member": member[top], "alpha": score[top],
+            "alpha_control": a_control[top], "alpha_target": a_target[top], "mu": mu[top], "sigma": sigma[top],
+        }
+        return np.clip(cand[top], -1.0, 1.0)
+
+    def _generator(self, seed: int | None) -> torch.Generator:
+        if seed is None:
+            return self._gen
+        return torch.Generator(device=self.device).manual_seed(int(seed))
+
+    def _route(self, n: int, gen: torch.Generator) -> tuple[np.ndarray, np.ndarray, int]:
+        """Draw a member per sample uniformly; returns (member (n,), slot (n,), rows per member)."""
+        member = torch.randint(0, self.config.n_denoisers, (n,), generator=gen, device=self.device).cpu().numpy()
+        slot = np.zeros(n, dtype=np.int64)
+        counts = np.zeros(self.config.n_denoisers, dtype=np.int64)
+        for i, mem in enumerate(member):
+            slot[i] = counts[mem]
+            counts[mem] += 1
+        return member, slot, max(int(counts.max()), 1)
+
+    def _targets(self, y_target: float | np.ndarray | None, n: int) -> np.ndarray:
+        s = self._require_fitted_stats()
+        y = np.full(n, s["y_max"]) if y_target is None else np.broadcast_to(np.asarray(y_target, dtype=np.float64), (n,))
+        if not np.all(np.isfinite(y)):
+            raise ValueError("target y must be finite")
+        return self._normalise(y)
+
+    def sample(
+        self, n: int, y_target: float | np.ndarray | None = None, guidance_scale: float | None = None,
+        seed: int | None = None,
+    ) -> np.ndarray:
+        """n controls u ~ p_θe(·|y), e uniform per sample (Alg. 1, last line).
+
+        y_target: scalar or (n,) in objective units (None = y_max). seed: None
+        uses (and advances) the optimizer's stream; an int gives a private,
+        reproducible stream. Returns (n, d) float64 in [-1, 1]. No training.
+        """
+        if n < 1:
+            raise ValueError(f"sample: n must be >= 1, got {n}")
+        w = self.config.guidance_scale if guidance_scale is None else float(guidance_scale)
+        if w < 0:
+            raise ValueError(f"guidance_scale must be >= 0, got {w}")
+        yn = self._targets(y_target, n)
+        gen = self._generator(seed)
+        member, slot, rows = self._route(n, gen)
+        y_pad = torch.ones(self.config.n_denoisers, rows, dtype=torch.float32)
+        y_pad[member, slot] = torch.as_tensor(yn, dtype=torch.float32)
+        out = sample(self._denoiser, self.scheduler, y_pad.to(self.device), guidance_scale=w,
+                     generator=gen, bf16=self.config.bf16)
+        return np.clip(out.cpu().numpy()[member, slot].astype(np.float64), -1.0, 1.0)
+
+    # --------------------------------------------------------------- editing
+    def edit(
+        self,
+        controls: np.ndarray,
+        mask: np.ndarray,
+        values: np.ndarray | None = None,
+        lower: np.ndarray | None = None,
+        upper: np.ndarray | None = None,
+        target_y: float | np.ndarray | None = None,
+        noise_level: int | None = None,
+        resample_steps: int = 4,
+        jump: int = 4,
+        seed: int | None = None,
+        guidance_scale: float | None = None,
+    ) -> np.ndarray:
+        """Edit controls to satisfy a channel constraint, without retraining.
+
+        Args:
+            controls: (B, d) controls in [-1, 1] to start from.
+            mask: (d,) or (B, d) bool, the constrained channels.
+            values: (B, d) (or (d,)) equality values on masked channels, in [-1, 1].
+            lower, upper: (B, d) (or (d,)) bounds on masked channels (either or
+                both; give bounds OR values).
+            target_y: y to condition on, objective units (None = y_max).
+            noise_level: k0 in 1..K the control is noised to (None = K/2).
+            resample_steps: r, traversals of each segment (1 = no resampling).
+            jump: j, jump length of the resampling.
+            seed: private stream (None = the optimizer's stream).
+            guidance_scale: None = the config's w.
+        Returns:
+            (B, d) float64 edited controls; masked channels equal ``values``
+            exactly (or lie within the bounds), all channels in [-1, 1].
+        """
+        self._require_fitted_stats()
+        lo, hi, mask_b, u0 = self._constraint(controls, mask, values, lower, upper)
+        b = len(u0)
+        k0 = self.config.diffusion_steps // 2 if noise_level is None else int(noise_level)
+        if not 1 <= k0 <= self.config.diffusion_steps:
+            raise ValueError(f"edit: noise_level must be in 1..{self.config.diffusion_steps}, got {k0}")
+        w = self.config.guidance_scale if guidance_scale is None else float(guidance_scale)
+        yn = self._targets(target_y, b)
+        gen = self._generator(seed)
+        member, slot, rows = self._route(b, gen)
+        e = self.config.n_denoisers
+
+        def pad(x: np.ndarray, fill: float | bool) -> torch.Tensor:
+            out = np.full((e, rows, *x.shape[1:]), fill, dtype=x.dtype)
+            out[member, slot] = x
+            return torch.as_tensor(out, device=self.device)
+
+        f32 = np.float32
+        out = inpaint(
+            self._denoiser, self.scheduler, pad(u0.astype(f32), 0.0), pad(mask_b, False),
+            pad(lo.astype(f32), -1.0), pad(hi.astype(f32), 1.0), pad(yn.astype(f32), 1.0),
+            noise_level=k0, resample=int(resample_steps), jump=int(jump), guidance_scale=w,
+            generator=gen, bf16=self.config.bf16,
+        )
+        edited = out.cpu().numpy()[member, slot].astype(np.float64)
+        # exact projection in float64: masked channels land exactly on the constraint
+        return np.clip(edited, lo, hi)
+
+    def _constraint(self, controls, mask, values, lower, upper):
+        """Validate an edit request; returns (lo, hi, mask, u) as (B, d) arrays."""
+        u = np.asarray(controls, dtype=np.float64)
+        if u.ndim != 2 or u.shape[1] != self.dim:
+            raise ValueError(f"edit: controls must have shape (B, {self.dim}), got {u.shape}")
+        if not np.all(np.isfinite(u)) or u.min() < -1.0 - 1e-9 or u.max() > 1.0 + 1e-9:
+            raise ValueError("edit: controls must be finite and lie in [-1, 1]")
+        u = np.clip(u, -1.0, 1.0)
+        m = np.asarray(mask)
+        if m.dtype != bool:
+            raise ValueError(f"edit: mask must be boolean, got dtype {m.dtype}")
+        try:
+            m = np.broadcast_to(m, u.shape)
+        except ValueError:
+            raise ValueError(f"edit: mask must have shape ({self.dim},) or {u.shape}, got {m.shape}") from None
+
+        def full(x, name):
+            a = np.asarray(x, dtype=np.float64)
+            try:
+                a = np.broadcast_to(a, u.shape)
+            except ValueError:
+                raise ValueError(f"edit: {name} must have shape ({self.dim},) or {u.shape}, got {a.shape}") from None
+            if np.any(np.isnan(a[m])):
+                raise ValueError(f"edit: {name} is NaN on a masked channel")
+            return a
+
+        lo, hi = np.full(u.shape, -1.0), np.full(u.shape, 1.0)
+        if values is not None:
+            if lower is not None or upper is not None:
+                raise ValueError("edit: give values OR lower/upper bounds, not both")
+            v = full(values, "values")
+            if np.any(np.abs(v[m]) > 1.0 + 1e-12):
+                raise ValueError("edit: values on masked channels must lie in [-1, 1]")
+            lo[m] = hi[m] = np.clip(v[m], -1.0, 1.0)
+        elif lower is not None or upper is not None:
+            if lower is not None:
+                lo[m] = np.maximum(full(lower, "lower")[m], -1.0)
+            if upper is not None:
+                hi[m] = np.minimum(full(upper, "upper")[m], 1.0)
+            if np.any(lo > hi):
+                raise ValueError("edit: lower bound above upper bound (within [-1, 1]) on some channel")
+        else:
+            raise ValueError("edit: give values or lower/upper bounds for the masked channels")
+        return lo, hi, np.ascontiguousarray(m), u
+
+    # ---------------------------------------------------------------- state
+    def state_dict(self) -> dict[str, Any]:
+        """Everything to continue exactly: config, data, weights, all RNG streams."""
+
+        def weights(net):
+            return None if net is None else {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
+
+        return {
+            "version": STATE_VERSION,
+            "kind": "duo",
+            "config": self.config.to_dict(),
+            "u": self._u.copy(),
+            "y": self._y.copy(),
+            "np_rng": self._rng.bit_generator.state,
+            "init_gen": self._init_gen.get_state(),
+            "gen": self._gen.get_state(),
+            "denoiser": weights(self._denoiser),
+            "surrogate": weights(self._surrogate),
+            "stats": None if self._stats is None else dict(self._stats),
+            "fitted_rows": self._fitted_rows,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`state_dict` snapshot (same config required)."""
+        if state.get("kind") != "duo" or state.get("version") != STATE_VERSION:
+            raise ValueError(f"not a DUO state of version {STATE_VERSION}")
+        if DUOConfig.from_dict(state["config"]) != self.config:
+            raise ValueError("load_state_dict: the state was made with a different DUOConfig")
+        u = np.asarray(state["u"], dtype=np.float64)
+        if u.ndim != 2 or u.shape[1] != self.dim:
+            raise ValueError(f"load_state_dict: data has shape {u.shape}, expected (N, {self.dim})")
+        self._u = u.copy()
+        self._y = np.asarray(state["y"], dtype=np.float64).copy()
+        self._rng.bit_generator.state = state["np_rng"]
+        self._init_gen.set_state(state["init_gen"])
+        self._gen.set_state(state["gen"])
+        if state["denoiser"] is not None:
+            saved_init = self._init_gen.get_state()
+            self._new_models()  # shapes only; the init stream is restored below
+            self._init_gen.set_state(saved_init)
+            self._denoiser.load_state_dict(state["denoiser"])
+            self._surrogate.load_state_dict(state["surrogate"])
+        else:
+            self._denoiser = self._surrogate = None
+        self._stats = None if state["stats"] is None else dict(state["stats"])
+        self._fitted_rows = int(state["fitted_rows"])
+
+    @classmethod
+    def from_state_dict(cls, state: dict[str, Any], device: str | None = None) -> DUO:
+        """A DUO restored from ``state`` (the config travels inside it).
+
+        ``device`` overrides the stored device (e.g. load a GPU run on CPU);
+        exact continuation is only promised on the device that saved it.
+        """
+        cfg = DUOConfig.from_dict(state["config"])
+        if device is not None and device != cfg.device:
+            cfg = cfg.replace(device=device)
+            state = {**state, "config": cfg.to_dict(), "gen": None}
+        opt = cls(cfg)
+        if state["gen"] is None:
+            gen_state = opt._gen.get_state()
+            opt.load_state_dict({**state, "gen": gen_state})
+        else:
+            opt.load_state_dict(state)
+        return opt

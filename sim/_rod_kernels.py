@@ -1,0 +1,428 @@
+"""Per-rod numba building blocks of the Cosserat-rod engine (PyElastica 1.0.0 scheme).
+
+Every function here is ``@njit(cache=True)``, works on the arrays of ONE rod,
+writes into preallocated outputs and never allocates, so that another
+compiled loop can call it inside ``prange`` over a batch. The batched engine
+(:mod:`sim.rod_system`) and the CyberOctopus loop both compose them.
+
+Layout (STYLE.md): nodes (3, n+1), elements (3, n), directors (3, 3, n) with
+row i = director d_i in lab coordinates, Voronoi points (3, n-1); float64.
+``x[b, m]`` of a (B, M, 3, n+1) batch is such a (3, n+1) view. Parameters and
+workspace of one rod are packed row-wise (see :mod:`sim._rod_layout`):
+``prm`` (N_PRM, n+1) and ``ws`` (N_WS, n+1).
+
+One Position-Verlet step (PyElastica ``PositionVerlet``), in this order::
+
+    half_drift(x, v, Q, w, dt/2, ws, recompute)   # x += dt/2 v; Q <- R(dt/2 ω) Q
+    (constrain values)
+    update_geometry(x, Q, prm, ws)                # l, t, r, e, ε, σ, κ
+    internal_loads(x, v, Q, w, prm, ws, extra_n, extra_tau, int_f, int_t)
+    external loads, in the caller's fixed order:  # each adds into ext_f/ext_t
+        add_gravity, fixed_joint, rod_rod_contact, plane_contact, ...
+    kick(v, w, int_f, ext_f, int_t, ext_t, prm, ws, dt)
+    (constrain rates)
+    damp(v, w, prm, ws, mode)
+    half_drift(x, v, Q, w, dt/2, ws, True)
+    (constrain values)
+    zero_loads(ext_f, ext_t)
+
+Contact kernels read the forces already present, so the order of external
+loads is part of the model. The second half drift of a step and the first of
+the next one use the same ω, so the first drift of every step but the very
+first may pass ``recompute_rotation=False`` and reuse the cached matrix (same
+bits, one sin/cos fewer per element-step).
+
+Exactness: each kernel performs PyElastica's floating-point operations in
+PyElastica's order (no fastmath, no contraction to FMA), so that trajectories
+agree bit for bit. Where PyElastica multiplies by the zero off-diagonal
+entries of its diagonal S, B, J, J⁻¹ matrices we skip the product: adding an
+exact zero does not change the sum.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from sim._rod_contact import plane_contact, rod_rod_contact
+from sim._rod_joint import (
+    fixed_joint,
+    sphere_gravity,
+    sphere_half_drift,
+    sphere_kick,
+)
+from sim._rod_layout import (
+    DAMP_PHYSICAL,
+    DAMP_UNIFORM,
+    DIV_NONFINITE,
+    DIV_OK,
+    DIV_OUT_OF_BOUNDS,
+    P_BEND,
+    P_DAMP_V,
+    P_DAMP_W,
+    P_J,
+    P_JINV,
+    P_MASS,
+    P_REST_KAPPA,
+    P_REST_LEN,
+    P_REST_SIGMA,
+    P_REST_VOR,
+    P_SHEAR,
+    P_VOLUME,
+    W_COUPLE,
+    W_CSTRESS,
+    W_DIL,
+    W_DILRATE,
+    W_KAPPA,
+    W_LEN,
+    W_RAD,
+    W_ROT,
+    W_SIGMA,
+    W_STRESS,
+    W_TAN,
+    W_TWIST2D,
+    W_TWIST3D,
+    W_VDIL,
+)
+
+__all__ = [
+    "half_drift",
+    "update_geometry",
+    "internal_loads",
+    "add_gravity",
+    "add_loads",
+    "kick",
+    "damp",
+    "zero_loads",
+    "fix_node_values",
+    "fix_node_rates",
+    "divergence_code",
+    "plane_contact",
+    "rod_rod_contact",
+    "sphere_half_drift",
+    "sphere_kick",
+    "sphere_gravity",
+    "fixed_joint",
+]
+
+
+@njit(cache=True)
+def half_drift(x, v, Q, w, half_dt, ws, recompute_rotation):
+    """Kinematic half step: ``x += half_dt v`` and ``Q <- R(half_dt ω) Q`` (Rodrigues).
+
+    x: (3, n+1) positions [m], updated; v: (3, n+1) velocities [m/s];
+    Q: (3, 3, n) directors, updated; w: (3, n) angular velocity in the
+    material frame [rad/s]; half_dt [s] (= dt/2); ws: (N_WS, n+1) workspace,
+    rows W_ROT.. cache R. ``recompute_rotation=False`` reuses the cached R
+    (valid only when ω has not changed since the last drift).
+    """
+    nn = x.shape[1]
+    ne = Q.shape[2]
+    for i in range(3):
+        for k in range(nn):
+            x[i, k] += half_dt * v[i, k]
+    if recompute_rotation:
+        for k in range(ne):
+            v0 = w[0, k]
+            v1 = w[1, k]
+            v2 = w[2, k]
+            theta = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+            v0 /= theta + 1e-14
+            v1 /= theta + 1e-14
+            v2 /= theta + 1e-14
+            theta *= half_dt
+            s = np.sin(theta)
+            c1 = 1.0 - np.cos(theta)
+            ws[W_ROT + 0, k] = 1.0 - c1 * (v1 * v1 + v2 * v2)
+            ws[W_ROT + 4, k] = 1.0 - c1 * (v0 * v0 + v2 * v2)
+            ws[W_ROT + 8, k] = 1.0 - c1 * (v0 * v0 + v1 * v1)
+            ws[W_ROT + 1, k] = s * v2 + c1 * v0 * v1
+            ws[W_ROT + 3, k] = -s * v2 + c1 * v0 * v1
+            ws[W_ROT + 2, k] = -s * v1 + c1 * v0 * v2
+            ws[W_ROT + 6, k] = s * v1 + c1 * v0 * v2
+            ws[W_ROT + 5, k] = s * v0 + c1 * v1 * v2
+            ws[W_ROT + 7, k] = -s * v0 + c1 * v1 * v2
+    for k in range(ne):
+        q00 = Q[0, 0, k]
+        q01 = Q[0, 1, k]
+        q02 = Q[0, 2, k]
+        q10 = Q[1, 0, k]
+        q11 = Q[1, 1, k]
+        q12 = Q[1, 2, k]
+        q20 = Q[2, 0, k]
+        q21 = Q[2, 1, k]
+        q22 = Q[2, 2, k]
+        for i in range(3):
+            r0 = ws[W_ROT + 3 * i, k]
+            r1 = ws[W_ROT + 3 * i + 1, k]
+            r2 = ws[W_ROT + 3 * i + 2, k]
+            Q[i, 0, k] = r0 * q00 + r1 * q10 + r2 * q20
+            Q[i, 1, k] = r0 * q01 + r1 * q11 + r2 * q21
+            Q[i, 2, k] = r0 * q02 + r1 * q12 + r2 * q22
+
+
+@njit(cache=True)
+def update_geometry(x, Q, prm, ws):
+    """Lengths, tangents, radius, dilatations, strains σ and κ of the current pose.
+
+    x: (3, n+1) [m]; Q: (3, 3, n); prm: (N_PRM, n+1); ws: (N_WS, n+1), rows
+    W_LEN, W_TAN, W_RAD, W_DIL, W_VDIL, W_SIGMA, W_KAPPA written. The radius is
+    volume conserving, r = sqrt(V / (π l)); l carries PyElastica's +1e-14.
+    """
+    ne = Q.shape[2]
+    for k in range(ne):
+        d0 = x[0, k + 1] - x[0, k]
+        d1 = x[1, k + 1] - x[1, k]
+        d2 = x[2, k + 1] - x[2, k]
+        length = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + 1e-14
+        t0 = d0 / length
+        t1 = d1 / length
+        t2 = d2 / length
+        ws[W_LEN, k] = length
+        ws[W_TAN + 0, k] = t0
+        ws[W_TAN + 1, k] = t1
+        ws[W_TAN + 2, k] = t2
+        ws[W_RAD, k] = np.sqrt(prm[P_VOLUME, k] / length / np.pi)
+        e = length / prm[P_REST_LEN, k]
+        ws[W_DIL, k] = e
+        for i in range(3):
+            qt = Q[i, 0, k] * t0 + Q[i, 1, k] * t1 + Q[i, 2, k] * t2
+            ws[W_SIGMA + i, k] = e * qt - (1.0 if i == 2 else 0.0)
+    for k in range(ne - 1):
+        ws[W_VDIL, k] = (0.5 * (ws[W_LEN, k + 1] + ws[W_LEN, k])) / prm[P_REST_VOR, k]
+        # rotation vector of Q_{k+1} Q_kᵀ (PyElastica _inv_rotate), then / D̂
+        a00 = Q[0, 0, k + 1] * Q[0, 0, k] + Q[0, 1, k + 1] * Q[0, 1, k] + Q[0, 2, k + 1] * Q[0, 2, k]
+        a11 = Q[1, 0, k + 1] * Q[1, 0, k] + Q[1, 1, k + 1] * Q[1, 1, k] + Q[1, 2, k + 1] * Q[1, 2, k]
+        a22 = Q[2, 0, k + 1] * Q[2, 0, k] + Q[2, 1, k + 1] * Q[2, 1, k] + Q[2, 2, k + 1] * Q[2, 2, k]
+        a21 = Q[2, 0, k + 1] * Q[1, 0, k] + Q[2, 1, k + 1] * Q[1, 1, k] + Q[2, 2, k + 1] * Q[1, 2, k]
+        a12 = Q[1, 0, k + 1] * Q[2, 0, k] + Q[1, 1, k + 1] * Q[2, 1, k] + Q[1, 2, k + 1] * Q[2, 2, k]
+        a02 = Q[0, 0, k + 1] * Q[2, 0, k] + Q[0, 1, k + 1] * Q[2, 1, k] + Q[0, 2, k + 1] * Q[2, 2, k]
+        a20 = Q[2, 0, k + 1] * Q[0, 0, k] + Q[2, 1, k + 1] * Q[0, 1, k] + Q[2, 2, k + 1] * Q[0, 2, k]
+        a10 = Q[1, 0, k + 1] * Q[0, 0, k] + Q[1, 1, k + 1] * Q[0, 1, k] + Q[1, 2, k + 1] * Q[0, 2, k]
+        a01 = Q[0, 0, k + 1] * Q[1, 0, k] + Q[0, 1, k + 1] * Q[1, 1, k] + Q[0, 2, k + 1] * Q[1, 2, k]
+        trace = (a00 + a11) + a22
+        trace = min(trace, 3.0)
+        trace = max(trace, -1.0)
+        theta = np.arccos(0.5 * trace - 0.5) + 1e-14
+        magnitude = -0.5 * theta / np.sin(theta)
+        rvl = prm[P_REST_VOR, k]
+        ws[W_KAPPA + 0, k] = ((a21 - a12) * magnitude) / rvl
+        ws[W_KAPPA + 1, k] = ((a02 - a20) * magnitude) / rvl
+        ws[W_KAPPA + 2, k] = ((a10 - a01) * magnitude) / rvl
+
+
+@njit(cache=True)
+def internal_loads(x, v, Q, w, prm, ws, extra_n, extra_tau, int_f, int_t):
+    """Internal forces on nodes and torques on elements (PyElastica eq. order).
+
+    Requires :func:`update_geometry` on the same (x, Q). x, v: (3, n+1);
+    Q: (3, 3, n); w: (3, n) [rad/s, material frame]; extra_n: (3, n) extra
+    internal force in the material frame at elements [N] (muscles), zeros when
+    unused; extra_tau: (3, n-1) extra internal couple in the material frame at
+    Voronoi points [N m], zeros when unused. Outputs: int_f (3, n+1) [N],
+    int_t (3, n) [N m, material frame]. Writes ws rows W_STRESS, W_COUPLE,
+    W_DILRATE, W_CSTRESS, W_TWIST2D, W_TWIST3D.
+
+    n = S(σ - σ0) + extra_n, F = Δʰ(Qᵀ n / e); τ = B(κ - κ0) + extra_tau,
+    torque = Δʰ(τ/ε³) + Aʰ((κ×τ) D̂/ε³) + (Q t × n) l̂ + (Jω/e)×ω + (Jω/e) ė/e.
+    """
+    ne = Q.shape[2]
+    nv = ne - 1
+    for k in range(ne):
+        e = ws[W_DIL, k]
+        for i in range(3):
+            ws[W_STRESS + i, k] = (
+                prm[P_SHEAR + i, k] * (ws[W_SIGMA + i, k] - prm[P_REST_SIGMA + i, k])
+                + extra_n[i, k]
+            )
+        n0 = ws[W_STRESS + 0, k]
+        n1 = ws[W_STRESS + 1, k]
+        n2 = ws[W_STRESS + 2, k]
+        for i in range(3):
+            ws[W_CSTRESS + i, k] = (Q[0, i, k] * n0 + Q[1, i, k] * n1 + Q[2, i, k] * n2) / e
+    for i in range(3):
+        int_f[i, 0] = ws[W_CSTRESS + i, 0]
+        for k in range(1, ne):
+            int_f[i, k] = ws[W_CSTRESS + i, k] - ws[W_CSTRESS + i, k - 1]
+        int_f[i, ne] = -ws[W_CSTRESS + i, ne - 1]
+
+    for k in range(nv):
+        for i in range(3):
+            ws[W_COUPLE + i, k] = (
+                prm[P_BEND + i, k] * (ws[W_KAPPA + i, k] - prm[P_REST_KAPPA + i, k])
+                + extra_tau[i, k]
+            )
+        eps = ws[W_VDIL, k]
+        inv_cube = 1.0 / (eps * eps * eps)
+        k0 = ws[W_KAPPA + 0, k]
+        k1 = ws[W_KAPPA + 1, k]
+        k2 = ws[W_KAPPA + 2, k]
+        c0 = ws[W_COUPLE + 0, k]
+        c1 = ws[W_COUPLE + 1, k]
+        c2 = ws[W_COUPLE + 2, k]
+        rvl = prm[P_REST_VOR, k]
+        ws[W_TWIST2D + 0, k] = c0 * inv_cube
+        ws[W_TWIST2D + 1, k] = c1 * inv_cube
+        ws[W_TWIST2D + 2, k] = c2 * inv_cube
+        ws[W_TWIST3D + 0, k] = ((k1 * c2 - k2 * c1) * rvl) * inv_cube
+        ws[W_TWIST3D + 1, k] = ((k2 * c0 - k0 * c2) * rvl) * inv_cube
+        ws[W_TWIST3D + 2, k] = ((k0 * c1 - k1 * c0) * rvl) * inv_cube
+
+    for k in range(ne):
+        rdv = x[0, k] * v[0, k] + x[1, k] * v[1, k] + x[2, k] * v[2, k]
+        rdv1 = x[0, k + 1] * v[0, k + 1] + x[1, k + 1] * v[1, k + 1] + x[2, k + 1] * v[2, k + 1]
+        r1dv = x[0, k + 1] * v[0, k] + x[1, k + 1] * v[1, k] + x[2, k + 1] * v[2, k]
+        rdv_1 = x[0, k] * v[0, k + 1] + x[1, k] * v[1, k + 1] + x[2, k] * v[2, k + 1]
+        e = ws[W_DIL, k]
+        erate = (rdv + rdv1 - rdv_1 - r1dv) / ws[W_LEN, k] / prm[P_REST_LEN, k]
+        ws[W_DILRATE, k] = erate
+        t0 = ws[W_TAN + 0, k]
+        t1 = ws[W_TAN + 1, k]
+        t2 = ws[W_TAN + 2, k]
+        qt0 = Q[0, 0, k] * t0 + Q[0, 1, k] * t1 + Q[0, 2, k] * t2
+        qt1 = Q[1, 0, k] * t0 + Q[1, 1, k] * t1 + Q[1, 2, k] * t2
+        qt2 = Q[2, 0, k] * t0 + Q[2, 1, k] * t1 + Q[2, 2, k] * t2
+        n0 = ws[W_STRESS + 0, k]
+        n1 = ws[W_STRESS + 1, k]
+        n2 = ws[W_STRESS + 2, k]
+        rl = prm[P_REST_LEN, k]
+        ss0 = (qt1 * n2 - qt2 * n1) * rl
+        ss1 = (qt2 * n0 - qt0 * n2) * rl
+        ss2 = (qt0 * n1 - qt1 * n0) * rl
+        w0 = w[0, k]
+        w1 = w[1, k]
+        w2 = w[2, k]
+        jw0 = (prm[P_J + 0, k] * w0) / e
+        jw1 = (prm[P_J + 1, k] * w1) / e
+        jw2 = (prm[P_J + 2, k] * w2) / e
+        lt0 = jw1 * w2 - jw2 * w1
+        lt1 = jw2 * w0 - jw0 * w2
+        lt2 = jw0 * w1 - jw1 * w0
+        for i in range(3):
+            # Δʰ and Aʰ of the Voronoi quantities with PyElastica's zero padding
+            if k == 0:
+                b2 = ws[W_TWIST2D + i, 0]
+                b3 = 0.5 * ws[W_TWIST3D + i, 0]
+            elif k == nv:
+                b2 = -ws[W_TWIST2D + i, nv - 1]
+                b3 = 0.5 * ws[W_TWIST3D + i, nv - 1]
+            else:
+                b2 = ws[W_TWIST2D + i, k] - ws[W_TWIST2D + i, k - 1]
+                b3 = 0.5 * (ws[W_TWIST3D + i, k] + ws[W_TWIST3D + i, k - 1])
+            if i == 0:
+                ss = ss0
+                lt = lt0
+                jw = jw0
+            elif i == 1:
+                ss = ss1
+                lt = lt1
+                jw = jw1
+            else:
+                ss = ss2
+                lt = lt2
+                jw = jw2
+            int_t[i, k] = b2 + b3 + ss + lt + (jw * erate) / e
+
+
+@njit(cache=True)
+def add_gravity(prm, gravity, ext_f):
+    """``ext_f += m g`` on every node. gravity: (3,) [m/s²]; ext_f: (3, n+1) [N]."""
+    nn = ext_f.shape[1]
+    for i in range(3):
+        g = gravity[i]
+        for k in range(nn):
+            ext_f[i, k] += g * prm[P_MASS, k]
+
+
+@njit(cache=True)
+def add_loads(force, torque, ext_f, ext_t):
+    """``ext_f += force``, ``ext_t += torque``: user loads, force (3, n+1) [N] in the
+    lab frame on nodes, torque (3, n) [N m] in the material frame on elements."""
+    for i in range(3):
+        for k in range(ext_f.shape[1]):
+            ext_f[i, k] += force[i, k]
+        for k in range(ext_t.shape[1]):
+            ext_t[i, k] += torque[i, k]
+
+
+@njit(cache=True)
+def kick(v, w, int_f, ext_f, int_t, ext_t, prm, ws, dt):
+    """Dynamic step: ``v += dt (F_int + F_ext) / m``; ``ω += dt J⁻¹ (τ_int + τ_ext) e``.
+
+    v: (3, n+1) [m/s], w: (3, n) [rad/s], updated; int_f, ext_f: (3, n+1) [N];
+    int_t, ext_t: (3, n) [N m]; dt [s]. Uses ws[W_DIL] of this step.
+    """
+    nn = v.shape[1]
+    ne = w.shape[1]
+    for i in range(3):
+        for k in range(nn):
+            v[i, k] += dt * ((int_f[i, k] + ext_f[i, k]) / prm[P_MASS, k])
+    for i in range(3):
+        for k in range(ne):
+            w[i, k] += dt * ((prm[P_JINV + i, k] * (int_t[i, k] + ext_t[i, k])) * ws[W_DIL, k])
+
+
+@njit(cache=True)
+def damp(v, w, prm, ws, mode):
+    """``AnalyticalLinearDamper``: v *= c_v; ω *= c_ω (DAMP_UNIFORM) or c_ω ** e
+    (DAMP_PHYSICAL); nothing for DAMP_NONE. Factors from prm rows P_DAMP_V (n+1)
+    and P_DAMP_W (3, n); e = ws[W_DIL]."""
+    if mode != DAMP_UNIFORM and mode != DAMP_PHYSICAL:
+        return
+    for i in range(3):
+        for k in range(v.shape[1]):
+            v[i, k] *= prm[P_DAMP_V, k]
+    if mode == DAMP_UNIFORM:
+        for i in range(3):
+            for k in range(w.shape[1]):
+                w[i, k] *= prm[P_DAMP_W + i, k]
+    else:
+        for i in range(3):
+            for k in range(w.shape[1]):
+                w[i, k] *= prm[P_DAMP_W + i, k] ** ws[W_DIL, k]
+
+
+@njit(cache=True)
+def zero_loads(ext_f, ext_t):
+    """Zero the external buffers ext_f (3, n+1) and ext_t (3, n)."""
+    for i in range(3):
+        for k in range(ext_f.shape[1]):
+            ext_f[i, k] = 0.0
+        for k in range(ext_t.shape[1]):
+            ext_t[i, k] = 0.0
+
+
+@njit(cache=True)
+def fix_node_values(x, Q, node, elem, x_fixed, Q_fixed):
+    """Clamp one end (PyElastica ``OneEndFixedBC`` values): x[:, node] = x_fixed (3,),
+    Q[:, :, elem] = Q_fixed (3, 3)."""
+    for i in range(3):
+        x[i, node] = x_fixed[i]
+        for j in range(3):
+            Q[i, j, elem] = Q_fixed[i, j]
+
+
+@njit(cache=True)
+def fix_node_rates(v, w, node, elem):
+    """Clamp one end (``OneEndFixedBC`` rates): v[:, node] = 0, ω[:, elem] = 0."""
+    for i in range(3):
+        v[i, node] = 0.0
+        w[i, elem] = 0.0
+
+
+@njit(cache=True)
+def divergence_code(x, v, w, bound_m):
+    """DIV_OK, DIV_NONFINITE (NaN/inf in x, v or ω) or DIV_OUT_OF_BOUNDS (some
+    |x_i| > bound_m [m]) for one rod."""
+    code = DIV_OK
+    for i in range(3):
+        for k in range(x.shape[1]):
+            xi = x[i, k]
+            if not (np.isfinite(xi) and np.isfinite(v[i, k])):
+                return DIV_NONFINITE
+            if abs(xi) > bound_m:
+                code = DIV_OUT_OF_BOUNDS
+        for k in range(w.shape[1]):
+            if not np.isfinite(w[i, k]):
+                return DIV_NONFINITE
+    return code

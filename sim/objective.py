@@ -1,0 +1,127 @@
+"""The crawling objective of the paper and its :class:`BatchObjective`.
+
+Paper, "Problem formulation" and "Boundary-robust objective":
+
+* ``J_rad(u; phi) = cos(phi) dx + sin(phi) dy``              progress along phi [m]
+* ``J_ang(u; phi) = |wrap(atan2(dy, dx) - phi)|``           angular deviation [rad]
+* ``J_rot(u) = |dPhi|``                                      body rotation [rad]
+* ``f(u) = J_rad(u; 0) + J_rad(u_b; dphi/2)
+  - lam/2 [J_ang(u; 0) + J_rot(u)] - lam/2 [J_ang(u_b; dphi/2) + J_rot(u_b)]``
+
+with ``u_b`` the boundary control. With our sign convention (see
+:mod:`sim.symmetry`) ``u_b = A_{+dphi/2} u``, the control that the
+full-direction construction uses to crawl toward ``+dphi/2``.
+``lam = 0.5`` [m/rad] (paper, "Hyperparameters").
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from duo.problem import BatchObjective, EvalStatus, EvaluationBatch
+from sim.control import DIM
+from sim.symmetry import DPHI_RAD, blend
+
+LAMBDA = 0.5
+BOUNDARY_RAD = 0.5 * DPHI_RAD
+
+
+def j_rad(dx_m, dy_m, phi_rad):
+    """Progress along ``phi_rad`` [m]; broadcasts."""
+    return np.cos(phi_rad) * np.asarray(dx_m) + np.sin(phi_rad) * np.asarray(dy_m)
+
+
+def j_ang(dx_m, dy_m, phi_rad):
+    """|bearing - phi| wrapped into [0, pi] [rad]; broadcasts."""
+    d = np.arctan2(dy_m, dx_m) - phi_rad
+    return np.abs(np.arctan2(np.sin(d), np.cos(d)))
+
+
+def j_rot(dphi_rad):
+    """|net body yaw| [rad]."""
+    return np.abs(dphi_rad)
+
+
+def crawl_objective(dx_m, dy_m, dphi_rad, phi_rad: float = 0.0, lam: float = LAMBDA):
+    """Single-direction objective, paper eq. (crawling_objective)."""
+    return j_rad(dx_m, dy_m, phi_rad) - 0.5 * lam * (j_ang(dx_m, dy_m, phi_rad) + j_rot(dphi_rad))
+
+
+def boundary_control(u: np.ndarray) -> np.ndarray:
+    """The boundary control ``A_{+dphi/2} u`` (216,) or (B, 216)."""
+    return blend(u, BOUNDARY_RAD)
+
+
+def f_value(dx, dy, dphi, dx_b, dy_b, dphi_b, lam: float = LAMBDA):
+    """``f(u)`` from the canonical (``dx, dy, dphi``) and boundary (``*_b``) simulations."""
+    return crawl_objective(dx, dy, dphi, 0.0, lam) + crawl_objective(dx_b, dy_b, dphi_b, BOUNDARY_RAD, lam)
+
+
+class CrawlObjective(BatchObjective):
+    """``f(u)`` on the CyberOctopus simulator: two simulations per control.
+
+    Args:
+        preset: simulator fidelity, ``"fast"`` or ``"paper"`` (:mod:`sim.octopus.presets`).
+        modifiers: a :class:`sim.octopus.PlantModifiers` (None = nominal plant).
+        lam: angular penalty weight lambda [m/rad].
+
+    ``info`` carries, per control: ``dx_m, dy_m, dphi_rad`` (canonical run),
+    ``dx_b_m, dy_b_m, dphi_b_rad`` (boundary run), ``j_rad_m, j_rad_b_m``,
+    ``sim_s`` (wall time of the batch divided by B) and ``steps``.
+    A control whose canonical or boundary simulation diverges is FAILED.
+    """
+
+    dim = DIM
+
+    def __init__(self, preset: str = "fast", modifiers=None, lam: float = LAMBDA) -> None:
+        from sim.octopus import PlantModifiers, get_preset
+
+        self.preset = get_preset(preset).name
+        self.modifiers = modifiers if modifiers is not None else PlantModifiers()
+        if not isinstance(self.modifiers, PlantModifiers):
+            raise ValueError(f"modifiers must be a PlantModifiers, got {type(modifiers).__name__}")
+        if not (np.isfinite(lam) and lam >= 0):
+            raise ValueError(f"lam must be a finite non-negative number, got {lam}")
+        self.lam = float(lam)
+        self.name = f"octopus-{self.preset}"
+
+    def evaluate(self, controls: np.ndarray) -> EvaluationBatch:
+        from sim.octopus import evaluate_batch
+
+        u = self.check_controls(controls)
+        b = u.shape[0]
+        t0 = time.perf_counter()
+        both = np.concatenate([u, boundary_control(u)], axis=0) if b else u
+        res = evaluate_batch(both, self.preset, self.modifiers)
+        wall = time.perf_counter() - t0
+        dx, dy, dphi = res.dx_m[:b], res.dy_m[:b], res.dphi_rad[:b]
+        dxb, dyb, dphib = res.dx_m[b:], res.dy_m[b:], res.dphi_rad[b:]
+        ok = res.ok[:b] & res.ok[b:]
+        values = np.where(ok, f_value(dx, dy, dphi, dxb, dyb, dphib, self.lam), np.nan)
+        reasons = []
+        for i in range(b):
+            if ok[i]:
+                reasons.append("")
+            elif not res.ok[i]:
+                reasons.append(f"canonical run {res.reasons[i]}")
+            else:
+                reasons.append(f"boundary run {res.reasons[b + i]}")
+        status = np.where(ok, EvalStatus.OK, EvalStatus.FAILED).astype(np.int8)
+        info = {
+            "dx_m": dx.copy(),
+            "dy_m": dy.copy(),
+            "dphi_rad": dphi.copy(),
+            "dx_b_m": dxb.copy(),
+            "dy_b_m": dyb.copy(),
+            "dphi_b_rad": dphib.copy(),
+            "j_rad_m": j_rad(dx, dy, 0.0),
+            "j_rad_b_m": j_rad(dxb, dyb, BOUNDARY_RAD),
+            "sim_s": np.full(b, wall / max(b, 1)),
+            "steps": (res.steps[:b] + res.steps[b:]).astype(np.float64),
+        }
+        return EvaluationBatch(values=values, status=status, reasons=tuple(reasons), info=info)
+
+    def __repr__(self) -> str:
+        return f"CrawlObjective(preset={self.preset!r}, modifiers={self.modifiers!r}, lam={self.lam})"

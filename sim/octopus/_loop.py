@@ -1,0 +1,249 @@
+"""The compiled CyberOctopus time loop: ``prange`` over candidates, 8 arms + a body each.
+
+Composed from the rod engine's per-rod building blocks (:mod:`sim._rod_kernels`)
+in PyElastica's Position-Verlet order. One step of one candidate::
+
+    half drift (arms, body)
+    per arm: geometry -> muscle resultants (extra_n, extra_tau) -> internal loads
+    external loads, in this fixed order (contact kernels read what is present):
+        1. gravity (arms, body)
+        2. suckers (adhesion + tangential damping)
+        3. arm-body joints
+        4. arm-arm contact (distal parts, AABB-pruned pairs)
+        5. floor contact + anisotropic friction of the arms
+        6. floor contact of the body
+    kick, damping, second half drift, zero the external loads
+
+Every candidate integrates independently inside its own ``prange`` iteration,
+so a diverging candidate stops only itself: divergence is checked every
+``CHECK_EVERY`` steps and at the end, and the candidate's loop ends there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from sim._rod_contact import plane_contact, rod_rod_contact
+from sim._rod_joint import sphere_gravity, sphere_half_drift, sphere_kick
+from sim._rod_kernels import (
+    add_gravity,
+    damp,
+    divergence_code,
+    half_drift,
+    internal_loads,
+    kick,
+    update_geometry,
+    zero_loads,
+)
+from sim._rod_layout import DAMP_UNIFORM, DIV_NONFINITE, DIV_OK, DIV_OUT_OF_BOUNDS, W_LEN, W_RAD
+from sim.octopus.body import arm_body_joint, body_floor_contact
+from sim.octopus.muscles import muscle_loads
+from sim.octopus.suckers import sucker_loads
+
+CHECK_EVERY = 50
+
+# rows of the scalar constants array ``cst``
+K_DT = 0
+K_T0 = 1  # activation time at the first step [s]
+K_CYCLE = 2  # cycle time T [s]
+K_BODY_R = 3
+K_BODY_K = 4
+K_BODY_NU = 5
+K_BODY_MU = 6
+K_CAPTURE = 7
+K_ADHESION = 8
+K_SUCKER_DAMP = 9
+K_ARM_K = 10
+K_ARM_NU = 11
+K_BOUND = 12
+K_BODY_DAMP_V = 13  # per-step velocity factor of the body [-]
+K_BODY_DAMP_W = 14
+N_CST = 15
+
+
+@njit(cache=True)
+def _activations(amp, width, peak, t, cycle, act):
+    """act[m, e] = amp exp(-(d/w)²/2), d = t - peak wrapped into [-T/2, T/2)."""
+    for m in range(amp.shape[0]):
+        for e in range(amp.shape[1]):
+            a = amp[m, e]
+            if a <= 0.0:
+                act[m, e] = 0.0
+                continue
+            d = (t - peak[m, e] + 0.5 * cycle) % cycle - 0.5 * cycle
+            z = d / width[m, e]
+            act[m, e] = a * np.exp(-0.5 * z * z)
+
+
+@njit(cache=True)
+def _aabb(x, ws, k0, box):
+    """Bounding box of nodes k0.. grown by max radius + max element length; box (6,)."""
+    ne = x.shape[1] - 1
+    grow = 0.0
+    for k in range(k0, ne):
+        g = ws[W_RAD, k] + ws[W_LEN, k]
+        if g > grow:
+            grow = g
+    for i in range(3):
+        lo = x[i, k0]
+        hi = x[i, k0]
+        for k in range(k0 + 1, ne + 1):
+            xi = x[i, k]
+            if xi < lo:
+                lo = xi
+            if xi > hi:
+                hi = xi
+        box[2 * i] = lo - grow
+        box[2 * i + 1] = hi + grow
+
+
+@njit(cache=True)
+def _boxes_overlap(a, b):
+    for i in range(3):
+        if a[2 * i + 1] < b[2 * i] or b[2 * i + 1] < a[2 * i]:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _record(f, x, act, sx, sQ, tr_x, tr_act, tr_body):
+    """Store frame f: arm nodes (M, 3, n+1), activations (M, 9), body (12,) = x, Q rows."""
+    for m in range(x.shape[0]):
+        for i in range(3):
+            for k in range(x.shape[2]):
+                tr_x[f, m, i, k] = x[m, i, k]
+        for e in range(act.shape[1]):
+            tr_act[f, m, e] = act[m, e]
+    for i in range(3):
+        tr_body[f, i] = sx[i]
+        for j in range(3):
+            tr_body[f, 3 + 3 * i + j] = sQ[i, j]
+
+
+@njit(cache=True)
+def _check(x, v, w, sx, sv, bound):
+    """(code, arm) of the first diverged arm, arm = -1 for the body."""
+    for m in range(x.shape[0]):
+        c = divergence_code(x[m], v[m], w[m], bound)
+        if c != DIV_OK:
+            return c, m
+    for i in range(3):
+        if not (np.isfinite(sx[i]) and np.isfinite(sv[i])):
+            return DIV_NONFINITE, -1
+        if abs(sx[i]) > bound:
+            return DIV_OUT_OF_BOUNDS, -1
+    return DIV_OK, 0
+
+
+@njit(cache=True, parallel=True)
+def run_batch(
+    x, v, Q, w, sx, sv, sQ, sw,
+    prm, ws, int_f, ext_f, int_t, ext_t, extra_n, extra_tau, sf, st,
+    amp, width, peak, act,
+    geom, fibre_element, tm_fmax, sucker_len,
+    attach, rest_rot, joint, zero_joint, sprm, plane, contact, gravity,
+    cst, contact_k0, n_steps, rec_every,
+    tr_x, tr_act, tr_body, status, fail_step, fail_arm, boxes,
+):
+    """Advance B candidates by ``n_steps`` steps, in place.
+
+    State (per candidate b, arm m): x, v (B, M, 3, n+1) [m], [m/s]; Q (B, M,
+    3, 3, n); w (B, M, 3, n) [rad/s]; body sx, sv, sw (B, 3), sQ (B, 3, 3).
+    Scratch of the same leading shape: ws (B, M, N_WS, n+1), int_f/ext_f (B,
+    M, 3, n+1), int_t/ext_t (B, M, 3, n), extra_n (B, M, 3, n), extra_tau (B,
+    M, 3, n-1), sf/st (B, 3), act (B, M, 9), boxes (B, M, 6).
+    Controls: amp, width [s], peak [s] (B, M, 9). Shared: prm (N_PRM, n+1);
+    geom, fibre_element, tm_fmax (muscles); sucker_len (2, n); attach (M, 3)
+    [m, body frame]; rest_rot (M, 3, 3); joint, zero_joint (4,); sprm (7,);
+    plane (6,); contact (10,); gravity (3,); cst (N_CST,); contact_k0 first
+    element in arm-arm contact; rec_every: steps between frames.
+    Outputs: trajectories tr_x (B, F, M, 3, n+1), tr_act (B, F, M, 9),
+    tr_body (B, F, 12) (F may be 0); status (B,) DIV_* code, fail_step (B,),
+    fail_arm (B,) (-1 = body). Candidates with status != DIV_OK on entry are skipped.
+    """
+    nb = x.shape[0]
+    na = x.shape[1]
+    dt = cst[K_DT]
+    half = 0.5 * dt
+    t0 = cst[K_T0]
+    cycle = cst[K_CYCLE]
+    n_frames = tr_x.shape[1]
+    for b in prange(nb):
+        if status[b] != DIV_OK:
+            continue
+        for step in range(n_steps):
+            t_mid = t0 + (step + 0.5) * dt
+            _activations(amp[b], width[b], peak[b], t_mid, cycle, act[b])
+            if n_frames > 0 and step % rec_every == 0 and step // rec_every < n_frames:
+                _record(step // rec_every, x[b], act[b], sx[b], sQ[b], tr_x[b], tr_act[b], tr_body[b])
+            for m in range(na):
+                half_drift(x[b, m], v[b, m], Q[b, m], w[b, m], half, ws[b, m], step == 0)
+            sphere_half_drift(sx[b], sv[b], sQ[b], sw[b], half)
+            for m in range(na):
+                update_geometry(x[b, m], Q[b, m], prm, ws[b, m])
+                muscle_loads(ws[b, m], geom, fibre_element, tm_fmax, act[b, m], extra_n[b, m], extra_tau[b, m])
+                internal_loads(
+                    x[b, m], v[b, m], Q[b, m], w[b, m], prm, ws[b, m],
+                    extra_n[b, m], extra_tau[b, m], int_f[b, m], int_t[b, m],
+                )
+            # 1. gravity
+            sphere_gravity(sprm, gravity, sf[b])
+            for m in range(na):
+                add_gravity(prm, gravity, ext_f[b, m])
+            # 2. suckers, 3. joints
+            for m in range(na):
+                sucker_loads(
+                    x[b, m], v[b, m], Q[b, m], prm, ws[b, m], sucker_len, act[b, m, 7], act[b, m, 8],
+                    cst[K_CAPTURE], cst[K_ADHESION], cst[K_SUCKER_DAMP], dt, ext_f[b, m],
+                )
+                arm_body_joint(
+                    sx[b], sv[b], sQ[b], sw[b], sf[b], st[b], attach[m],
+                    x[b, m], v[b, m], Q[b, m], w[b, m], ext_f[b, m], ext_t[b, m],
+                    joint, zero_joint, rest_rot[m],
+                )
+            # 4. arm-arm contact between the distal parts
+            for m in range(na):
+                _aabb(x[b, m], ws[b, m], contact_k0, boxes[b, m])
+            for m1 in range(na - 1):
+                for m2 in range(m1 + 1, na):
+                    if _boxes_overlap(boxes[b, m1], boxes[b, m2]):
+                        rod_rod_contact(
+                            x[b, m1][:, contact_k0:], v[b, m1][:, contact_k0:],
+                            int_f[b, m1][:, contact_k0:], ext_f[b, m1][:, contact_k0:],
+                            ws[b, m1][:, contact_k0:],
+                            x[b, m2][:, contact_k0:], v[b, m2][:, contact_k0:],
+                            int_f[b, m2][:, contact_k0:], ext_f[b, m2][:, contact_k0:],
+                            ws[b, m2][:, contact_k0:],
+                            cst[K_ARM_K], cst[K_ARM_NU],
+                        )
+            # 5. floor under the arms, 6. floor under the body
+            for m in range(na):
+                plane_contact(
+                    x[b, m], v[b, m], Q[b, m], w[b, m], prm, ws[b, m],
+                    int_f[b, m], int_t[b, m], ext_f[b, m], ext_t[b, m], plane, contact, True,
+                )
+            body_floor_contact(
+                sx[b], sv[b], sQ[b], sw[b], sf[b], st[b],
+                cst[K_BODY_R], cst[K_BODY_K], cst[K_BODY_NU], cst[K_BODY_MU],
+            )
+            for m in range(na):
+                kick(v[b, m], w[b, m], int_f[b, m], ext_f[b, m], int_t[b, m], ext_t[b, m], prm, ws[b, m], dt)
+                damp(v[b, m], w[b, m], prm, ws[b, m], DAMP_UNIFORM)
+                half_drift(x[b, m], v[b, m], Q[b, m], w[b, m], half, ws[b, m], True)
+                zero_loads(ext_f[b, m], ext_t[b, m])
+            sphere_kick(sv[b], sw[b], sf[b], st[b], sprm, dt)
+            for i in range(3):
+                sv[b, i] *= cst[K_BODY_DAMP_V]
+                sw[b, i] *= cst[K_BODY_DAMP_W]
+            sphere_half_drift(sx[b], sv[b], sQ[b], sw[b], half)
+            for i in range(3):
+                sf[b, i] = 0.0
+                st[b, i] = 0.0
+            if (step + 1) % CHECK_EVERY == 0 or step == n_steps - 1:
+                code, arm = _check(x[b], v[b], w[b], sx[b], sv[b], cst[K_BOUND])
+                if code != DIV_OK:
+                    status[b] = code
+                    fail_step[b] = step
+                    fail_arm[b] = arm
+                    break

@@ -1,0 +1,102 @@
+"""The mantle: floor contact of the rigid sphere and the arm–body joints.
+
+The engine's ``fixed_joint`` couples two frames at their origins. An arm
+attaches to the sphere's surface, not its centre, so the translational
+spring here acts between the attachment point ``p = x_b + Q_bᵀ a`` (``a`` in
+the body frame) and the arm's base node, and its moment about the centre,
+``(p - x_b) × F``, turns the body. The rotational spring/damper is the
+engine's ``fixed_joint`` with zero translational constants.
+
+Floor contact of the sphere (ours): penalty normal force ``k p - nu v_z``
+(never pulling) at penetration ``p = R - z``, and regularised kinetic
+Coulomb friction ``-mu F_n v_c / sqrt(|v_c|² + v_eps²)`` at the contact
+point (velocity ``v_c`` includes the spin), with its moment about the centre.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from sim._rod_joint import fixed_joint
+
+#: velocity scale of the regularised Coulomb friction [m/s]
+BODY_SLIP_EPS_M_S = 1.0e-3
+
+
+@njit(cache=True)
+def _lab_omega(sQ, sw):
+    """Angular velocity in the lab frame, Qᵀ ω."""
+    return (
+        sQ[0, 0] * sw[0] + sQ[1, 0] * sw[1] + sQ[2, 0] * sw[2],
+        sQ[0, 1] * sw[0] + sQ[1, 1] * sw[1] + sQ[2, 1] * sw[2],
+        sQ[0, 2] * sw[0] + sQ[1, 2] * sw[1] + sQ[2, 2] * sw[2],
+    )
+
+
+@njit(cache=True)
+def _add_lab_torque(sQ, st, c0, c1, c2):
+    """st += Q c (lab-frame torque into the body's material frame)."""
+    for i in range(3):
+        st[i] += sQ[i, 0] * c0 + sQ[i, 1] * c1 + sQ[i, 2] * c2
+
+
+@njit(cache=True)
+def body_floor_contact(sx, sv, sQ, sw, sf, st, radius_m, k_n_m, nu_ns_m, mu):
+    """Floor (z = 0) contact of the sphere; adds to sf (3,) [N] and st (3,) [N m, body frame]."""
+    pen = radius_m - sx[2]
+    if pen <= 0.0:
+        return
+    fn = k_n_m * pen - nu_ns_m * sv[2]
+    if fn <= 0.0:
+        return
+    wx, wy, wz = _lab_omega(sQ, sw)
+    # contact point offset r = (0, 0, -R); v_c = v + ω × r
+    vcx = sv[0] + wy * (-radius_m)
+    vcy = sv[1] - wx * (-radius_m)
+    slip = np.sqrt(vcx * vcx + vcy * vcy + BODY_SLIP_EPS_M_S * BODY_SLIP_EPS_M_S)
+    fx = -mu * fn * vcx / slip
+    fy = -mu * fn * vcy / slip
+    sf[0] += fx
+    sf[1] += fy
+    sf[2] += fn
+    # r × F with r = (0, 0, -R)
+    _add_lab_torque(sQ, st, radius_m * fy, -radius_m * fx, 0.0)
+
+
+@njit(cache=True)
+def arm_body_joint(sx, sv, sQ, sw, sf, st, attach, x, v, Q, w, ext_f, ext_t, joint, zero_joint, rest_rot):
+    """Couple one arm's base to the body.
+
+    sx, sv, sQ, sw, sf, st: body position (3,) [m], velocity (3,) [m/s],
+    directors (3, 3), ω (3,) [rad/s, body frame], force and torque buffers;
+    attach: (3,) attachment point in the body frame [m]; x, v, Q, w, ext_f,
+    ext_t: the arm's arrays (node 0 and element 0 are used); joint: (4,) =
+    k [N/m], nu [N s/m], kt [N m/rad], nut [N m s/rad]; zero_joint: (4,)
+    the same with k = nu = 0; rest_rot: (3, 3) rest Q_b Q_arm0ᵀ.
+    """
+    k = joint[0]
+    nu = joint[1]
+    # attachment point and its velocity in the lab frame
+    r0 = sQ[0, 0] * attach[0] + sQ[1, 0] * attach[1] + sQ[2, 0] * attach[2]
+    r1 = sQ[0, 1] * attach[0] + sQ[1, 1] * attach[1] + sQ[2, 1] * attach[2]
+    r2 = sQ[0, 2] * attach[0] + sQ[1, 2] * attach[1] + sQ[2, 2] * attach[2]
+    wx, wy, wz = _lab_omega(sQ, sw)
+    pv0 = sv[0] + wy * r2 - wz * r1
+    pv1 = sv[1] + wz * r0 - wx * r2
+    pv2 = sv[2] + wx * r1 - wy * r0
+    f0 = k * (x[0, 0] - (sx[0] + r0)) + nu * (v[0, 0] - pv0)
+    f1 = k * (x[1, 0] - (sx[1] + r1)) + nu * (v[1, 0] - pv1)
+    f2 = k * (x[2, 0] - (sx[2] + r2)) + nu * (v[2, 0] - pv2)
+    sf[0] += f0
+    sf[1] += f1
+    sf[2] += f2
+    ext_f[0, 0] -= f0
+    ext_f[1, 0] -= f1
+    ext_f[2, 0] -= f2
+    _add_lab_torque(sQ, st, r1 * f2 - r2 * f1, r2 * f0 - r0 * f2, r0 * f1 - r1 * f0)
+    fixed_joint(
+        sx, sv, sQ, sw, sf, st,
+        x[:, 0], v[:, 0], Q[:, :, 0], w[:, 0], ext_f[:, 0], ext_t[:, 0],
+        zero_joint, rest_rot,
+    )

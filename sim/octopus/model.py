@@ -1,0 +1,187 @@
+"""Assembly of the CyberOctopus: eight tapered arms, the mantle, joints, rest pose.
+
+Arm m (1-based) rests along ``(cos phi_m, sin phi_m)``, ``phi_m = (m - 1/2) 45 deg``
+(paper, "CyberOctopus model"). Its base node sits on the mantle's surface;
+the arm is straight and slopes down with its taper so that every element
+touches the floor z = 0 at rest (no settling drop). Material frame: d1
+ventral (toward the floor), d2 the counter-clockwise side, d3 outward along
+the arm. The mantle is a rigid sphere resting on the floor, its frame the
+lab frame at rest.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from sim._rod_layout import (
+    C_K,
+    C_KIN_B,
+    C_KIN_F,
+    C_KIN_S,
+    C_NU,
+    C_SLIP_TOL,
+    C_ST_B,
+    C_ST_F,
+    C_ST_S,
+    C_SURF_TOL,
+    N_CONTACT,
+    N_PLANE,
+    N_SPHERE,
+    PL_NORMAL,
+    S_J,
+    S_JINV,
+    S_MASS,
+)
+from sim.control import N_ARMS
+from sim.octopus import _loop as L
+from sim.octopus.modifiers import PlantModifiers
+from sim.octopus.muscles import muscle_geometry
+from sim.octopus.presets import OctopusPreset
+from sim.octopus.suckers import sucker_lengths
+from sim.rods import RodParams, make_tapered_rod, pack_params
+
+#: rest directions of the arms [rad]
+ARM_ANGLES_RAD = (np.arange(N_ARMS) + 0.5) * 2.0 * np.pi / N_ARMS
+
+
+@dataclass(frozen=True)
+class OctopusModel:
+    """Everything constant of one (preset, friction) plant, ready for the kernel."""
+
+    preset: OctopusPreset
+    rods: tuple[RodParams, ...]
+    prm: np.ndarray  # (N_PRM, n+1), shared by the 8 identical arms
+    geom: np.ndarray  # muscle fibre geometry (NF, G_ROWS, n)
+    fibre_element: np.ndarray  # (NF,) int64
+    tm_fmax: np.ndarray  # (n,) [N]
+    sucker_len: np.ndarray  # (2, n) [m]
+    attach: np.ndarray  # (8, 3) attachment points, body frame [m]
+    rest_rot: np.ndarray  # (8, 3, 3)
+    joint: np.ndarray  # (4,)
+    zero_joint: np.ndarray  # (4,)
+    sprm: np.ndarray  # (7,) body mass/inertia
+    plane: np.ndarray  # (6,)
+    contact: np.ndarray  # (10,)
+    gravity: np.ndarray  # (3,)
+    cst: np.ndarray  # (N_CST,)
+    contact_k0: int
+    body_rest: np.ndarray  # (3,) body centre at rest [m]
+
+    @property
+    def n(self) -> int:
+        return self.preset.n_elements
+
+
+def _arm(preset: OctopusPreset, phi: float, body_z: float) -> tuple[RodParams, np.ndarray]:
+    n = preset.n_elements
+    drop = (preset.arm_base_radius_m - preset.arm_tip_radius_m) / (n - 1)  # per element
+    sin_a = drop * n / preset.arm_length_m
+    cos_a = np.sqrt(1.0 - sin_a**2)
+    radial = np.array([np.cos(phi), np.sin(phi), 0.0])
+    direction = cos_a * radial + np.array([0.0, 0.0, -sin_a])
+    normal = -sin_a * radial + np.array([0.0, 0.0, -cos_a])
+    z0 = preset.arm_base_radius_m + 0.5 * drop
+    rb = preset.body_radius_m
+    rho = np.sqrt(max(rb**2 - (z0 - body_z) ** 2, 0.0))
+    start = rho * radial + np.array([0.0, 0.0, z0])
+    rod = make_tapered_rod(
+        n,
+        preset.arm_length_m,
+        preset.arm_base_radius_m,
+        preset.arm_tip_radius_m,
+        preset.arm_density_kg_m3,
+        preset.arm_youngs_pa,
+        preset.arm_shear_pa,
+        start_m=start,
+        direction=direction,
+        normal=normal,
+    )
+    return rod, start - np.array([0.0, 0.0, body_z])
+
+
+@lru_cache(maxsize=16)
+def build_model(preset: OctopusPreset, friction: tuple[float, float, float] | None = None) -> OctopusModel:
+    """The plant for ``preset``; ``friction`` replaces the kinetic floor coefficients
+    (static ones scaled by the same factor per direction)."""
+    p = preset
+    body_z = p.body_radius_m
+    rods, attach = [], []
+    for phi in ARM_ANGLES_RAD:
+        rod, a = _arm(p, float(phi), body_z)
+        rods.append(rod)
+        attach.append(a)
+    r0 = rods[0]
+    c_v = np.full(r0.n + 1, np.exp(-p.damping_translational_1_s * p.dt_s))
+    c_w = np.full((3, r0.n), np.exp(-p.damping_rotational_1_s * p.dt_s))
+    prm = pack_params(r0, c_v, c_w)
+    geom, fib, tm_fmax = muscle_geometry(p, r0.radius)
+    rest_rot = np.stack([rod.directors[:, :, 0].T.copy() for rod in rods])
+
+    mass = p.body_density_kg_m3 * 4.0 / 3.0 * np.pi * p.body_radius_m**3
+    inertia = 0.4 * mass * p.body_radius_m**2
+    sprm = np.zeros(N_SPHERE)
+    sprm[S_MASS] = mass
+    sprm[S_J : S_J + 3] = inertia
+    sprm[S_JINV : S_JINV + 3] = 1.0 / inertia
+
+    plane = np.zeros(N_PLANE)
+    plane[PL_NORMAL + 2] = 1.0
+    kin = np.asarray(p.floor_kinetic, dtype=np.float64)
+    st = np.asarray(p.floor_static, dtype=np.float64)
+    if friction is not None:
+        new = np.asarray(friction, dtype=np.float64)
+        st = st * np.divide(new, kin, out=np.ones(3), where=kin > 0)
+        kin = new
+    contact = np.zeros(N_CONTACT)
+    contact[C_K] = p.floor_k_n_m
+    contact[C_NU] = p.floor_nu_ns_m
+    contact[C_SLIP_TOL] = p.floor_slip_tol_m_s
+    contact[C_KIN_F], contact[C_KIN_B], contact[C_KIN_S] = kin
+    contact[C_ST_F], contact[C_ST_B], contact[C_ST_S] = st
+    contact[C_SURF_TOL] = 1.0e-4
+
+    cst = np.zeros(L.N_CST)
+    cst[L.K_DT] = p.dt_s
+    cst[L.K_CYCLE] = p.cycle_time_s
+    cst[L.K_BODY_R] = p.body_radius_m
+    cst[L.K_BODY_K] = p.body_floor_k_n_m
+    cst[L.K_BODY_NU] = p.body_floor_nu_ns_m
+    body_mu = p.body_friction if friction is None else p.body_friction * float(np.mean(kin) / np.mean(p.floor_kinetic))
+    cst[L.K_BODY_MU] = body_mu
+    cst[L.K_CAPTURE] = p.sucker_capture_m
+    cst[L.K_ADHESION] = p.sucker_adhesion_n_m
+    cst[L.K_SUCKER_DAMP] = p.sucker_damping_ns_m2
+    cst[L.K_ARM_K] = p.arm_contact_k_n_m
+    cst[L.K_ARM_NU] = p.arm_contact_nu_ns_m
+    cst[L.K_BOUND] = p.divergence_bound_m
+    cst[L.K_BODY_DAMP_V] = np.exp(-p.damping_translational_1_s * p.dt_s)
+    cst[L.K_BODY_DAMP_W] = np.exp(-p.damping_translational_1_s * p.dt_s)
+
+    return OctopusModel(
+        preset=p,
+        rods=tuple(rods),
+        prm=prm,
+        geom=geom,
+        fibre_element=fib,
+        tm_fmax=tm_fmax,
+        sucker_len=sucker_lengths(p),
+        attach=np.ascontiguousarray(np.stack(attach)),
+        rest_rot=np.ascontiguousarray(rest_rot),
+        joint=np.array([p.joint_k_n_m, p.joint_nu_ns_m, p.joint_kt_nm_rad, p.joint_nut_nms_rad]),
+        zero_joint=np.array([0.0, 0.0, p.joint_kt_nm_rad, p.joint_nut_nms_rad]),
+        sprm=sprm,
+        plane=plane,
+        contact=contact,
+        gravity=np.array([0.0, 0.0, -p.gravity_m_s2]),
+        cst=cst,
+        contact_k0=int(np.ceil(p.arm_contact_skip * p.n_elements)),
+        body_rest=np.array([0.0, 0.0, body_z]),
+    )
+
+
+def model_for(preset: OctopusPreset, modifiers: PlantModifiers) -> OctopusModel:
+    """The plant for a preset and the modifiers that change constants (friction)."""
+    return build_model(preset, modifiers.friction)

@@ -1,0 +1,138 @@
+"""Fidelity presets of the CyberOctopus simulator and the model's constants.
+
+Every number of the model lives in one frozen :class:`OctopusPreset`; the two
+named presets differ only in resolution (elements per arm, time step, frame
+rate of the optional trajectory). Values marked (ours) are our choices where
+the paper and the lab's public models are silent (SIM_SPEC §2–§6); the
+others cite their source.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class OctopusPreset:
+    """All constants of one simulator configuration (SI units)."""
+
+    name: str
+    #: elements per arm
+    n_elements: int
+    #: time step [s]
+    dt_s: float
+    # --- arm (COOMM: Chang et al.; SIM_SPEC §2) ---
+    arm_length_m: float = 0.2
+    arm_base_radius_m: float = 0.012
+    arm_tip_radius_m: float = 0.0012
+    arm_density_kg_m3: float = 1050.0
+    arm_youngs_pa: float = 1.0e4
+    #: G = E / 3 (COOMM, Poisson ratio 0.5)
+    arm_shear_pa: float = 1.0e4 / 3.0
+    # --- body (ours): a rigid sphere, the mantle ---
+    body_radius_m: float = 0.025
+    body_density_kg_m3: float = 1050.0
+    #: Coulomb coefficient of the mantle on the floor (ours: smooth skin, low)
+    body_friction: float = 0.15
+    # --- arm-body FixedJoint (ours): stiff enough that the base follows the body ---
+    joint_k_n_m: float = 1.0e3
+    joint_nu_ns_m: float = 1.0
+    joint_kt_nm_rad: float = 2.0e-2
+    joint_nut_nms_rad: float = 1.0e-4
+    # --- muscles (COOMM octopus arm: ratios of the 12 mm base radius, max stresses) ---
+    lm_offset_ratio: float = 0.0075 / 0.012
+    om_offset_ratio: float = 0.01125 / 0.012
+    om_turns: float = 6.0
+    lm_area_ratio: float = (0.003 / 0.012) ** 2
+    om_area_ratio: float = (0.00075 / 0.012) ** 2
+    tm_area_ratio: float = (0.0045 / 0.012) ** 2 - (0.002 / 0.012) ** 2
+    lm_max_stress_pa: float = 1.0e4
+    tm_max_stress_pa: float = 1.5e4
+    om_max_stress_pa: float = 1.0e5
+    # --- suckers (ours; no public model exists) ---
+    #: arc-length ranges of the proximal and mid-arm groups, fractions of L0
+    sp_range: tuple[float, float] = (0.10, 0.40)
+    sm_range: tuple[float, float] = (0.40, 0.70)
+    #: ventral surface within this distance of the floor is captured [m]
+    sucker_capture_m: float = 3.0e-3
+    #: adhesion at full activation, per unit arm length [N/m]
+    sucker_adhesion_n_m: float = 10.0
+    #: tangential damping at full activation, per unit arm length [N s/m²]
+    sucker_damping_ns_m2: float = 1.0e4
+    # --- floor (ours, PyElastica RodPlaneContactWithAnisotropicFriction form) ---
+    floor_k_n_m: float = 5.0e2
+    floor_nu_ns_m: float = 0.2
+    floor_slip_tol_m_s: float = 1.0e-4
+    #: kinetic Coulomb coefficients: forward, backward, sideways (along the arm)
+    floor_kinetic: tuple[float, float, float] = (0.25, 0.25, 0.35)
+    #: static coefficients (PyElastica applies them below the slip tolerance)
+    floor_static: tuple[float, float, float] = (0.40, 0.40, 0.50)
+    body_floor_k_n_m: float = 2.0e3
+    body_floor_nu_ns_m: float = 2.0
+    # --- arm-to-arm contact (PyElastica RodRodContact form, ours) ---
+    arm_contact_k_n_m: float = 5.0e2
+    arm_contact_nu_ns_m: float = 0.1
+    #: proximal fraction of each arm left out of arm-arm contact: the bases
+    #: always touch at the body (the web between arms), so contact there is
+    #: not a collision
+    arm_contact_skip: float = 0.2
+    # --- damping (PyElastica AnalyticalLinearDamper, uniform form: v, w *= exp(-g dt)) ---
+    #: decay rate of node and body velocities [1/s] (ours: a light viscous medium)
+    damping_translational_1_s: float = 1.0
+    #: decay rate of element angular velocities [1/s] (ours: calms the fast
+    #: shear-rotation modes of the thin tip; J is tiny, so slow bending is unaffected)
+    damping_rotational_1_s: float = 50.0
+    # --- gait timing (ours) ---
+    cycle_time_s: float = 1.0
+    #: zero-control settle before the cycle starts (arms and body come to rest)
+    settle_time_s: float = 0.3
+    gravity_m_s2: float = 9.80665
+    #: a node farther than this from the origin counts as divergence [m]
+    divergence_bound_m: float = 5.0
+    #: trajectory frames per second when trajectories are requested
+    frame_rate_hz: float = 30.0
+
+    def __post_init__(self) -> None:
+        if self.n_elements < 4:
+            raise ValueError(f"n_elements must be at least 4, got {self.n_elements}")
+        for f in fields(self):
+            val = getattr(self, f.name)
+            if isinstance(val, float) and not np.isfinite(val):
+                raise ValueError(f"{f.name} must be finite, got {val}")
+        if not 0 < self.dt_s <= 1e-3:
+            raise ValueError(f"dt_s must be in (0, 1e-3] s, got {self.dt_s}")
+        if self.cycle_time_s <= 0 or self.settle_time_s < 0:
+            raise ValueError("cycle_time_s must be positive and settle_time_s non-negative")
+
+    @property
+    def cycle_steps(self) -> int:
+        """Time steps of one locomotion cycle."""
+        return int(round(self.cycle_time_s / self.dt_s))
+
+    @property
+    def settle_steps(self) -> int:
+        """Time steps of the settle phase."""
+        return int(round(self.settle_time_s / self.dt_s))
+
+    def with_(self, **changes) -> OctopusPreset:
+        """A copy with some constants changed (validated)."""
+        return replace(self, **changes)
+
+
+#: the lab's resolution class (SIM_SPEC §6: 50–100 elements per arm)
+PAPER = OctopusPreset(name="paper", n_elements=50, dt_s=2.0e-5)
+#: for the local two-core mode and tests
+FAST = OctopusPreset(name="fast", n_elements=16, dt_s=2.0e-4)
+
+PRESETS: dict[str, OctopusPreset] = {"paper": PAPER, "fast": FAST}
+
+
+def get_preset(preset: str | OctopusPreset) -> OctopusPreset:
+    """Look up a preset by name (or pass one through)."""
+    if isinstance(preset, OctopusPreset):
+        return preset
+    if preset not in PRESETS:
+        raise ValueError(f"unknown simulator preset {preset!r}; expected one of {sorted(PRESETS)}")
+    return PRESETS[preset]

@@ -1,0 +1,447 @@
+"""A generic batched rod system: B candidates × R rods, advanced in one compiled call.
+
+The whole time loop runs inside one ``@njit(parallel=True)`` function with
+``prange`` over the candidates; each candidate advances its R rods (and an
+optional rigid sphere) step by step with the building blocks of
+:mod:`sim._rod_kernels`. A candidate whose rods diverge (NaN/inf, or a node
+beyond ``bound_m``) stops and is flagged; the others run on.
+
+Step order (PyElastica ``PositionVerlet`` with the features registered in
+this order: user loads, gravity, joints, rod–rod contacts, plane contact)::
+
+    half drift (rods, sphere); clamp values
+    geometry + internal loads (every rod)
+    user loads -> gravity (rods, sphere) -> fixed joints (sphere–rod end)
+        -> rod–rod contact pairs (in the given order) -> rod–plane contact
+    kick (rods, sphere); clamp rates; damping (rods)
+    half drift; clamp values; zero external loads
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from sim import _rod_kernels as K
+from sim._rod_layout import (
+    C_K,
+    C_KIN_B,
+    C_KIN_F,
+    C_KIN_S,
+    C_NU,
+    C_SLIP_TOL,
+    C_ST_B,
+    C_ST_F,
+    C_ST_S,
+    C_SURF_TOL,
+    DAMP_NONE,
+    DAMP_PHYSICAL,
+    DAMP_UNIFORM,
+    DIV_OK,
+    N_CONTACT,
+    N_SPHERE,
+    S_J,
+    S_JINV,
+    S_MASS,
+)
+from sim.rods import RodBatchState, RodParams, damping_factors, new_workspace, pack_params
+
+
+@dataclass(frozen=True)
+class PlaneSpec:
+    """Floor for ``RodPlaneContact(WithAnisotropicFriction)``. k [N/m], nu [N s/m],
+    slip_tol [m/s]; μ arrays (forward, backward, sideways); friction=False gives
+    the frictionless ``RodPlaneContact``."""
+
+    k: float
+    nu: float
+    origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    slip_tol_m_s: float = 1e-4
+    kinetic_mu: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    static_mu: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    friction: bool = True
+    surface_tol_m: float = 1e-4
+
+
+@dataclass(frozen=True)
+class DampingSpec:
+    """``AnalyticalLinearDamper``: either uniform_per_s [1/s], or translational
+    [kg/s] and rotational [kg m²/s] constants."""
+
+    uniform_per_s: float | None = None
+    translational: float | None = None
+    rotational: float | None = None
+
+
+@dataclass(frozen=True)
+class SphereSpec:
+    """Rigid sphere as PyElastica's ``Sphere``: centre [m], radius [m], density
+    [kg/m³]; directors d1 = x, d2 = y, d3 = z."""
+
+    center_m: tuple[float, float, float]
+    radius_m: float
+    density_kg_m3: float
+
+
+@dataclass(frozen=True)
+class JointSpec:
+    """``FixedJoint`` from the sphere (system one) to a rod end (system two).
+    end: "base" (node 0, element 0) or "tip" (node n, element n-1); k [N/m],
+    nu [N s/m], kt [N m/rad], nut [N m s/rad]; rest_rotation (3, 3) C12* or
+    None for the relative rotation of the rest pose (Q_sphere Q_rodᵀ)."""
+
+    rod: int
+    k: float
+    nu: float
+    kt: float
+    nut: float = 0.0
+    end: str = "base"
+    rest_rotation: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class ContactPair:
+    """``RodRodContact`` between rods a and b: k [N/m], nu [N s/m]."""
+
+    rod_a: int
+    rod_b: int
+    k: float
+    nu: float
+
+
+@dataclass
+class SystemState:
+    """Rods (B, R, ...) and sphere (B, ...) state of a batch; see RodBatchState."""
+
+    rods: RodBatchState
+    sphere_x: np.ndarray  # (B, 3) [m]
+    sphere_v: np.ndarray  # (B, 3) [m/s]
+    sphere_Q: np.ndarray  # (B, 3, 3)
+    sphere_w: np.ndarray  # (B, 3) [rad/s]
+
+    def copy(self) -> SystemState:
+        return SystemState(
+            self.rods.copy(),
+            self.sphere_x.copy(),
+            self.sphere_v.copy(),
+            self.sphere_Q.copy(),
+            self.sphere_w.copy(),
+        )
+
+
+@dataclass
+class RunResult:
+    """status (B, R) int8: DIV_OK, DIV_NONFINITE or DIV_OUT_OF_BOUNDS per rod;
+    steps (B,) int64: steps completed per candidate; wall_s: seconds."""
+
+    status: np.ndarray
+    steps: np.ndarray
+    wall_s: float = 0.0
+    diverged: np.ndarray = field(default=None)  # (B,) bool
+
+    def __post_init__(self) -> None:
+        self.diverged = np.any(self.status != DIV_OK, axis=1)
+
+
+def _check_positive(name: str, value: float) -> None:
+    if not np.isfinite(value) or value <= 0.0:
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+
+
+class RodSystem:
+    """R rods (same n) with optional gravity, damping, plane, rod–rod contacts,
+    a rigid sphere joined to rod ends, and clamped bases; see module docstring."""
+
+    def __init__(
+        self,
+        rods: list[RodParams],
+        dt_s: float,
+        gravity_m_s2=(0.0, 0.0, -9.80665),
+        damping: DampingSpec | None = None,
+        plane: PlaneSpec | None = None,
+        contacts: tuple[ContactPair, ...] = (),
+        sphere: SphereSpec | None = None,
+        joints: tuple[JointSpec, ...] = (),
+        clamp_base: tuple[bool, ...] | None = None,
+        bound_m: float = 100.0,
+        check_every: int = 10,
+    ) -> None:
+        if not rods:
+            raise ValueError("need at least one rod")
+        n = rods[0].n
+        if any(r.n != n for r in rods):
+            raise ValueError("all rods must have the same number of elements")
+        _check_positive("dt_s", dt_s)
+        _check_positive("bound_m", bound_m)
+        if check_every < 1:
+            raise ValueError(f"check_every must be >= 1, got {check_every}")
+        self.rods = list(rods)
+        self.n = n
+        self.dt_s = float(dt_s)
+        self.bound_m = float(bound_m)
+        self.check_every = int(check_every)
+        r = len(rods)
+        self.gravity = np.zeros(3) if gravity_m_s2 is None else np.asarray(gravity_m_s2, float)
+        if self.gravity.shape != (3,):
+            raise ValueError("gravity_m_s2 must have shape (3,)")
+        self.has_gravity = gravity_m_s2 is not None
+
+        self.damp_mode = DAMP_NONE
+        prms = []
+        for rod in rods:
+            cv = cw = None
+            if damping is not None:
+                cv, cw = damping_factors(
+                    rod, self.dt_s, damping.uniform_per_s, damping.translational, damping.rotational
+                )
+                self.damp_mode = DAMP_UNIFORM if damping.uniform_per_s is not None else DAMP_PHYSICAL
+            prms.append(pack_params(rod, cv, cw))
+        self.prm = np.ascontiguousarray(np.stack(prms))
+
+        self.plane = np.zeros(6)
+        self.contact = np.zeros(N_CONTACT)
+        self.has_plane = plane is not None
+        self.friction = bool(plane.friction) if plane is not None else False
+        if plane is not None:
+            nrm = np.asarray(plane.normal, float)
+            if nrm.shape != (3,) or not np.isclose(np.linalg.norm(nrm), 1.0):
+                raise ValueError("plane normal must be a unit (3,) vector")
+            self.plane[:3] = plane.origin_m
+            self.plane[3:] = nrm
+            _check_positive("plane k", plane.k)
+            if plane.nu < 0 or plane.slip_tol_m_s <= 0:
+                raise ValueError("plane nu must be >= 0 and slip_tol_m_s > 0")
+            c = self.contact
+            c[C_K], c[C_NU], c[C_SLIP_TOL] = plane.k, plane.nu, plane.slip_tol_m_s
+            c[C_KIN_F], c[C_KIN_B], c[C_KIN_S] = plane.kinetic_mu
+            c[C_ST_F], c[C_ST_B], c[C_ST_S] = plane.static_mu
+            c[C_SURF_TOL] = plane.surface_tol_m
+            if np.any(self.contact[C_KIN_F : C_ST_S + 1] < 0):
+                raise ValueError("friction coefficients must be >= 0")
+
+        for p in contacts:
+            if not (0 <= p.rod_a < r and 0 <= p.rod_b < r) or p.rod_a == p.rod_b:
+                raise ValueError(f"contact pair ({p.rod_a}, {p.rod_b}) needs two distinct rods")
+        self.pair_ab = np.array([[p.rod_a, p.rod_b] for p in contacts], np.int64).reshape(-1, 2)
+        self.pair_kn = np.array([[p.k, p.nu] for p in contacts], float).reshape(-1, 2)
+
+        self.has_sphere = sphere is not None
+        self.sphere_spec = sphere
+        self.sprm = np.zeros(N_SPHERE)
+        if sphere is not None:
+            _check_positive("sphere radius_m", sphere.radius_m)
+            _check_positive("sphere density_kg_m3", sphere.density_kg_m3)
+            rad = np.float64(sphere.radius_m)
+            volume = np.float64(4.0 / 3.0 * np.pi * rad**3)
+            mass = np.float64(volume * np.float64(sphere.density_kg_m3))
+            j = np.zeros((3, 3))
+            np.fill_diagonal(j, 2.0 / 5.0 * mass * rad**2)
+            self.sprm[S_MASS] = mass
+            self.sprm[S_J : S_J + 3] = np.diagonal(j)
+            self.sprm[S_JINV : S_JINV + 3] = np.diagonal(np.linalg.inv(j))
+        elif joints:
+            raise ValueError("joints need a sphere")
+        self.joint_rod = np.array([jt.rod for jt in joints], np.int64)
+        self.joint_node = np.zeros(len(joints), np.int64)
+        self.joint_elem = np.zeros(len(joints), np.int64)
+        self.joint_par = np.zeros((len(joints), 4))
+        self.joint_rest = np.zeros((len(joints), 3, 3))
+        sphere_q0 = np.eye(3)
+        for i, jt in enumerate(joints):
+            if not 0 <= jt.rod < r:
+                raise ValueError(f"joint rod index {jt.rod} out of range")
+            if jt.end not in ("base", "tip"):
+                raise ValueError(f"joint end must be 'base' or 'tip', got {jt.end!r}")
+            self.joint_node[i] = 0 if jt.end == "base" else n
+            self.joint_elem[i] = 0 if jt.end == "base" else n - 1
+            self.joint_par[i] = (jt.k, jt.nu, jt.kt, jt.nut)
+            if jt.rest_rotation is None:
+                self.joint_rest[i] = sphere_q0 @ rods[jt.rod].directors[:, :, self.joint_elem[i]].T
+            else:
+                rest = np.asarray(jt.rest_rotation, float)
+                if rest.shape != (3, 3):
+                    raise ValueError("rest_rotation must be (3, 3)")
+                self.joint_rest[i] = rest
+
+        clamp = (False,) * r if clamp_base is None else tuple(bool(c) for c in clamp_base)
+        if len(clamp) != r:
+            raise ValueError(f"clamp_base needs one flag per rod ({r})")
+        self.clamp = np.array(clamp, dtype=np.bool_)
+        self.clamp_x = np.stack([rod.position[:, 0] for rod in rods])
+        self.clamp_Q = np.stack([rod.directors[:, :, 0] for rod in rods])
+
+    def initial_state(self, batch: int) -> SystemState:
+        """Rest pose for every candidate; the sphere at its centre, at rest."""
+        rods = RodBatchState.at_rest(self.rods, batch)
+        c = np.zeros(3) if self.sphere_spec is None else np.asarray(self.sphere_spec.center_m, float)
+        return SystemState(
+            rods=rods,
+            sphere_x=np.tile(c, (batch, 1)),
+            sphere_v=np.zeros((batch, 3)),
+            sphere_Q=np.tile(np.eye(3), (batch, 1, 1)),
+            sphere_w=np.zeros((batch, 3)),
+        )
+
+    def run(
+        self,
+        state: SystemState,
+        n_steps: int,
+        force: np.ndarray | None = None,
+        torque: np.ndarray | None = None,
+        threads: int | None = None,
+    ) -> RunResult:
+        """Advance ``state`` in place by ``n_steps`` steps of dt_s.
+
+        force: optional (B, R, 3, n+1) lab-frame node forces [N] and torque:
+        (B, R, 3, n) material-frame element torques [N m], applied every step.
+        threads: numba threads (default: all). Returns a RunResult.
+        """
+        import time
+
+        state.rods.check()
+        b, r = state.rods.x.shape[:2]
+        n = self.n
+        if r != len(self.rods) or state.rods.x.shape[3] != n + 1:
+            raise ValueError(f"state has {r} rods of {state.rods.x.shape[3] - 1} elements, "
+                             f"system has {len(self.rods)} of {n}")
+        if n_steps < 0:
+            raise ValueError(f"n_steps must be >= 0, got {n_steps}")
+        has_loads = force is not None or torque is not None
+        uf = np.zeros((b, r, 3, n + 1)) if force is None else np.ascontiguousarray(force, float)
+        ut = np.zeros((b, r, 3, n)) if torque is None else np.ascontiguousarray(torque, float)
+        if uf.shape != (b, r, 3, n + 1) or ut.shape != (b, r, 3, n):
+            raise ValueError("force must be (B, R, 3, n+1) and torque (B, R, 3, n)")
+        ws = new_workspace(n, (b, r))
+        status = np.zeros((b, r), np.int8)
+        steps = np.zeros(b, np.int64)
+        old = numba.get_num_threads()
+        if threads is not None:
+            numba.set_num_threads(int(threads))
+        t0 = time.perf_counter()
+        try:
+            _run_batch(
+                state.rods.x, state.rods.v, state.rods.Q, state.rods.w, self.prm, ws, uf, ut,
+                has_loads, state.sphere_x, state.sphere_v, state.sphere_Q, state.sphere_w,
+                self.sprm, self.has_sphere, self.joint_rod, self.joint_node, self.joint_elem,
+                self.joint_par, self.joint_rest, self.pair_ab, self.pair_kn, self.plane,
+                self.contact, self.has_plane, self.friction, self.gravity, self.has_gravity,
+                self.damp_mode, self.clamp, self.clamp_x, self.clamp_Q, self.dt_s, int(n_steps),
+                self.bound_m, self.check_every, status, steps,
+            )
+        finally:
+            numba.set_num_threads(old)
+        return RunResult(status=status, steps=steps, wall_s=time.perf_counter() - t0)
+
+
+@njit(cache=True)
+def _candidate_step(
+    x, v, Q, w, prm, ws, intf, intt, extf, extt, zn, zt, uf, ut, has_loads, sx, sv, sQ, sw, sf,
+    st, sprm, has_sphere, joint_rod, joint_node, joint_elem, joint_par, joint_rest, pair_ab,
+    pair_kn, plane, contact, has_plane, friction, gravity, has_gravity, damp_mode, clamp,
+    clamp_x, clamp_Q, dt, recompute,
+):
+    """One Position-Verlet step of one candidate (all its rods and the sphere)."""
+    r = x.shape[0]
+    half = 0.5 * dt
+    for m in range(r):
+        K.half_drift(x[m], v[m], Q[m], w[m], half, ws[m], recompute)
+        if clamp[m]:
+            K.fix_node_values(x[m], Q[m], 0, 0, clamp_x[m], clamp_Q[m])
+    if has_sphere:
+        K.sphere_half_drift(sx, sv, sQ, sw, half)
+    for m in range(r):
+        K.update_geometry(x[m], Q[m], prm[m], ws[m])
+        K.internal_loads(x[m], v[m], Q[m], w[m], prm[m], ws[m], zn, zt, intf[m], intt[m])
+    if has_loads:
+        for m in range(r):
+            K.add_loads(uf[m], ut[m], extf[m], extt[m])
+    if has_gravity:
+        for m in range(r):
+            K.add_gravity(prm[m], gravity, extf[m])
+        if has_sphere:
+            K.sphere_gravity(sprm, gravity, sf)
+    for j in range(joint_rod.shape[0]):
+        m = joint_rod[j]
+        a = joint_node[j]
+        e = joint_elem[j]
+        K.fixed_joint(
+            sx, sv, sQ, sw, sf, st,
+            x[m][:, a], v[m][:, a], Q[m][:, :, e], w[m][:, e], extf[m][:, a], extt[m][:, e],
+            joint_par[j], joint_rest[j],
+        )
+    for p in range(pair_ab.shape[0]):
+        a = pair_ab[p, 0]
+        c = pair_ab[p, 1]
+        K.rod_rod_contact(
+            x[a], v[a], intf[a], extf[a], ws[a], x[c], v[c], intf[c], extf[c], ws[c],
+            pair_kn[p, 0], pair_kn[p, 1],
+        )
+    if has_plane:
+        for m in range(r):
+            K.plane_contact(
+                x[m], v[m], Q[m], w[m], prm[m], ws[m], intf[m], intt[m], extf[m], extt[m],
+                plane, contact, friction,
+            )
+    for m in range(r):
+        K.kick(v[m], w[m], intf[m], extf[m], intt[m], extt[m], prm[m], ws[m], dt)
+        if clamp[m]:
+            K.fix_node_rates(v[m], w[m], 0, 0)
+        K.damp(v[m], w[m], prm[m], ws[m], damp_mode)
+    if has_sphere:
+        K.sphere_kick(sv, sw, sf, st, sprm, dt)
+    for m in range(r):
+        K.half_drift(x[m], v[m], Q[m], w[m], half, ws[m], True)
+        if clamp[m]:
+            K.fix_node_values(x[m], Q[m], 0, 0, clamp_x[m], clamp_Q[m])
+        K.zero_loads(extf[m], extt[m])
+    if has_sphere:
+        K.sphere_half_drift(sx, sv, sQ, sw, half)
+        for i in range(3):
+            sf[i] = 0.0
+            st[i] = 0.0
+
+
+@njit(cache=True, parallel=True)
+def _run_batch(
+    x, v, Q, w, prm, ws, uf, ut, has_loads, sx, sv, sQ, sw, sprm, has_sphere, joint_rod,
+    joint_node, joint_elem, joint_par, joint_rest, pair_ab, pair_kn, plane, contact, has_plane,
+    friction, gravity, has_gravity, damp_mode, clamp, clamp_x, clamp_Q, dt, n_steps, bound,
+    check_every, status, steps,
+):
+    """prange over candidates; each runs n_steps or stops at its first divergence."""
+    b = x.shape[0]
+    r = x.shape[1]
+    n = Q.shape[4]
+    for ib in prange(b):
+        intf = np.zeros((r, 3, n + 1))
+        extf = np.zeros((r, 3, n + 1))
+        intt = np.zeros((r, 3, n))
+        extt = np.zeros((r, 3, n))
+        zn = np.zeros((3, n))
+        zt = np.zeros((3, n - 1))
+        sf = np.zeros(3)
+        st = np.zeros(3)
+        done = 0
+        for s in range(n_steps):
+            _candidate_step(
+                x[ib], v[ib], Q[ib], w[ib], prm, ws[ib], intf, intt, extf, extt, zn, zt,
+                uf[ib], ut[ib], has_loads, sx[ib], sv[ib], sQ[ib], sw[ib], sf, st, sprm,
+                has_sphere, joint_rod, joint_node, joint_elem, joint_par, joint_rest, pair_ab,
+                pair_kn, plane, contact, has_plane, friction, gravity, has_gravity, damp_mode,
+                clamp, clamp_x, clamp_Q, dt, s == 0,
+            )
+            done = s + 1
+            if done % check_every == 0 or done == n_steps:
+                bad = False
+                for m in range(r):
+                    code = K.divergence_code(x[ib, m], v[ib, m], w[ib, m], bound)
+                    if code != DIV_OK:
+                        status[ib, m] = code
+                        bad = True
+                if bad:
+                    break
+        steps[ib] = done

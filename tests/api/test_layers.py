@@ -1,0 +1,199 @@
+"""The API layers (auth, validation, error mapping, routing) over in-process fakes of the model,
+store and evaluator. The same behaviour against the real pieces is in test_http_real.py."""
+
+import pytest
+
+from sim.control import DIM
+
+PROBLEM = "application/problem+json"
+
+
+def _u(v=0.0, n=DIM):
+    return [v] * n
+
+
+def test_health_and_models_need_no_key(fake_client):
+    fake_client.headers.pop("X-API-Key")
+    assert fake_client.get("/v1/health").json()["status"] == "ok"
+    models = fake_client.get("/v1/models").json()["models"]
+    assert [m["run"] for m in models] == ["r1"] and models[0]["y_max"] == 1.5
+    ready = fake_client.get("/v1/ready")
+    assert ready.status_code == 200 and ready.json()["ready"]
+
+
+@pytest.mark.parametrize(
+    "method,path,body",
+    [
+        ("post", "/v1/samples", {"n": 2}),
+        ("post", "/v1/edits", {"controls": [_u()], "preset": "muscles_x0.75"}),
+        ("post", "/v1/evaluations", {"controls": [_u()]}),
+        ("get", "/v1/evaluations/abc", None),
+        ("get", "/v1/runs", None),
+        ("get", "/v1/runs/r1", None),
+    ],
+)
+def test_auth_missing_wrong_right(fake_client, method, path, body):
+    kw = {} if body is None else {"json": body}
+    key = fake_client.headers.pop("X-API-Key")
+    missing = getattr(fake_client, method)(path, **kw)
+    assert missing.status_code == 401 and missing.headers["content-type"] == PROBLEM
+    assert "missing API key" in missing.json()["detail"]
+    assert missing.headers["www-authenticate"] == "ApiKey"
+    for wrong in ("nope", key[:-1], key + "x", key.upper(), ""):
+        r = getattr(fake_client, method)(path, headers={"X-API-Key": wrong}, **kw)
+        assert r.status_code == 401, wrong
+    ok = getattr(fake_client, method)(path, headers={"X-API-Key": key}, **kw)
+    assert ok.status_code in (200, 202, 404), ok.text  # 404: the unknown job id, past auth
+    if path.endswith("abc"):
+        assert "no evaluation job" in ok.json()["detail"]
+
+
+def test_dev_key_is_refused_when_keys_are_configured(fake_client):
+    r = fake_client.post("/v1/samples", json={"n": 1}, headers={"X-API-Key": "duo-dev-key"})
+    assert r.status_code == 401
+
+
+@pytest.mark.parametrize(
+    "path,body,fragment",
+    [
+        ("/v1/samples", {"n": 0}, "n"),
+        ("/v1/samples", {"n": 65}, "limit of 64"),
+        ("/v1/samples", {"n": 5000}, "n"),
+        ("/v1/samples", {"n": 2, "direction_deg": 400}, "direction_deg"),
+        ("/v1/samples", {"n": 2, "target": 1.0, "target_fraction": 0.5}, "either target"),
+        ("/v1/samples", {"n": 2, "target_fraction": 1.5}, "target_fraction"),
+        ("/v1/samples", {"n": 2, "guidance_scale": -1}, "guidance_scale"),
+        ("/v1/samples", {"n": 2, "seed": -3}, "seed"),
+        ("/v1/samples", {"n": 2, "bogus": 1}, "bogus"),
+        ("/v1/samples", {"n": 2, "run": "nope"}, "not served"),
+        ("/v1/edits", {"controls": [_u(n=215)], "preset": "muscles_x0.75"}, "at least 216"),
+        ("/v1/edits", {"controls": [_u(n=217)], "preset": "muscles_x0.75"}, "at most 216"),
+        ("/v1/edits", {"controls": [_u(1.5)], "preset": "muscles_x0.75"}, "less than or equal to 1"),
+        ("/v1/edits", {"controls": [_u()], "preset": "muscles_x0.5"}, "preset"),
+        ("/v1/edits", {"controls": [_u()]}, "give a preset"),
+        ("/v1/edits", {"controls": [], "preset": "muscles_x0.75"}, "controls"),
+        ("/v1/edits", {"controls": [_u()], "preset": "suction_x0.25", "resample_steps": 50}, "limit of 20"),
+        ("/v1/edits", {"controls": [_u()], "constraints": [{"channels": ["arm9.LM1.amp"], "value": 0}]}, "arm"),
+        ("/v1/edits", {"controls": [_u()], "constraints": [{"channels": ["arm1.*.width"], "scale": 0.5}]},
+         "amplitude channels only"),
+        ("/v1/edits", {"controls": [_u()], "constraints": [{"channels": ["zz*"], "value": 0}]}, "matches no"),
+        ("/v1/edits", {"controls": [_u()], "constraints": [{"channels": [216], "value": 0}]}, "outside"),
+        ("/v1/edits", {"controls": [_u()], "constraints": [{"channels": [1], "value": 0, "upper": 0.5}]},
+         "exactly one"),
+        ("/v1/edits", {"controls": [_u()], "constraints": [{"channels": [1], "lower": 0.5, "upper": 0}]},
+         "above upper"),
+        ("/v1/evaluations", {"controls": [_u()] * 9}, "limit of 8"),
+        ("/v1/evaluations", {"controls": [_u()], "modifiers": {"disabled_arms": [0]}}, "disabled_arms"),
+        ("/v1/evaluations", {"controls": [_u()], "sim_preset": "ultra"}, "sim_preset"),
+    ],
+)
+def test_bad_input_is_a_422_problem(fake_client, path, body, fragment):
+    r = fake_client.post(path, json=body)
+    assert r.status_code in (404, 422), r.text
+    assert r.headers["content-type"] == PROBLEM
+    p = r.json()
+    assert p["status"] == r.status_code and p["instance"] == path
+    assert fragment in p["detail"] or any(fragment in str(e) for e in p.get("errors", [])), p
+
+
+@pytest.mark.parametrize("token", ["NaN", "Infinity", "-Infinity"])
+def test_non_finite_controls_are_refused(fake_client, token):
+    body = '{"controls": [[' + ",".join([token] + ["0"] * (DIM - 1)) + ']], "preset": "muscles_x0.75"}'
+    r = fake_client.post("/v1/edits", content=body, headers={"content-type": "application/json"})
+    assert r.status_code == 422 and r.headers["content-type"] == PROBLEM
+
+
+def test_malformed_json_and_unknown_routes(fake_client):
+    r = fake_client.post("/v1/samples", content="{not json", headers={"content-type": "application/json"})
+    assert r.status_code == 422 and r.headers["content-type"] == PROBLEM
+    r = fake_client.get("/v1/nothing")
+    assert r.status_code == 404 and r.headers["content-type"] == PROBLEM
+    r = fake_client.delete("/v1/samples")
+    assert r.status_code == 405 and r.headers["content-type"] == PROBLEM
+
+
+def test_sample_response_shape(fake_client):
+    r = fake_client.post("/v1/samples", json={"n": 3, "direction_deg": 45, "seed": 1, "target_fraction": 0.5})
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert body["target"] == pytest.approx(0.5) and body["gamma"] == 1 and body["delta_deg"] == 0
+    s = body["samples"][0]
+    assert len(s["control"]) == DIM and len(s["control_phi"]) == DIM
+    # 45 deg is one whole arm step: arm 2 does what arm 1 did
+    assert s["control_phi"][27:54] == s["control"][0:27]
+    assert s["structured"]["arm2"]["LM1"]["amp"] == s["control_phi"][27]
+    assert set(s["prediction"]) == {"mean", "std"}
+    again = fake_client.post("/v1/samples", json={"n": 3, "direction_deg": 45, "seed": 1, "target_fraction": 0.5})
+    assert again.json() == body
+
+
+def test_edit_with_constraints_is_exact(fake_client):
+    u = [0.3] * DIM
+    r = fake_client.post(
+        "/v1/edits",
+        json={"controls": [u], "preset": "arms_1357_off",
+              "constraints": [{"channels": ["arm2.*.phase"], "lower": -0.2, "upper": 0.2}], "seed": 3},
+    )
+    assert r.status_code == 200, r.text
+    c = r.json()["controls"][0]
+    assert c["max_violation"] == 0.0
+    assert c["edited"][0] == -1.0 and c["structured"]["arm1"]["Sm"]["amp"] == -1.0
+    assert all(-0.2 <= c["edited"][27 + 3 * i + 2] <= 0.2 for i in range(9))
+    assert "arm2.TM.phase" in r.json()["constrained_channels"]
+
+
+def test_evaluation_job_lifecycle(fake_client):
+    u = [0.5] * DIM
+    r = fake_client.post("/v1/evaluations", json={"controls": [u, [1.0] * DIM], "wait_s": 5})
+    assert r.status_code == 200, r.text
+    job = r.json()
+    assert job["status"] == "done" and r.headers["location"] == f"/v1/evaluations/{job['id']}"
+    ok, failed = job["results"]
+    assert ok["status"] == "ok" and ok["value"] == pytest.approx(0.5 * DIM)
+    assert failed["status"] == "failed" and failed["value"] is None and failed["reason"] == "diverged"
+    again = fake_client.get(r.headers["location"]).json()
+    assert again["results"] == job["results"]
+
+
+def test_slow_job_answers_202_then_polls(settings):
+    import threading
+
+    from fastapi.testclient import TestClient
+
+    from api.app import create_app
+    from api_fakes import KEY, fake_evaluate, fake_services
+
+    gate = threading.Event()
+
+    def slow(controls, preset, modifiers):
+        gate.wait(10)
+        if modifiers.friction == 2.0:
+            raise RuntimeError("simulator exploded")
+        return fake_evaluate(controls, preset, modifiers)
+
+    services = fake_services(settings, slow)
+    with TestClient(create_app(settings, services), headers={"X-API-Key": KEY}) as client:
+        r = client.post("/v1/evaluations", json={"controls": [_u()], "modifiers": {"friction": 2.0}})
+        assert r.status_code == 202 and r.json()["status"] in ("queued", "running")
+        for _ in range(3):
+            assert client.post("/v1/evaluations", json={"controls": [_u()]}).status_code == 202
+        full = client.post("/v1/evaluations", json={"controls": [_u()]})
+        assert full.status_code == 429 and full.headers["content-type"] == PROBLEM
+        gate.set()
+        job = client.get(r.headers["location"], params={"wait_s": 5}).json()
+        assert job["status"] == "failed" and "simulator exploded" in job["error"]
+    services.jobs.shutdown()
+
+
+def test_runs(fake_client):
+    assert fake_client.get("/v1/runs").json()["runs"][0]["run"] == "r1"
+    assert fake_client.get("/v1/runs/r1").json()["summary"]["evaluations_done"] == 16
+    r = fake_client.get("/v1/runs/r2")
+    assert r.status_code == 404 and r.headers["content-type"] == PROBLEM
+
+
+def test_openapi_page(fake_client):
+    spec = fake_client.get("/openapi.json").json()
+    assert {"/v1/samples", "/v1/edits", "/v1/evaluations", "/v1/runs"} <= set(spec["paths"])
+    assert spec["components"]["securitySchemes"]["APIKeyHeader"]["name"] == "X-API-Key"
+    assert "swagger-ui" in fake_client.get("/docs").text

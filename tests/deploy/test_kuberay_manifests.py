@@ -1,0 +1,192 @@
+"""The KubeRay manifests are objects the pinned KubeRay (v1.4.2) accepts.
+
+RayCluster and RayJob are validated against the CRDs' own OpenAPI schemas
+(``tests/deploy/data``), made strict: a field the schema does not have is an
+error, as with ``kubectl apply`` (strict field validation). The
+PersistentVolumeClaim is a core Kubernetes object whose schema is not in the
+CRDs -- except its ``spec``, which the pod template embeds
+(``volumes[].ephemeral.volumeClaimTemplate.spec``), so that part is checked
+against the same Kubernetes schema. Misspelt fields at several depths must
+fail, so the validation is shown to bite.
+"""
+
+from __future__ import annotations
+
+import copy
+import re
+
+import jsonschema
+import pytest
+from deploy_helpers import (
+    DEPLOY,
+    KUBERAY_VERSION,
+    OBJECT_META,
+    load_yaml_documents,
+    project_version,
+    pyproject_pin,
+)
+
+KUBERAY = DEPLOY / "kuberay"
+IMAGE = re.compile(r"^[\w.\-/]+/duo-cyberoctopus:(?P<tag>[\w.\-]+)$")
+
+
+def _one(name: str) -> dict:
+    (document,) = load_yaml_documents(KUBERAY / name)
+    return document
+
+
+def _errors(validator: jsonschema.Validator, document: dict) -> list[str]:
+    found = sorted(validator.iter_errors(document), key=lambda e: list(e.absolute_path))
+    return [f"{'.'.join(map(str, e.absolute_path))}: {e.message}" for e in found]
+
+
+def _pod_spec_schema(crd) -> dict:
+    schema = crd["RayCluster"].schema
+    return schema["properties"]["spec"]["properties"]["headGroupSpec"]["properties"]["template"][
+        "properties"]["spec"]
+
+
+def _pvc_validator(crd) -> jsonschema.Draft202012Validator:
+    volume = _pod_spec_schema(crd)["properties"]["volumes"]["items"]
+    claim_spec = volume["properties"]["ephemeral"]["properties"]["volumeClaimTemplate"][
+        "properties"]["spec"]
+    return jsonschema.Draft202012Validator({
+        "type": "object",
+        "additionalProperties": False,
+        "required": ["apiVersion", "kind", "metadata", "spec"],
+        "properties": {
+            "apiVersion": {"const": "v1"},
+            "kind": {"const": "PersistentVolumeClaim"},
+            "metadata": OBJECT_META,
+            "spec": claim_spec,
+        },
+    })
+
+
+def _cluster_specs() -> list[tuple[str, dict]]:
+    return [
+        ("raycluster.yaml", _one("raycluster.yaml")["spec"]),
+        ("rayjob.yaml", _one("rayjob.yaml")["spec"]["rayClusterSpec"]),
+    ]
+
+
+def _containers(cluster_spec: dict) -> list[tuple[str, dict, dict]]:
+    """(group, pod spec, container) for the head and every worker group."""
+    out = []
+    head = cluster_spec["headGroupSpec"]["template"]["spec"]
+    out += [("head", head, c) for c in head["containers"]]
+    for group in cluster_spec["workerGroupSpecs"]:
+        pod = group["template"]["spec"]
+        out += [(group["groupName"], pod, c) for c in pod["containers"]]
+    return out
+
+
+def test_manifest_set_is_complete():
+    assert {p.name for p in KUBERAY.glob("*.yaml")} == {"pvc.yaml", "raycluster.yaml", "rayjob.yaml"}
+
+
+def test_schemas_are_the_pinned_kuberay_release(crd):
+    assert KUBERAY_VERSION == "v1.4.2"
+    assert set(crd) == {"RayCluster", "RayJob"}
+
+
+@pytest.mark.parametrize(("name", "kind"), [("raycluster.yaml", "RayCluster"), ("rayjob.yaml", "RayJob")])
+def test_ray_objects_match_their_crd(crd, name, kind):
+    document = _one(name)
+    assert document["kind"] == kind
+    errors = _errors(crd[kind], document)
+    assert not errors, "\n".join(errors)
+
+
+def test_pvc_matches_the_kubernetes_claim_schema(crd):
+    errors = _errors(_pvc_validator(crd), _one("pvc.yaml"))
+    assert not errors, "\n".join(errors)
+
+
+# (file, path to the parent object, field, misspelling)
+MISSPELLINGS = [
+    ("rayjob.yaml", ("spec",), "entrypoint", "entryPoint"),
+    ("rayjob.yaml", ("spec",), "backoffLimit", "backOffLimit"),
+    ("rayjob.yaml", ("metadata",), "labels", "lables"),
+    ("rayjob.yaml", ("spec", "rayClusterSpec", "headGroupSpec"), "rayStartParams", "rayStartParam"),
+    ("raycluster.yaml", ("spec", "workerGroupSpecs", 0), "minReplicas", "minReplica"),
+    ("raycluster.yaml", ("spec", "headGroupSpec", "template", "spec", "containers", 0),
+     "resources", "resource"),
+    ("raycluster.yaml",
+     ("spec", "headGroupSpec", "template", "spec", "containers", 0, "volumeMounts", 0),
+     "mountPath", "mountpath"),
+    ("raycluster.yaml",
+     ("spec", "headGroupSpec", "template", "spec", "volumes", 0, "persistentVolumeClaim"),
+     "claimName", "claim"),
+    ("pvc.yaml", ("spec",), "accessModes", "accessMode"),
+]
+
+
+@pytest.mark.parametrize(("name", "where", "good", "bad"), MISSPELLINGS,
+                         ids=[f"{m[0]}:{m[3]}" for m in MISSPELLINGS])
+def test_misspelt_field_is_rejected(crd, name, where, good, bad):
+    document = copy.deepcopy(_one(name))
+    node = document
+    for key in where:
+        node = node[key]
+    assert good in node, f"{name}: {where} has no {good!r} to misspell"
+    node[bad] = node.pop(good)
+    validator = _pvc_validator(crd) if name == "pvc.yaml" else crd[document["kind"]]
+    errors = _errors(validator, document)
+    assert any(repr(bad) in e for e in errors), errors
+
+
+def test_wrong_type_is_rejected(crd):
+    document = copy.deepcopy(_one("rayjob.yaml"))
+    document["spec"]["backoffLimit"] = "three"
+    assert _errors(crd["RayJob"], document)
+
+
+def test_rayjob_builds_the_same_cluster_as_raycluster():
+    (_, cluster), (_, job_cluster) = _cluster_specs()
+    assert job_cluster == cluster
+
+
+def test_ray_version_and_image_match_the_project():
+    ray = pyproject_pin("ray")
+    images = set()
+    for name, spec in _cluster_specs():
+        assert spec["rayVersion"] == ray, name
+        images |= {c["image"] for _, _, c in _containers(spec)}
+    images.add(_one("rayjob.yaml")["spec"]["submitterPodTemplate"]["spec"]["containers"][0]["image"])
+    assert len(images) == 1, images
+    match = IMAGE.match(images.pop())
+    assert match and match.group("tag") == project_version()
+
+
+@pytest.mark.parametrize(("name", "spec"), _cluster_specs(), ids=lambda v: v if isinstance(v, str) else "")
+def test_every_container_requests_and_limits_cpu_and_memory(name, spec):
+    pods = [c for _, _, c in _containers(spec)]
+    pods.append(_one("rayjob.yaml")["spec"]["submitterPodTemplate"]["spec"]["containers"][0])
+    for container in pods:
+        resources = container["resources"]
+        for side in ("requests", "limits"):
+            assert {"cpu", "memory"} <= set(resources[side]), (name, container["name"], side)
+
+
+@pytest.mark.parametrize(("name", "spec"), _cluster_specs(), ids=lambda v: v if isinstance(v, str) else "")
+def test_run_directory_volume_is_on_the_head_only(name, spec):
+    claim = _one("pvc.yaml")["metadata"]["name"]
+    head = spec["headGroupSpec"]["template"]["spec"]
+    (volume,) = [v for v in head["volumes"] if v.get("persistentVolumeClaim", {}).get("claimName") == claim]
+    (mount,) = [m for m in head["containers"][0]["volumeMounts"] if m["name"] == volume["name"]]
+    assert mount["mountPath"] == "/home/ray/runs"
+    # uid/gid 1000 of the image must be able to write the volume.
+    assert head["securityContext"]["fsGroup"] == 1000
+    for group in spec["workerGroupSpecs"]:
+        assert "volumes" not in group["template"]["spec"], f"{name}: {group['groupName']} mounts a volume"
+
+
+@pytest.mark.parametrize(("name", "spec"), _cluster_specs(), ids=lambda v: v if isinstance(v, str) else "")
+def test_simulations_stay_off_the_head_and_workers_advertise_their_cpu_limit(name, spec):
+    assert spec["headGroupSpec"]["rayStartParams"]["num-cpus"] == "0"
+    for group in spec["workerGroupSpecs"]:
+        (container,) = group["template"]["spec"]["containers"]
+        limit = container["resources"]["limits"]["cpu"]
+        assert group["rayStartParams"]["num-cpus"] == limit
+        assert container["resources"]["requests"]["cpu"] == limit

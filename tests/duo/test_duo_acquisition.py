@@ -1,0 +1,65 @@
+"""Acquisition scores: formulas, guards, ablations, tie-breaking."""
+
+import numpy as np
+import pytest
+
+from duo import acquisition as acq
+
+
+def test_target_range_paper_and_nonpositive_guard():
+    assert acq.target_range(0.5) == pytest.approx((0.3, 0.5))
+    lo, hi = acq.target_range(-10.0)
+    assert (lo, hi) == pytest.approx((-14.0, -10.0))
+    assert acq.target_range(0.0) == (0.0, 0.0)
+    with pytest.raises(ValueError):
+        acq.target_range(float("nan"))
+
+
+def test_target_grid():
+    g = acq.target_grid(0.0, 1.0, 5)
+    assert np.allclose(g, [0.6, 0.7, 0.8, 0.9, 1.0])
+    assert np.array_equal(acq.target_grid(0.0, 1.0, 5, ymax_only=True), [1.0])
+    assert np.array_equal(acq.target_grid(0.0, 0.0, 5), [0.0])
+
+
+def test_epistemic_uncertainty_is_variance_of_member_means():
+    rng = np.random.default_rng(0)
+    norms = rng.random((3, 4, 6))
+    ref = np.array([np.var([norms[g, e].mean() for e in range(4)]) for g in range(3)])
+    assert np.allclose(acq.epistemic_uncertainty(norms), ref)
+    with pytest.raises(ValueError):
+        acq.epistemic_uncertainty(norms[0])
+
+
+def test_target_score_formula_and_guards():
+    y = np.array([0.5, 1.0])
+    s = acq.target_score(y, 0.0, 1.0, np.array([0.01, 0.04]))
+    assert np.allclose(s, np.log([0.5 / 0.01, 1.0 / 0.04]))
+    # ȳ <= 0 and Δ_epi = 0 stay finite; the floor ranks them but never gives inf
+    s = acq.target_score(np.array([-1.0, 0.0, 0.5]), 0.0, 1.0, np.array([0.0, 0.1, 0.0]))
+    assert np.all(np.isfinite(s))
+    # at equal Δ_epi a target at or below y_min scores the floor, below any ȳ > 0
+    s = acq.target_score(np.array([-1.0, 0.0, 1e-3]), 0.0, 1.0, np.full(3, 0.1))
+    assert s[0] == s[1] == pytest.approx(np.log(acq.LOG_FLOOR / 0.1)) and s[1] < s[2]
+    # one distinct value in the data: ȳ = 1
+    assert np.isfinite(acq.target_score(np.array([2.0]), 2.0, 2.0, np.array([0.1]))).all()
+
+
+def test_combined_score_and_ablations():
+    ac, at = np.array([1.0, 2.0]), np.array([4.0, -4.0])
+    assert np.allclose(acq.combined_score(ac, at, 0.25), [2.0, 1.0])
+    assert np.allclose(acq.combined_score(ac, at, 0.25, "target_ymax"), [2.0, 1.0])
+    assert np.allclose(acq.combined_score(ac, at, 0.25, "no_control_score"), [1.0, -1.0])
+    assert np.allclose(acq.combined_score(ac, at, 0.25, "no_target_score"), ac)
+    assert np.allclose(acq.control_score(np.array([1.0]), np.array([2.0]), 1.0), [3.0])
+
+
+def test_top_indices_picks_best_and_breaks_ties_randomly():
+    rng = np.random.default_rng(0)
+    score = np.array([0.0, 5.0, 3.0, 5.0, 1.0])
+    top = acq.top_indices(score, 3, rng)
+    assert set(top) == {1, 2, 3}
+    firsts = {int(acq.top_indices(np.zeros(4), 1, rng)[0]) for _ in range(50)}
+    assert len(firsts) > 1
+    with pytest.raises(ValueError):
+        acq.top_indices(score, 6, rng)

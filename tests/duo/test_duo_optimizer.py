@@ -1,0 +1,184 @@
+"""DUO's ask/tell loop: config, failures, exact resume, ablations, the API extras."""
+
+import io
+
+import numpy as np
+import pytest
+import torch
+
+from duo import DUO, DUOConfig, make_benchmark
+from duo.base import Optimizer
+
+DIM = 6
+
+
+def tiny(**kw):
+    """A fast config: tests here check behaviour, not optimisation quality."""
+    base = dict(denoiser_width=16, surrogate_width=16, denoiser_steps=30, surrogate_steps=20,
+                batch_size=32, n_denoisers=3, n_surrogates=3)
+    return DUOConfig.preset("test", dim=DIM, **{**base, **kw})
+
+
+def run(opt, f, iters, n):
+    out = []
+    for _ in range(iters):
+        u = opt.ask(n)
+        out.append(u)
+        opt.tell(u, f.evaluate(u).values)
+    return out
+
+
+def test_presets_and_config_validation():
+    for name in DUOConfig.PRESETS:
+        cfg = DUOConfig.preset(name, dim=216)
+        assert cfg.dim == 216 and cfg.n_denoisers == 8 and cfg.n_surrogates == 8
+        assert cfg.diffusion_steps == 64 and cfg.cond_dropout == 0.15 and cfg.guidance_scale == 2.0
+        assert cfg.kappa == 1.0 and cfg.eta == 0.25 and cfg.proposal_ratio == 3.0 and cfg.target_low == 0.6
+    assert DUOConfig.preset("paper", dim=216).denoiser_steps == 10_000
+    assert DUOConfig.from_dict(tiny().to_dict()) == tiny()
+    with pytest.raises(ValueError, match="unknown DUO preset"):
+        DUOConfig.preset("huge", dim=3)
+    with pytest.raises(ValueError, match="unknown DUOConfig fields"):
+        DUOConfig.preset("test", dim=3, widht=3)
+    for bad in ({"dim": 0}, {"ablation": "nope"}, {"cond_dropout": 1.0}, {"proposal_ratio": 0.5},
+                {"n_denoisers": 1}, {"failed_rule": "zero"}, {"device": "tpu"}, {"eta": -1.0}):
+        with pytest.raises(ValueError):
+            DUOConfig(**{"dim": 3, **bad})
+
+
+def test_is_an_optimizer_and_first_ask_is_uniform():
+    opt = DUO(tiny())
+    assert isinstance(opt, Optimizer)
+    u = opt.ask(40)
+    assert u.shape == (40, DIM) and u.min() >= -1 and u.max() <= 1
+    assert not opt.is_fitted
+    with pytest.raises(ValueError, match="no trained models"):
+        opt.sample(3)
+    with pytest.raises(ValueError):
+        opt.ask(0)
+
+
+def test_loop_fits_proposes_and_reports():
+    f = make_benchmark("rastrigin", DIM)
+    opt = DUO(tiny())
+    run(opt, f, 2, 12)
+    assert not opt.is_fitted and len(opt.data[1]) == 24  # told after the last fit
+    p = opt.last_proposal
+    assert p["pool_size"] >= 36 and p["alpha"].shape == (12,)
+    assert np.all(np.diff(p["alpha"]) <= 0)  # returned best first
+    assert np.all(np.isfinite(p["alpha"]))
+    lo, hi = opt.y_range
+    assert lo <= hi == opt.best()[1]
+    mu, sigma = opt.predict(np.zeros((5, DIM)))
+    assert mu.shape == sigma.shape == (5,) and np.all(sigma >= 0)
+    s = opt.sample(7, y_target=hi, seed=4)
+    assert s.shape == (7, DIM) and np.array_equal(s, opt.sample(7, y_target=hi, seed=4))
+
+
+@pytest.mark.parametrize("rule", ["impute_min", "drop"])
+def test_failed_evaluations_follow_the_rule(rule):
+    opt = DUO(tiny(failed_rule=rule))
+    u = opt.ask(10)
+    y = np.linspace(-3.0, -1.0, 10)
+    y[[2, 5]] = np.nan
+    y[7] = np.inf
+    opt.tell(u, y)
+    stored = opt.data[1]
+    assert np.isnan(stored[[2, 5, 7]]).all()
+    assert opt.y_range == (-3.0, -1.0)
+    _, yy = opt._training_set()
+    if rule == "drop":
+        assert len(yy) == 7
+    else:
+        assert len(yy) == 10 and np.all(yy[[2, 5, 7]] == -3.0)
+    assert opt.ask(5).shape == (5, DIM)  # one failure never stops a run
+
+
+def test_all_failed_keeps_exploring_uniformly():
+    opt = DUO(tiny())
+    u = opt.ask(4)
+    opt.tell(u, np.full(4, np.nan))
+    assert opt.ask(4).shape == (4, DIM)
+    with pytest.raises(ValueError):
+        opt.fit()
+
+
+def test_tell_validates():
+    opt = DUO(tiny())
+    with pytest.raises(ValueError):
+        opt.tell(np.zeros((2, DIM + 1)), np.zeros(2))
+    with pytest.raises(ValueError):
+        opt.tell(np.full((2, DIM), 2.0), np.zeros(2))
+    with pytest.raises(ValueError):
+        opt.tell(np.zeros((2, DIM)), np.zeros(3))
+
+
+def _roundtrip(state):
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    buf.seek(0)
+    return torch.load(buf, weights_only=False)
+
+
+def test_resume_gives_the_same_candidates():
+    f = make_benchmark("ackley", DIM)
+    ref = DUO(tiny(seed=7))
+    full = run(ref, f, 4, 10)
+
+    first = DUO(tiny(seed=7))
+    part = run(first, f, 2, 10)
+    state = _roundtrip(first.state_dict())  # interrupted after iteration 2
+    del first
+    resumed = DUO.from_state_dict(state)
+    rest = run(resumed, f, 2, 10)
+    for a, b in zip(full, part + rest, strict=True):
+        assert np.array_equal(a, b)
+    assert np.array_equal(ref.data[1], resumed.data[1])
+
+
+def test_resume_of_a_fitted_state_and_wrong_config():
+    f = make_benchmark("ackley", DIM)
+    a = DUO(tiny(seed=3))
+    run(a, f, 2, 8)
+    a.fit()
+    b = DUO(tiny(seed=3))
+    b.load_state_dict(_roundtrip(a.state_dict()))
+    assert b.is_fitted
+    assert np.array_equal(a.propose(6), b.propose(6))
+    assert np.array_equal(a.edit(a.data[0][:2], np.eye(DIM, dtype=bool)[0], values=np.zeros(DIM)),
+                          b.edit(b.data[0][:2], np.eye(DIM, dtype=bool)[0], values=np.zeros(DIM)))
+    with pytest.raises(ValueError, match="different DUOConfig"):
+        DUO(tiny(seed=4)).load_state_dict(a.state_dict())
+    with pytest.raises(ValueError):
+        DUO(tiny()).load_state_dict({"kind": "cma"})
+
+
+@pytest.mark.parametrize("ablation", ["target_ymax", "no_control_score", "no_target_score"])
+def test_ablations_run(ablation):
+    f = make_benchmark("rastrigin", DIM)
+    opt = DUO(tiny(ablation=ablation))
+    run(opt, f, 3, 12)
+    p = opt.last_proposal
+    if ablation == "target_ymax":
+        assert len(p["grid"]) == 1 and np.all(p["target"] == p["grid"][0])
+    if ablation == "no_control_score":
+        assert np.allclose(p["alpha"], 0.25 * p["alpha_target"])
+    if ablation == "no_target_score":
+        assert np.allclose(p["alpha"], p["alpha_control"])
+
+
+def test_negative_objective_targets_use_the_guard_range():
+    f = make_benchmark("ackley", DIM)  # values are all < 0
+    opt = DUO(tiny())
+    run(opt, f, 2, 10)
+    grid = opt.last_proposal["grid"]
+    y_max = opt._stats["y_max"]
+    assert y_max < 0
+    assert grid.max() == pytest.approx(y_max) and grid.min() == pytest.approx(y_max - 0.4 * abs(y_max))
+
+
+def test_bf16_autocast_runs():
+    f = make_benchmark("levy", DIM)
+    opt = DUO(tiny(bf16=True))
+    run(opt, f, 2, 8)
+    assert np.isfinite(opt.last_fit["denoiser_loss"]).all()

@@ -1,0 +1,228 @@
+"""Ray simulation workers: a pool of warm actors behind the :class:`Evaluator` contract.
+
+Each :class:`SimWorker` actor builds its objective from the spec once, warms
+it (numba compiles on the first call) and then evaluates batch after batch.
+:class:`RayEvaluator` keeps at most ``max_in_flight`` tasks queued per actor
+(backpressure: the coordinator's memory and Ray's object store stay bounded
+however large the iteration) and hands results back in completion order via
+``ray.wait``.
+
+Fault tolerance is layered and explicit:
+  1. Ray restarts a dead actor up to ``max_restarts`` times and retries the
+     task that was running on it up to ``max_task_retries`` times (both set
+     on the actor class here, never left to Ray's defaults);
+  2. if Ray gives up, the evaluator replaces the actor with a fresh one and
+     resubmits the batch, up to ``resubmits`` times;
+  3. after that the batch comes back FAILED with the reason, so the run goes on.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from collections import deque
+from collections.abc import Hashable, Iterable, Iterator
+from typing import Any
+
+import numpy as np
+import ray
+from pydantic import TypeAdapter
+from ray.exceptions import GetTimeoutError, RayActorError, RayTaskError
+
+from coordinator.config import ObjectiveSpec
+from workers.evaluator import BatchResult, Evaluator, worker_label
+from workers.objectives import build_objective, evaluate_safely, failed_batch
+
+log = logging.getLogger(__name__)
+
+_SPEC = TypeAdapter(ObjectiveSpec)
+
+
+class SimWorker:
+    """The body of one Ray actor: a built, warmed objective.
+
+    Args:
+        spec_json: the objective spec as JSON (validated again here).
+        name: the worker's name in results, e.g. ``"w0"``.
+        threads: numba threads this actor may use (its CPU reservation).
+    """
+
+    def __init__(self, spec_json: str, name: str, threads: int = 1) -> None:
+        import numba
+
+        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+        t0 = time.perf_counter()
+        self.objective = build_objective(_SPEC.validate_json(spec_json))
+        evaluate_safely(self.objective, np.zeros((1, self.objective.dim)))
+        self.warm_s = time.perf_counter() - t0
+        self.label = worker_label(name)
+
+    def info(self) -> dict[str, Any]:
+        """Who and where this actor is; also a readiness probe."""
+        return {"label": self.label, "pid": os.getpid(), "warm_s": self.warm_s, "dim": self.objective.dim}
+
+    def evaluate(self, controls: np.ndarray) -> tuple[Any, str, float]:
+        """(EvaluationBatch, worker label, wall time [s]) for (B, d) controls."""
+        t0 = time.perf_counter()
+        result = evaluate_safely(self.objective, controls)
+        return result, self.label, time.perf_counter() - t0
+
+
+def ensure_ray(address: str | None = None, local_num_cpus: int | None = None) -> bool:
+    """Connect to Ray; return True when this call started it (and so must stop it).
+
+    ``address=None`` starts a private in-process Ray with ``local_num_cpus``
+    CPUs (default: all). It passes ``address="local"`` explicitly: a bare
+    ``ray.init()`` would silently join whatever cluster ``ray start`` last
+    created on this machine.
+    """
+    if ray.is_initialized():
+        return False
+    common = {"include_dashboard": False, "log_to_driver": False}
+    if address is None:
+        ray.init(address="local", num_cpus=local_num_cpus or os.cpu_count(), **common)
+    else:
+        ray.init(address=address, **common)
+    return True
+
+
+class RayEvaluator(Evaluator):
+    """A pool of :class:`SimWorker` actors.
+
+    Args:
+        objective: what to evaluate (each actor builds it).
+        num_workers: actors; None = as many as the cluster's CPUs allow.
+        address: None (start Ray in-process), ``"auto"`` or ``"HOST:PORT"``;
+            ignored when Ray is already initialised in this process.
+        local_num_cpus: CPUs of an in-process Ray (None = all).
+        cpus_per_worker: CPUs reserved per actor (also its numba threads).
+        max_in_flight: tasks queued per actor at once.
+        max_restarts, max_task_retries: Ray's actor fault tolerance.
+        resubmits: our resubmissions of a batch after Ray gave up.
+        start_timeout_s: how long to wait for all actors to be built and warm.
+    """
+
+    def __init__(
+        self,
+        objective: ObjectiveSpec,
+        num_workers: int | None = None,
+        address: str | None = None,
+        local_num_cpus: int | None = None,
+        cpus_per_worker: float = 1.0,
+        max_in_flight: int = 2,
+        max_restarts: int = 3,
+        max_task_retries: int = 3,
+        resubmits: int = 2,
+        start_timeout_s: float = 600.0,
+    ) -> None:
+        if max_in_flight < 1:
+            raise ValueError(f"max_in_flight must be >= 1, got {max_in_flight}")
+        self._owns_ray = ensure_ray(address, local_num_cpus)
+        try:
+            cluster_cpus = float(ray.cluster_resources().get("CPU", 1.0))
+            self.num_workers = num_workers or max(1, int(cluster_cpus // cpus_per_worker))
+            self._spec_json = _SPEC.dump_json(objective).decode()
+            self._actor_cls = ray.remote(SimWorker).options(
+                num_cpus=cpus_per_worker,
+                max_restarts=max_restarts,
+                max_task_retries=max_task_retries,
+            )
+            self._threads = max(1, int(cpus_per_worker))
+            self.max_in_flight = max_in_flight
+            self.resubmits = resubmits
+            self._spawned = 0
+            self._actors = [self._spawn() for _ in range(self.num_workers)]
+            try:
+                infos = ray.get([a.info.remote() for a in self._actors], timeout=start_timeout_s)
+            except GetTimeoutError:
+                raise RuntimeError(
+                    f"{self.num_workers} simulation workers with {cpus_per_worker} CPU each did not "
+                    f"start within {start_timeout_s:.0f} s; the cluster offers {cluster_cpus:g} CPUs"
+                ) from None
+            except RayActorError as err:
+                raise RuntimeError(f"a simulation worker failed to start: {err}") from err
+            self.dim = int(infos[0]["dim"])
+            self.worker_info = infos
+        except BaseException:
+            self.close()
+            raise
+
+    def _spawn(self) -> Any:
+        name = f"w{self._spawned}"
+        self._spawned += 1
+        return self._actor_cls.remote(self._spec_json, name, self._threads)
+
+    def worker_pids(self) -> list[int]:
+        """PIDs of the current actors (for monitoring and fault-injection tests)."""
+        return [info["pid"] for info in ray.get([a.info.remote() for a in self._actors])]
+
+    def map_batches(self, batches: Iterable[tuple[Hashable, np.ndarray]]) -> Iterator[BatchResult]:
+        source = iter(batches)
+        retry: deque[tuple[Hashable, np.ndarray, int]] = deque()
+        inflight: dict[Any, tuple[Hashable, np.ndarray, int, int]] = {}
+        load = [0] * len(self._actors)
+        exhausted = False
+
+        def next_item() -> tuple[Hashable, np.ndarray, int] | None:
+            nonlocal exhausted
+            if retry:
+                return retry.popleft()
+            if exhausted:
+                return None
+            try:
+                key, controls = next(source)
+            except StopIteration:
+                exhausted = True
+                return None
+            return key, np.ascontiguousarray(controls, dtype=np.float64), 1
+
+        while True:
+            while min(load) < self.max_in_flight:
+                item = next_item()
+                if item is None:
+                    break
+                slot = int(np.argmin(load))
+                ref = self._actors[slot].evaluate.remote(item[1])
+                inflight[ref] = (*item, slot)
+                load[slot] += 1
+            if not inflight:
+                return
+            (ref,), _ = ray.wait(list(inflight), num_returns=1)
+            key, controls, attempts, slot = inflight.pop(ref)
+            load[slot] -= 1
+            try:
+                result, label, wall_s = ray.get(ref)
+            except RayActorError as err:
+                # Ray has used up its restarts/retries for this actor: replace it.
+                log.warning("worker %d lost (%s); replacing it", slot, type(err).__name__)
+                self._replace(slot)
+                if attempts <= self.resubmits:
+                    retry.append((key, controls, attempts + 1))
+                else:
+                    yield BatchResult(key, failed_batch(len(controls), f"worker lost: {err}"),
+                                      "lost", 0.0, attempts)
+                continue
+            except RayTaskError as err:
+                yield BatchResult(key, failed_batch(len(controls), f"task error: {err.cause!r}"),
+                                  "error", 0.0, attempts)
+                continue
+            yield BatchResult(key, result, label, wall_s, attempts)
+
+    def _replace(self, slot: int) -> None:
+        try:
+            ray.kill(self._actors[slot], no_restart=True)
+        except Exception:  # noqa: BLE001 - the actor may already be gone
+            pass
+        self._actors[slot] = self._spawn()
+
+    def close(self) -> None:
+        for actor in getattr(self, "_actors", []):
+            try:
+                ray.kill(actor, no_restart=True)
+            except Exception:  # noqa: BLE001 - best effort at shutdown
+                pass
+        self._actors = []
+        if getattr(self, "_owns_ray", False) and ray.is_initialized():
+            ray.shutdown()
+            self._owns_ray = False
