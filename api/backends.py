@@ -83,7 +83,8 @@ class StoreCatalog(RunCatalog):
         bests = [i.best_so_far for i in iters if i.best_so_far is not None]
         return schemas.RunSummary(
             run=run.id, name=run.name, status=run.status, objective=run.objective, method=run.method,
-            dim=run.dim, iterations_done=sum(1 for i in iters if i.phase == ITERATION_COMPLETE),
+            dim=run.dim,
+            iterations_done=sum(1 for i in iters if i.phase == ITERATION_COMPLETE and i.index > 0),
             iterations_planned=run.iterations_planned,
             evaluations_done=counts[COMPLETE] + counts[FAILED], evaluations_planned=run.evals_planned,
             failed=counts[FAILED], pending=counts[PENDING], best=_opt(max(bests)) if bests else None,
@@ -162,7 +163,16 @@ class CoordinatorEvaluation:
         return evaluator
 
     def __call__(self, controls: np.ndarray, sim_preset: str, modifiers: schemas.Modifiers) -> EvaluationBatch:
-        return self._evaluator(sim_preset, modifiers).evaluate(controls)
+        import torch
+
+        threads = torch.get_num_threads()
+        try:
+            return self._evaluator(sim_preset, modifiers).evaluate(controls)
+        finally:
+            # numba's OpenMP threading layer shares libgomp with torch and resets
+            # its thread count when a parallel kernel starts; on a busy CPU the
+            # extra torch threads made sampling 10-40x slower (measured).
+            torch.set_num_threads(threads)
 
     def close(self) -> None:
         with self._lock:
@@ -173,6 +183,10 @@ class CoordinatorEvaluation:
 
 def build_services(settings: ApiSettings) -> Services:
     """Open the store, load the served runs' models, start the job pool."""
+    if settings.torch_threads is not None:
+        import torch
+
+        torch.set_num_threads(settings.torch_threads)
     catalog = StoreCatalog(settings.runs_dir)
     registry = ModelRegistry()
     for name in settings.serve_runs:

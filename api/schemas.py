@@ -283,7 +283,7 @@ class RunSummary(Strict):
     objective: str
     method: str
     dim: int
-    iterations_done: int
+    iterations_done: int = Field(description="optimisation iterations completed (the initial design is iteration 0)")
     iterations_planned: int
     evaluations_done: int = Field(description="evaluations finished (complete or failed)")
     evaluations_planned: int

@@ -56,6 +56,10 @@ class ApiSettings(BaseSettings):
     device: str = "cpu"
     """torch device the served models run on (``cpu``, ``cuda``, ``cuda:1``)."""
 
+    torch_threads: int | None = Field(None, ge=1, le=256)
+    """torch intra-op threads of the server; None = torch's default. On a
+    shared or busy CPU, 1 avoids the spin-wait slowdown of oversubscription."""
+
     max_samples: int = Field(256, ge=1, le=4096)
     """Largest N of one sample request."""
 

@@ -34,10 +34,19 @@ class _Spec(BaseModel):
 class PlantModifiersSpec(_Spec):
     """Changes to the simulated octopus (``sim.octopus.PlantModifiers``)."""
 
-    muscle_scale: float = Field(1.0, ge=0.0, description="factor on every muscle's maximum stress")
-    suction_scale: float = Field(1.0, ge=0.0, description="factor on every sucker's adhesion")
-    disabled_arms: tuple[int, ...] = Field((), description="arms (1..8) whose actuators are off")
-    friction: float | None = Field(None, gt=0.0, description="ground friction coefficient; None = preset's")
+    muscle_scale: float = Field(1.0, ge=0.0, le=10.0, description="factor on every muscle's maximum stress")
+    suction_scale: float = Field(1.0, ge=0.0, le=10.0, description="factor on sucker adhesion and damping")
+    disabled_arms: tuple[int, ...] = Field((), description="arms (1..8) whose nine elements produce nothing")
+    friction: tuple[float, float, float] | None = Field(
+        None, description="kinetic floor coefficients (forward, backward, sideways); None = preset's"
+    )
+
+    @field_validator("friction")
+    @classmethod
+    def _friction_range(cls, value: tuple[float, float, float] | None) -> tuple[float, float, float] | None:
+        if value is not None and any(not 0.0 <= c <= 5.0 for c in value):
+            raise ValueError(f"friction coefficients must lie in [0, 5], got {value}")
+        return value
 
     @field_validator("disabled_arms")
     @classmethod

@@ -208,6 +208,9 @@ def _drive(
         if owns_evaluator and first <= budget.iterations:
             progress.say(f"starting {config.dispatch.backend} evaluator …")
             evaluator = make_evaluator(config.objective, config.dispatch)
+            for info in getattr(evaluator, "worker_info", []):
+                progress.say(f"worker {info['label']} on node {info['node'][:12]} warm in {info['warm_s']:.1f} s")
+            progress.restart_clock()
         for index in range(first, budget.iterations + 1):
             _iteration(store, run_id, root, config, optimizer, evaluator, progress, index,
                        resume=has_candidates and index == first)

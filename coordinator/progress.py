@@ -46,6 +46,11 @@ class RunProgress:
         self._task = None
         self._label = ""
 
+    def restart_clock(self) -> None:
+        """Measure throughput from now on (after workers are up)."""
+        self._t0 = time.perf_counter()
+        self._done_at_start = self.done
+
     # -------------------------------------------------------------- figures
     @property
     def throughput(self) -> float:

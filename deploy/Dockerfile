@@ -49,6 +49,10 @@ COPY benchmarks ./benchmarks
 RUN pip install "ray[default]==${RAY_VERSION}" . \
  && python -c "import ray, torch; assert ray.__version__ == '${RAY_VERSION}', ray.__version__; assert torch.__version__.startswith('${TORCH_VERSION}'), torch.__version__"
 
+# The job entrypoint that resumes an interrupted run instead of starting over
+# (deploy/kuberay/rayjob.yaml; docs/cluster.md, "Resuming").
+COPY --chmod=0755 deploy/resume_or_start.py /usr/local/bin/duo-resume-or-start
+
 USER ray
 WORKDIR /home/ray
 # Runs live here unless told otherwise; KubeRay mounts the PersistentVolume here.

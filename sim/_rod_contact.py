@@ -41,7 +41,7 @@ from sim._rod_layout import (
 )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _elements_to_nodes(ws, row, ext_f, ne):
     """ext_f += half of the element vector ws[row:row+3] on each of its two nodes,
     component-major as PyElastica (node k gets element k-1's share first)."""
@@ -53,17 +53,16 @@ def _elements_to_nodes(ws, row, ext_f, ne):
 
 
 @njit(cache=True)
-def _element_force(int_f, ext_f, i, k, ne):
-    """PyElastica ``_node_to_element_mass_or_force`` of (int_f + ext_f), component i."""
-    f = 0.5 * ((int_f[i, k] + ext_f[i, k]) + (int_f[i, k + 1] + ext_f[i, k + 1]))
-    if k == 0:
-        f += 0.5 * (int_f[i, 0] + ext_f[i, 0])
-    if k == ne - 1:
-        f += 0.5 * (int_f[i, ne] + ext_f[i, ne])
-    return f
+def _element_totals(int_f, ext_f, ws, row, ne):
+    """ws[row:row+3, :ne] = PyElastica ``_node_to_element_mass_or_force`` of int_f + ext_f."""
+    for i in range(3):
+        for k in range(ne):
+            ws[row + i, k] = 0.5 * ((int_f[i, k] + ext_f[i, k]) + (int_f[i, k + 1] + ext_f[i, k + 1]))
+        ws[row + i, 0] += 0.5 * (int_f[i, 0] + ext_f[i, 0])
+        ws[row + i, ne - 1] += 0.5 * (int_f[i, ne] + ext_f[i, ne])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _slip_function(speed, tol):
     """1 below the slip tolerance, falling linearly to 0 at twice it [-]."""
     if np.fabs(speed) > tol:
@@ -96,10 +95,11 @@ def plane_contact(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, plane, contac
     nu_c = contact[C_NU]
     surf_tol = contact[C_SURF_TOL]
     # ---- normal response (PyElastica _calculate_contact_forces_rod_plane) ----
+    _element_totals(int_f, ext_f, ws, W_C_FB, ne)
     for k in range(ne):
-        f0 = _element_force(int_f, ext_f, 0, k, ne)
-        f1 = _element_force(int_f, ext_f, 1, k, ne)
-        f2 = _element_force(int_f, ext_f, 2, k, ne)
+        f0 = ws[W_C_FB + 0, k]
+        f1 = ws[W_C_FB + 1, k]
+        f2 = ws[W_C_FB + 2, k]
         fn = nx * f0 + ny * f1 + nz * f2
         if fn > 0.0:
             r0 = 0.0
@@ -237,13 +237,14 @@ def _plane_friction(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, nx, ny, nz,
             ws[W_C_FB + 2, k] = -(sr * rd2)
     _elements_to_nodes(ws, W_C_FA, ext_f, ne)
     _elements_to_nodes(ws, W_C_FB, ext_f, ne)
-    for k in range(ne):
-        _add_arm_torque(Q, ws, ext_t, nx, ny, nz, k)
+    _add_arm_torques(Q, ws, ext_t, nx, ny, nz, ne)
     # ---- static friction: axial -> FA, rolling -> FB ----------------------
+    # element totals go to FB first; each element reads its own before writing
+    _element_totals(int_f, ext_f, ws, W_C_FB, ne)
     for k in range(ne):
-        f0 = _element_force(int_f, ext_f, 0, k, ne)
-        f1 = _element_force(int_f, ext_f, 1, k, ne)
-        f2 = _element_force(int_f, ext_f, 2, k, ne)
+        f0 = ws[W_C_FB + 0, k]
+        f1 = ws[W_C_FB + 1, k]
+        f2 = ws[W_C_FB + 2, k]
         a0 = ws[W_C_AXIAL + 0, k]
         a1 = ws[W_C_AXIAL + 1, k]
         a2 = ws[W_C_AXIAL + 2, k]
@@ -281,33 +282,33 @@ def _plane_friction(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, nx, ny, nz,
             ws[W_C_FB + 2, k] = mag_r * rd2
     _elements_to_nodes(ws, W_C_FA, ext_f, ne)
     _elements_to_nodes(ws, W_C_FB, ext_f, ne)
-    for k in range(ne):
-        _add_arm_torque(Q, ws, ext_t, nx, ny, nz, k)
+    _add_arm_torques(Q, ws, ext_t, nx, ny, nz, ne)
 
 
 @njit(cache=True)
-def _add_arm_torque(Q, ws, ext_t, nx, ny, nz, k):
+def _add_arm_torques(Q, ws, ext_t, nx, ny, nz, ne):
     """ext_t[:, k] += Q (arm × F_B) with arm = -normal · radius (the contact point)."""
-    rad = ws[W_RAD, k]
-    arm0 = -nx * rad
-    arm1 = -ny * rad
-    arm2 = -nz * rad
-    fb0 = ws[W_C_FB + 0, k]
-    fb1 = ws[W_C_FB + 1, k]
-    fb2 = ws[W_C_FB + 2, k]
-    c0 = arm1 * fb2 - arm2 * fb1
-    c1 = arm2 * fb0 - arm0 * fb2
-    c2 = arm0 * fb1 - arm1 * fb0
-    for i in range(3):
-        ext_t[i, k] += Q[i, 0, k] * c0 + Q[i, 1, k] * c1 + Q[i, 2, k] * c2
+    for k in range(ne):
+        rad = ws[W_RAD, k]
+        arm0 = -nx * rad
+        arm1 = -ny * rad
+        arm2 = -nz * rad
+        fb0 = ws[W_C_FB + 0, k]
+        fb1 = ws[W_C_FB + 1, k]
+        fb2 = ws[W_C_FB + 2, k]
+        c0 = arm1 * fb2 - arm2 * fb1
+        c1 = arm2 * fb0 - arm0 * fb2
+        c2 = arm0 * fb1 - arm1 * fb0
+        for i in range(3):
+            ext_t[i, k] += Q[i, 0, k] * c0 + Q[i, 1, k] * c1 + Q[i, 2, k] * c2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _clip(x, low, high):
     return max(low, min(x, high))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _norm3(a0, a1, a2):
     return np.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
 

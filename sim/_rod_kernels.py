@@ -87,7 +87,9 @@ from sim._rod_layout import (
 
 __all__ = [
     "half_drift",
+    "half_drift_fast",
     "update_geometry",
+    "update_geometry_fast",
     "internal_loads",
     "add_gravity",
     "add_loads",
@@ -116,6 +118,18 @@ def half_drift(x, v, Q, w, half_dt, ws, recompute_rotation):
     rows W_ROT.. cache R. ``recompute_rotation=False`` reuses the cached R
     (valid only when ω has not changed since the last drift).
     """
+    _half_drift(x, v, Q, w, half_dt, ws, recompute_rotation, False)
+
+
+@njit(cache=True)
+def half_drift_fast(x, v, Q, w, half_dt, ws, recompute_rotation):
+    """:func:`half_drift` of the fast mode: sin and 1 - cos of small angles by
+    their Taylor series (within ~1 ulp, vectorisable) instead of libm calls."""
+    _half_drift(x, v, Q, w, half_dt, ws, recompute_rotation, True)
+
+
+@njit(cache=True)
+def _half_drift(x, v, Q, w, half_dt, ws, recompute_rotation, fast):
     nn = x.shape[1]
     ne = Q.shape[2]
     for i in range(3):
@@ -131,8 +145,12 @@ def half_drift(x, v, Q, w, half_dt, ws, recompute_rotation):
             v1 /= theta + 1e-14
             v2 /= theta + 1e-14
             theta *= half_dt
-            s = np.sin(theta)
-            c1 = 1.0 - np.cos(theta)
+            if fast and theta < SERIES_MAX_ANGLE:
+                s = _sin_series(theta)
+                c1 = _one_minus_cos_series(theta)
+            else:
+                s = np.sin(theta)
+                c1 = 1.0 - np.cos(theta)
             ws[W_ROT + 0, k] = 1.0 - c1 * (v1 * v1 + v2 * v2)
             ws[W_ROT + 4, k] = 1.0 - c1 * (v0 * v0 + v2 * v2)
             ws[W_ROT + 8, k] = 1.0 - c1 * (v0 * v0 + v1 * v1)
@@ -169,6 +187,19 @@ def update_geometry(x, Q, prm, ws):
     W_LEN, W_TAN, W_RAD, W_DIL, W_VDIL, W_SIGMA, W_KAPPA written. The radius is
     volume conserving, r = sqrt(V / (π l)); l carries PyElastica's +1e-14.
     """
+    _update_geometry(x, Q, prm, ws, False)
+
+
+@njit(cache=True)
+def update_geometry_fast(x, Q, prm, ws):
+    """:func:`update_geometry` of the fast mode: the angle between neighbouring
+    frames and θ/sin θ from series in 1 - cos θ (within ~1 ulp) instead of arccos
+    and sin."""
+    _update_geometry(x, Q, prm, ws, True)
+
+
+@njit(cache=True)
+def _update_geometry(x, Q, prm, ws, fast):
     ne = Q.shape[2]
     for k in range(ne):
         d0 = x[0, k + 1] - x[0, k]
@@ -203,12 +234,51 @@ def update_geometry(x, Q, prm, ws):
         trace = (a00 + a11) + a22
         trace = min(trace, 3.0)
         trace = max(trace, -1.0)
-        theta = np.arccos(0.5 * trace - 0.5) + 1e-14
-        magnitude = -0.5 * theta / np.sin(theta)
+        cos_theta = 0.5 * trace - 0.5
+        if fast and cos_theta > 1.0 - SERIES_MAX_ONE_MINUS_COS:
+            theta = _arccos_near_one(1.0 - cos_theta) + 1e-14
+            magnitude = -0.5 * theta / _sin_series(theta)
+        else:
+            theta = np.arccos(cos_theta) + 1e-14
+            magnitude = -0.5 * theta / np.sin(theta)
         rvl = prm[P_REST_VOR, k]
         ws[W_KAPPA + 0, k] = ((a21 - a12) * magnitude) / rvl
         ws[W_KAPPA + 1, k] = ((a02 - a20) * magnitude) / rvl
         ws[W_KAPPA + 2, k] = ((a10 - a01) * magnitude) / rvl
+
+
+# Fast-mode series: below these bounds the truncated series are within ~1 ulp.
+SERIES_MAX_ANGLE = 0.2  # [rad]; first omitted terms ~θ¹⁵/15!, θ¹⁶/16!
+SERIES_MAX_ONE_MINUS_COS = 0.03  # y = 1 - cos θ; first omitted term ~(y/2)⁸ y^0.5
+
+
+# Taylor coefficients (Horner form; multiplications only, no divisions)
+_S3, _S5, _S7, _S9, _S11, _S13 = (-1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362880.0,
+                                  -1.0 / 39916800.0, 1.0 / 6227020800.0)
+_C2, _C4, _C6, _C8, _C10, _C12, _C14 = (0.5, -1.0 / 24.0, 1.0 / 720.0, -1.0 / 40320.0,
+                                        1.0 / 3628800.0, -1.0 / 479001600.0,
+                                        1.0 / 87178291200.0)
+
+
+@njit(cache=True, inline="always")
+def _sin_series(t):
+    t2 = t * t
+    return t + t * t2 * (_S3 + t2 * (_S5 + t2 * (_S7 + t2 * (_S9 + t2 * (_S11 + t2 * _S13)))))
+
+
+@njit(cache=True, inline="always")
+def _one_minus_cos_series(t):
+    t2 = t * t
+    return t2 * (_C2 + t2 * (_C4 + t2 * (_C6 + t2 * (_C8 + t2 * (_C10 + t2 * (_C12 + t2 * _C14))))))
+
+
+@njit(cache=True, inline="always")
+def _arccos_near_one(y):
+    """arccos(1 - y) = sqrt(2y) Σ_k C(2k, k) / (4^k (2k+1)) (y/2)^k, for small y >= 0."""
+    h = 0.5 * y
+    poly = 1.0 + h * (1.0 / 6.0 + h * (3.0 / 40.0 + h * (5.0 / 112.0 + h * (35.0 / 1152.0 + h * (
+        63.0 / 2816.0 + h * (231.0 / 13312.0 + h * (143.0 / 10240.0)))))))
+    return np.sqrt(2.0 * y) * poly
 
 
 @njit(cache=True)

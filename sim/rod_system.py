@@ -50,6 +50,11 @@ from sim._rod_layout import (
 from sim.rods import RodBatchState, RodParams, damping_factors, new_workspace, pack_params
 
 
+MODES = ("exact", "fast")
+"""exact: PyElastica's operations bit for bit; fast: small-angle series instead of
+sin/cos/arccos (see sim._rod_kernels.half_drift_fast), ~1e-13 from exact."""
+
+
 @dataclass(frozen=True)
 class PlaneSpec:
     """Floor for ``RodPlaneContact(WithAnisotropicFriction)``. k [N/m], nu [N s/m],
@@ -169,6 +174,7 @@ class RodSystem:
         clamp_base: tuple[bool, ...] | None = None,
         bound_m: float = 100.0,
         check_every: int = 10,
+        mode: str = "exact",
     ) -> None:
         if not rods:
             raise ValueError("need at least one rod")
@@ -179,6 +185,9 @@ class RodSystem:
         _check_positive("bound_m", bound_m)
         if check_every < 1:
             raise ValueError(f"check_every must be >= 1, got {check_every}")
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        self.mode = mode
         self.rods = list(rods)
         self.n = n
         self.dt_s = float(dt_s)
@@ -330,7 +339,7 @@ class RodSystem:
                 self.joint_par, self.joint_rest, self.pair_ab, self.pair_kn, self.plane,
                 self.contact, self.has_plane, self.friction, self.gravity, self.has_gravity,
                 self.damp_mode, self.clamp, self.clamp_x, self.clamp_Q, self.dt_s, int(n_steps),
-                self.bound_m, self.check_every, status, steps,
+                self.bound_m, self.check_every, self.mode == "fast", status, steps,
             )
         finally:
             numba.set_num_threads(old)
@@ -342,19 +351,25 @@ def _candidate_step(
     x, v, Q, w, prm, ws, intf, intt, extf, extt, zn, zt, uf, ut, has_loads, sx, sv, sQ, sw, sf,
     st, sprm, has_sphere, joint_rod, joint_node, joint_elem, joint_par, joint_rest, pair_ab,
     pair_kn, plane, contact, has_plane, friction, gravity, has_gravity, damp_mode, clamp,
-    clamp_x, clamp_Q, dt, recompute,
+    clamp_x, clamp_Q, dt, recompute, fast,
 ):
     """One Position-Verlet step of one candidate (all its rods and the sphere)."""
     r = x.shape[0]
     half = 0.5 * dt
     for m in range(r):
-        K.half_drift(x[m], v[m], Q[m], w[m], half, ws[m], recompute)
+        if fast:
+            K.half_drift_fast(x[m], v[m], Q[m], w[m], half, ws[m], recompute)
+        else:
+            K.half_drift(x[m], v[m], Q[m], w[m], half, ws[m], recompute)
         if clamp[m]:
             K.fix_node_values(x[m], Q[m], 0, 0, clamp_x[m], clamp_Q[m])
     if has_sphere:
         K.sphere_half_drift(sx, sv, sQ, sw, half)
     for m in range(r):
-        K.update_geometry(x[m], Q[m], prm[m], ws[m])
+        if fast:
+            K.update_geometry_fast(x[m], Q[m], prm[m], ws[m])
+        else:
+            K.update_geometry(x[m], Q[m], prm[m], ws[m])
         K.internal_loads(x[m], v[m], Q[m], w[m], prm[m], ws[m], zn, zt, intf[m], intt[m])
     if has_loads:
         for m in range(r):
@@ -394,7 +409,10 @@ def _candidate_step(
     if has_sphere:
         K.sphere_kick(sv, sw, sf, st, sprm, dt)
     for m in range(r):
-        K.half_drift(x[m], v[m], Q[m], w[m], half, ws[m], True)
+        if fast:
+            K.half_drift_fast(x[m], v[m], Q[m], w[m], half, ws[m], True)
+        else:
+            K.half_drift(x[m], v[m], Q[m], w[m], half, ws[m], True)
         if clamp[m]:
             K.fix_node_values(x[m], Q[m], 0, 0, clamp_x[m], clamp_Q[m])
         K.zero_loads(extf[m], extt[m])
@@ -410,7 +428,7 @@ def _run_batch(
     x, v, Q, w, prm, ws, uf, ut, has_loads, sx, sv, sQ, sw, sprm, has_sphere, joint_rod,
     joint_node, joint_elem, joint_par, joint_rest, pair_ab, pair_kn, plane, contact, has_plane,
     friction, gravity, has_gravity, damp_mode, clamp, clamp_x, clamp_Q, dt, n_steps, bound,
-    check_every, status, steps,
+    check_every, fast, status, steps,
 ):
     """prange over candidates; each runs n_steps or stops at its first divergence."""
     b = x.shape[0]
@@ -432,7 +450,7 @@ def _run_batch(
                 uf[ib], ut[ib], has_loads, sx[ib], sv[ib], sQ[ib], sw[ib], sf, st, sprm,
                 has_sphere, joint_rod, joint_node, joint_elem, joint_par, joint_rest, pair_ab,
                 pair_kn, plane, contact, has_plane, friction, gravity, has_gravity, damp_mode,
-                clamp, clamp_x, clamp_Q, dt, s == 0,
+                clamp, clamp_x, clamp_Q, dt, s == 0, fast,
             )
             done = s + 1
             if done % check_every == 0 or done == n_steps:

@@ -91,7 +91,9 @@ def _unit(name: str, vec) -> np.ndarray:
     norm = np.sqrt(arr @ arr)
     if not np.isfinite(norm) or norm < 1e-12:
         raise ValueError(f"{name} must be a non-zero finite vector, got {vec!r}")
-    return arr / norm
+    # a vector that is unit to rounding is used as given, as PyElastica does,
+    # so that both build the same nodes bit for bit
+    return arr if abs(norm - 1.0) < 1e-12 else arr / norm
 
 
 def make_rod(

@@ -60,7 +60,8 @@ class SimWorker:
 
     def info(self) -> dict[str, Any]:
         """Who and where this actor is; also a readiness probe."""
-        return {"label": self.label, "pid": os.getpid(), "warm_s": self.warm_s, "dim": self.objective.dim}
+        return {"label": self.label, "pid": os.getpid(), "node": ray.get_runtime_context().get_node_id(),
+                "warm_s": self.warm_s, "dim": self.objective.dim}
 
     def evaluate(self, controls: np.ndarray) -> tuple[Any, str, float]:
         """(EvaluationBatch, worker label, wall time [s]) for (B, d) controls."""

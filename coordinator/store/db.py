@@ -75,8 +75,11 @@ def make_engine(path: Path, readonly: bool = False) -> Engine:
     return engine
 
 
-def check_schema(engine: Engine, path: Path, create: bool) -> None:
-    """Create a new store at head, or verify an existing one is at head.
+def check_schema(engine: Engine, path: Path) -> bool:
+    """Verify a database is a store at head; return False if it is empty (no tables).
+
+    Run it on a read-only engine: it must not change a file it refuses (even
+    switching the journal to WAL rewrites the header).
 
     Raises:
         StorageError: not a store, or at another revision (nothing is changed).
@@ -94,15 +97,12 @@ def check_schema(engine: Engine, path: Path, create: bool) -> None:
                 f"{path} is a SQLite database but not a duo run store (tables: {sorted(tables)}); "
                 "refusing to touch it. Use another run_dir."
             )
-        if not create:
-            raise StorageError(f"{path} is empty: no duo run store there")
-        upgrade(engine)
-        return
+        return False
     if current == head:
         missing = EXPECTED_TABLES - tables
         if missing:
             raise StorageError(f"{path} is at schema revision {head} but lacks tables {sorted(missing)}")
-        return
+        return True
     if current in known_revisions():
         raise StorageError(
             f"{path} has store schema revision {current}, this code needs {head}. "

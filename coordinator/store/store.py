@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from sqlalchemy import func, select, update
 
-from coordinator.store.db import SessionFactory, StorageError, check_schema, make_engine
+from coordinator.store.db import SessionFactory, StorageError, check_schema, make_engine, upgrade
 from coordinator.store.models import CheckpointRow, EvaluationRow, IterationRow, RunRow
 from coordinator.store.records import (
     COMPLETE,
@@ -79,16 +79,27 @@ class Store:
         self.path = root if root.suffix == ".sqlite" else root / DB_NAME
         self.root = self.path.parent
         self.readonly = readonly
+        create = create and not readonly
         if not self.path.exists():
-            if not create or readonly:
+            if not create:
                 raise StorageError(f"no run store at {self.path} (start a run with `duo run` first)")
             self.root.mkdir(parents=True, exist_ok=True)
+            initialised = False
+        else:
+            probe = make_engine(self.path, readonly=True)
+            try:
+                initialised = check_schema(probe, self.path)
+            finally:
+                probe.dispose()
+        if not initialised and not create:
+            raise StorageError(f"{self.path} is empty: no duo run store there")
         self.engine = make_engine(self.path, readonly=readonly)
-        try:
-            check_schema(self.engine, self.path, create=create and not readonly)
-        except BaseException:
-            self.engine.dispose()
-            raise
+        if not initialised:
+            try:
+                upgrade(self.engine)
+            except BaseException:
+                self.engine.dispose()
+                raise
         self.session = SessionFactory(self.engine, self.path)
 
     def close(self) -> None:

@@ -48,6 +48,14 @@ spec:
                 name: dashboard
               - containerPort: 10001
                 name: client
+            env:
+              # The coordinator's torch threads = the head's CPU limit (torch
+              # would otherwise start one per core of the whole node).
+              - name: OMP_NUM_THREADS
+                value: "8"
+              # Where `duo runs`, `duo report` and `duo serve` look by default.
+              - name: DUO_RUN_DIR
+                value: /home/ray/runs
             # requests == limits: Guaranteed QoS, so the head -- which holds
             # the GCS and the coordinator -- is the last pod evicted.
             resources:

@@ -13,8 +13,9 @@
 # Restarts: if the job fails (say the head pod is lost), KubeRay retries it
 # up to backoffLimit times, each time with a new cluster. The entrypoint is
 # written so that a retry resumes the run instead of starting a new one:
-# DUO_RUN_ID names the run, and `duo run --resume` continues it from its
-# latest checkpoint when it exists (see "Resuming" in docs/cluster.md).
+# `duo run --resume RUN` continues it from its latest checkpoint, and the
+# evaluations that were in flight (PENDING) are dispatched again (see
+# "Resuming" and "What survives a head-node loss" in docs/cluster.md).
 #
 # Validated by tests/deploy/test_kuberay_manifests.py against the RayJob CRD
 # schema of KubeRay v1.4.2, with unknown fields rejected.
@@ -25,7 +26,12 @@ metadata:
   labels:
     app.kubernetes.io/name: duo-cyberoctopus
 spec:
-  entrypoint: ENTRYPOINT_PENDING
+  # `duo run --preset paper --address auto`, through the wrapper that turns it
+  # into `duo run --resume RUN --address auto` when the volume already holds
+  # an unfinished run of this configuration (deploy/resume_or_start.py).
+  entrypoint: >-
+    duo-resume-or-start
+    duo run --preset paper --address auto --run-dir /home/ray/runs
   # Each retry creates a new RayCluster; the run resumes from the volume.
   backoffLimit: 3
   shutdownAfterJobFinishes: true
@@ -73,6 +79,14 @@ spec:
                   name: dashboard
                 - containerPort: 10001
                   name: client
+              env:
+                # The coordinator's torch threads = the head's CPU limit (torch
+                # would otherwise start one per core of the whole node).
+                - name: OMP_NUM_THREADS
+                  value: "8"
+                # Where `duo runs`, `duo report` and `duo serve` look by default.
+                - name: DUO_RUN_DIR
+                  value: /home/ray/runs
               resources:
                 requests:
                   cpu: "8"

@@ -8,7 +8,8 @@ follow the lab's public octopus-arm model COOMM (Chang et al., "Energy
 shaping control of a CyberOctopus soft arm", 2020; repository
 ``hanson-hschang/coomm``): fibre offsets are fractions of the local radius,
 fibre areas fractions of the local cross-section, maximum stresses LM 10 kPa,
-TM 15 kPa, OM 100 kPa.
+TM 15 kPa, OM 100 kPa. Ours: the strength falls linearly to zero over the
+distal part of the arm (``muscle_full_extent``, see the preset).
 
 Fibres, in the material frame (d1 ventral = toward the floor at rest, d2 the
 arm's counter-clockwise side, d3 along the arm):
@@ -80,7 +81,13 @@ def muscle_geometry(preset: OctopusPreset, rest_radius_m: np.ndarray):
         raise ValueError(f"rest_radius_m must have shape ({n},), got {r.shape}")
     s = (np.arange(n) + 0.5) * L / n
     drds = np.gradient(r, s) if n > 1 else np.zeros(n)
-    area = np.pi * r**2
+    if not 0.0 < preset.muscle_full_extent <= 1.0:
+        raise ValueError(f"muscle_full_extent must be in (0, 1], got {preset.muscle_full_extent}")
+    if preset.muscle_full_extent < 1.0:
+        envelope = np.clip((1.0 - s / L) / (1.0 - preset.muscle_full_extent), 0.0, 1.0)
+    else:
+        envelope = np.ones(n)
+    area = np.pi * r**2 * envelope
     specs = []  # (element, ratio, theta(s), dtheta/ds, fmax)
     for j, el in enumerate(LM_ELEMENTS):
         th = np.full(n, 0.5 * np.pi * j)

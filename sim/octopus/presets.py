@@ -35,7 +35,7 @@ class OctopusPreset:
     body_radius_m: float = 0.025
     body_density_kg_m3: float = 1050.0
     #: Coulomb coefficient of the mantle on the floor (ours: smooth skin, low)
-    body_friction: float = 0.15
+    body_friction: float = 0.10
     # --- arm-body FixedJoint (ours): stiff enough that the base follows the body ---
     joint_k_n_m: float = 1.0e3
     joint_nu_ns_m: float = 1.0
@@ -48,6 +48,11 @@ class OctopusPreset:
     lm_area_ratio: float = (0.003 / 0.012) ** 2
     om_area_ratio: float = (0.00075 / 0.012) ** 2
     tm_area_ratio: float = (0.0045 / 0.012) ** 2 - (0.002 / 0.012) ** 2
+    #: muscle strength is full up to this fraction of the arm and falls linearly
+    #: to zero at the tip (ours): muscle curvature scales as 1/r, so on a 12:1
+    #: taper a fully muscled tip curls tighter than 16 elements can represent
+    #: and the explicit step blows up; the thin tip is left passive instead
+    muscle_full_extent: float = 0.6
     lm_max_stress_pa: float = 1.0e4
     tm_max_stress_pa: float = 1.5e4
     om_max_stress_pa: float = 1.0e5
@@ -62,13 +67,15 @@ class OctopusPreset:
     #: tangential damping at full activation, per unit arm length [N s/m²]
     sucker_damping_ns_m2: float = 1.0e4
     # --- floor (ours, PyElastica RodPlaneContactWithAnisotropicFriction form) ---
+    # Low skin friction (wet skin slides; the suckers are what grips), so
+    # that anchoring by suction, not the skin, decides where the body goes.
     floor_k_n_m: float = 5.0e2
     floor_nu_ns_m: float = 0.2
     floor_slip_tol_m_s: float = 1.0e-4
     #: kinetic Coulomb coefficients: forward, backward, sideways (along the arm)
-    floor_kinetic: tuple[float, float, float] = (0.25, 0.25, 0.35)
+    floor_kinetic: tuple[float, float, float] = (0.10, 0.10, 0.15)
     #: static coefficients (PyElastica applies them below the slip tolerance)
-    floor_static: tuple[float, float, float] = (0.40, 0.40, 0.50)
+    floor_static: tuple[float, float, float] = (0.15, 0.15, 0.20)
     body_floor_k_n_m: float = 2.0e3
     body_floor_nu_ns_m: float = 2.0
     # --- arm-to-arm contact (PyElastica RodRodContact form, ours) ---

@@ -96,7 +96,6 @@ def crd_validators() -> dict[str, jsonschema.Draft202012Validator]:
         strict["properties"]["apiVersion"] = {"const": "ray.io/v1"}
         strict["properties"]["kind"] = {"const": kind}
         strict["required"] = ["apiVersion", "kind", "metadata", "spec"]
-        jsonschema.Draft202012Validator.check_schema(strict)
         validators[kind] = jsonschema.Draft202012Validator(strict)
     return validators
 

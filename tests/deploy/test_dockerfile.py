@@ -92,7 +92,7 @@ def test_every_package_and_its_metadata_is_copied_and_exists():
     copied = set()
     for name, rest in instructions:
         if name == "COPY":
-            copied.update(rest.split()[:-1])
+            copied.update(p for p in rest.split()[:-1] if not p.startswith("--"))
     project = tomllib.loads((REPO / "pyproject.toml").read_text())
     packages = {p.rstrip("*") for p in project["tool"]["setuptools"]["packages"]["find"]["include"]}
     assert packages | {"pyproject.toml", project["project"]["readme"]} <= copied
@@ -103,6 +103,16 @@ def test_every_package_and_its_metadata_is_copied_and_exists():
 def test_dockerignore_keeps_the_venv_out_of_the_build_context():
     ignored = (DEPLOY / "Dockerfile.dockerignore").read_text().split()
     assert {".venv", ".git", "runs"} <= set(ignored)
+
+
+def test_resume_wrapper_is_installed_after_the_package():
+    instructions = _instructions()
+    wrapper = _index(
+        instructions, lambda n, r: n == "COPY" and "deploy/resume_or_start.py" in r, "wrapper COPY"
+    )
+    copy = instructions[wrapper][1].split()
+    assert copy[0] == "--chmod=0755" and copy[-1] == "/usr/local/bin/duo-resume-or-start"
+    assert _index(instructions, _installs_package, "package install") < wrapper
 
 
 def test_image_runs_as_uid_1000_with_the_run_dir_in_its_home():

@@ -27,7 +27,7 @@ def _copied_sources() -> list[str]:
     for line in (DEPLOY / "Dockerfile").read_text().splitlines():
         parts = line.split()
         if parts and parts[0] == "COPY":
-            sources.extend(parts[1:-1])
+            sources.extend(p for p in parts[1:-1] if not p.startswith("--"))
     return sources
 
 
@@ -51,6 +51,7 @@ def test_wheel_built_from_the_image_sources_holds_every_package_file(tmp_path):
         if src.is_dir():
             shutil.copytree(src, context / source, ignore=shutil.ignore_patterns("__pycache__"))
         else:
+            (context / source).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(src, context / source)
     subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",

@@ -3,10 +3,11 @@
 RayCluster and RayJob are validated against the CRDs' own OpenAPI schemas
 (``tests/deploy/data``), made strict: a field the schema does not have is an
 error, as with ``kubectl apply`` (strict field validation). The
-PersistentVolumeClaim is a core Kubernetes object whose schema is not in the
-CRDs -- except its ``spec``, which the pod template embeds
-(``volumes[].ephemeral.volumeClaimTemplate.spec``), so that part is checked
-against the same Kubernetes schema. Misspelt fields at several depths must
+PersistentVolumeClaim and the results Pod are core Kubernetes objects whose
+schemas are not in the CRDs -- except their ``spec``s, which the CRDs embed
+(the pod template's ``spec``, and its
+``volumes[].ephemeral.volumeClaimTemplate.spec``), so those parts are checked
+against the same Kubernetes schemas. Misspelt fields at several depths must
 fail, so the validation is shown to bite.
 """
 
@@ -46,21 +47,32 @@ def _pod_spec_schema(crd) -> dict:
         "properties"]["spec"]
 
 
-def _pvc_validator(crd) -> jsonschema.Draft202012Validator:
-    volume = _pod_spec_schema(crd)["properties"]["volumes"]["items"]
-    claim_spec = volume["properties"]["ephemeral"]["properties"]["volumeClaimTemplate"][
-        "properties"]["spec"]
+def _core_validator(kind: str, spec_schema: dict) -> jsonschema.Draft202012Validator:
     return jsonschema.Draft202012Validator({
         "type": "object",
         "additionalProperties": False,
         "required": ["apiVersion", "kind", "metadata", "spec"],
         "properties": {
             "apiVersion": {"const": "v1"},
-            "kind": {"const": "PersistentVolumeClaim"},
+            "kind": {"const": kind},
             "metadata": OBJECT_META,
-            "spec": claim_spec,
+            "spec": spec_schema,
         },
     })
+
+
+def _validator_for(crd, document: dict) -> jsonschema.Validator:
+    kind = document["kind"]
+    if kind in crd:
+        return crd[kind]
+    pod_spec = _pod_spec_schema(crd)
+    if kind == "Pod":
+        return _core_validator(kind, pod_spec)
+    if kind == "PersistentVolumeClaim":
+        volume = pod_spec["properties"]["volumes"]["items"]
+        template = volume["properties"]["ephemeral"]["properties"]["volumeClaimTemplate"]
+        return _core_validator(kind, template["properties"]["spec"])
+    raise ValueError(f"no schema for kind {kind}")
 
 
 def _cluster_specs() -> list[tuple[str, dict]]:
@@ -68,6 +80,11 @@ def _cluster_specs() -> list[tuple[str, dict]]:
         ("raycluster.yaml", _one("raycluster.yaml")["spec"]),
         ("rayjob.yaml", _one("rayjob.yaml")["spec"]["rayClusterSpec"]),
     ]
+
+
+CLUSTER_SPECS = pytest.mark.parametrize(
+    ("name", "spec"), _cluster_specs(), ids=[name for name, _ in _cluster_specs()]
+)
 
 
 def _containers(cluster_spec: dict) -> list[tuple[str, dict, dict]]:
@@ -81,8 +98,16 @@ def _containers(cluster_spec: dict) -> list[tuple[str, dict, dict]]:
     return out
 
 
+MANIFESTS = {
+    "pvc.yaml": "PersistentVolumeClaim",
+    "raycluster.yaml": "RayCluster",
+    "rayjob.yaml": "RayJob",
+    "results-pod.yaml": "Pod",
+}
+
+
 def test_manifest_set_is_complete():
-    assert {p.name for p in KUBERAY.glob("*.yaml")} == {"pvc.yaml", "raycluster.yaml", "rayjob.yaml"}
+    assert {p.name for p in KUBERAY.glob("*.yaml")} == set(MANIFESTS)
 
 
 def test_schemas_are_the_pinned_kuberay_release(crd):
@@ -90,16 +115,11 @@ def test_schemas_are_the_pinned_kuberay_release(crd):
     assert set(crd) == {"RayCluster", "RayJob"}
 
 
-@pytest.mark.parametrize(("name", "kind"), [("raycluster.yaml", "RayCluster"), ("rayjob.yaml", "RayJob")])
-def test_ray_objects_match_their_crd(crd, name, kind):
+@pytest.mark.parametrize(("name", "kind"), sorted(MANIFESTS.items()))
+def test_manifest_matches_its_schema(crd, name, kind):
     document = _one(name)
     assert document["kind"] == kind
-    errors = _errors(crd[kind], document)
-    assert not errors, "\n".join(errors)
-
-
-def test_pvc_matches_the_kubernetes_claim_schema(crd):
-    errors = _errors(_pvc_validator(crd), _one("pvc.yaml"))
+    errors = _errors(_validator_for(crd, document), document)
     assert not errors, "\n".join(errors)
 
 
@@ -119,6 +139,7 @@ MISSPELLINGS = [
      ("spec", "headGroupSpec", "template", "spec", "volumes", 0, "persistentVolumeClaim"),
      "claimName", "claim"),
     ("pvc.yaml", ("spec",), "accessModes", "accessMode"),
+    ("results-pod.yaml", ("spec", "containers", 0), "volumeMounts", "volumeMount"),
 ]
 
 
@@ -131,8 +152,7 @@ def test_misspelt_field_is_rejected(crd, name, where, good, bad):
         node = node[key]
     assert good in node, f"{name}: {where} has no {good!r} to misspell"
     node[bad] = node.pop(good)
-    validator = _pvc_validator(crd) if name == "pvc.yaml" else crd[document["kind"]]
-    errors = _errors(validator, document)
+    errors = _errors(_validator_for(crd, document), document)
     assert any(repr(bad) in e for e in errors), errors
 
 
@@ -154,35 +174,39 @@ def test_ray_version_and_image_match_the_project():
         assert spec["rayVersion"] == ray, name
         images |= {c["image"] for _, _, c in _containers(spec)}
     images.add(_one("rayjob.yaml")["spec"]["submitterPodTemplate"]["spec"]["containers"][0]["image"])
+    images.add(_one("results-pod.yaml")["spec"]["containers"][0]["image"])
     assert len(images) == 1, images
     match = IMAGE.match(images.pop())
     assert match and match.group("tag") == project_version()
 
 
-@pytest.mark.parametrize(("name", "spec"), _cluster_specs(), ids=lambda v: v if isinstance(v, str) else "")
+@CLUSTER_SPECS
 def test_every_container_requests_and_limits_cpu_and_memory(name, spec):
     pods = [c for _, _, c in _containers(spec)]
     pods.append(_one("rayjob.yaml")["spec"]["submitterPodTemplate"]["spec"]["containers"][0])
+    pods.append(_one("results-pod.yaml")["spec"]["containers"][0])
     for container in pods:
         resources = container["resources"]
         for side in ("requests", "limits"):
             assert {"cpu", "memory"} <= set(resources[side]), (name, container["name"], side)
 
 
-@pytest.mark.parametrize(("name", "spec"), _cluster_specs(), ids=lambda v: v if isinstance(v, str) else "")
+@CLUSTER_SPECS
 def test_run_directory_volume_is_on_the_head_only(name, spec):
     claim = _one("pvc.yaml")["metadata"]["name"]
     head = spec["headGroupSpec"]["template"]["spec"]
-    (volume,) = [v for v in head["volumes"] if v.get("persistentVolumeClaim", {}).get("claimName") == claim]
+    (volume,) = [
+        v for v in head["volumes"] if v.get("persistentVolumeClaim", {}).get("claimName") == claim
+    ]
     (mount,) = [m for m in head["containers"][0]["volumeMounts"] if m["name"] == volume["name"]]
     assert mount["mountPath"] == "/home/ray/runs"
     # uid/gid 1000 of the image must be able to write the volume.
     assert head["securityContext"]["fsGroup"] == 1000
     for group in spec["workerGroupSpecs"]:
-        assert "volumes" not in group["template"]["spec"], f"{name}: {group['groupName']} mounts a volume"
+        assert "volumes" not in group["template"]["spec"], (name, group["groupName"])
 
 
-@pytest.mark.parametrize(("name", "spec"), _cluster_specs(), ids=lambda v: v if isinstance(v, str) else "")
+@CLUSTER_SPECS
 def test_simulations_stay_off_the_head_and_workers_advertise_their_cpu_limit(name, spec):
     assert spec["headGroupSpec"]["rayStartParams"]["num-cpus"] == "0"
     for group in spec["workerGroupSpecs"]:

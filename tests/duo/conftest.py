@@ -3,14 +3,14 @@
 The tests' networks are tiny, so a step is dominated by per-call overhead;
 a second thread only adds synchronisation, and on a shared 2-core machine a
 spinning worker thread can slow a step several-fold. The previous setting is
-restored after each test so other areas' tests are unaffected.
+restored after each module so other areas' tests are unaffected.
 """
 
 import pytest
 import torch
 
 
-@pytest.fixture(autouse=True)
+@pytest.fixture(autouse=True, scope="module")
 def _one_torch_thread():
     before = torch.get_num_threads()
     torch.set_num_threads(1)

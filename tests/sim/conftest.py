@@ -8,7 +8,7 @@ same floating-point operations.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -45,7 +45,7 @@ class Case:
     sphere: SphereSpec | None = None
     joints: tuple = ()
     clamp_base: tuple | None = None
-    extra: dict = field(default_factory=dict)
+    mode: str = "exact"
 
 
 def random_rod(rng, n, start, direction=(1.0, 0.0, 0.0), normal=(0.0, 0.0, 1.0), length=0.2,
@@ -67,7 +67,7 @@ def build_ours(case: Case):
     system = RodSystem(
         rods, case.dt, gravity_m_s2=case.gravity, damping=case.damping, plane=case.plane,
         contacts=case.contacts, sphere=case.sphere, joints=case.joints,
-        clamp_base=case.clamp_base,
+        clamp_base=case.clamp_base, mode=case.mode,
     )
     state = system.initial_state(1)
     for j, rc in enumerate(case.rods):

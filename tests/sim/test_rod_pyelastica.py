@@ -14,6 +14,8 @@ STEPS = 2000
 # Relative agreement demanded where PyElastica itself leaves numba for numpy's
 # SIMD transcendental functions / BLAS (physical damping, FixedJoint).
 REL_TOL_NUMPY_PATH = 1e-10
+# The fast mode's goal (issue 3): within 1e-8 of PyElastica over 2,000 steps.
+REL_TOL_FAST = 1e-8
 
 FRICTION = PlaneSpec(k=1.0, nu=1e-3, slip_tol_m_s=1e-4, kinetic_mu=(1.0, 1.5, 2.0),
                      static_mu=(2.0, 3.0, 4.0))
@@ -34,7 +36,6 @@ def _compare(R, case, tol: float):
                 np.testing.assert_array_equal(ours, theirs)
     if ref_sphere is not None:
         errs.append(R.rel_err(state.sphere_x[0], ref_sphere))
-    print("max rel err", max(errs))
     assert max(errs) <= tol, errs
     return state, ref
 
@@ -67,6 +68,29 @@ def test_rod_on_plane_anisotropic_friction_bitwise(rng, rodref):
                 plane=FRICTION)
     state, _ = _compare(rodref, case, 0.0)
     assert state.rods.x[0, 0, 2].min() < 0.012
+
+
+def test_fast_mode_stays_within_goal_on_smooth_dynamics(rng, rodref):
+    rods = [rodref.random_rod(rng, N, start=(0.0, 0.0, 0.5))]
+    case = rodref.Case(rods=rods, steps=STEPS, damping=DampingSpec(uniform_per_s=0.5), mode="fast")
+    state, ref = _compare(rodref, case, REL_TOL_FAST)
+    # it is a different computation (else this test would not test the series)
+    assert not np.array_equal(state.rods.w[0, 0], ref[0][3])
+
+
+def test_frictional_plane_amplifies_one_ulp(rodref):
+    """Why no fast mode can promise 1e-8 on the frictional plane: the model itself
+    (bitwise PyElastica) turns a one-ulp change of one initial velocity into a
+    visible difference within 2,000 steps (contact switching is discontinuous)."""
+    rng = np.random.default_rng(0)  # one of the starts that shows it (most do)
+    case = rodref.Case(rods=[rodref.random_rod(rng, N, start=(0.0, 0.0, 0.0108))], steps=STEPS,
+                       plane=FRICTION, damping=DampingSpec(uniform_per_s=0.5))
+    system, a = rodref.build_ours(case)
+    b = a.copy()
+    b.rods.v[0, 0, 0, 5] = np.nextafter(b.rods.v[0, 0, 0, 5], 1.0)
+    system.run(a, STEPS)
+    system.run(b, STEPS)
+    assert rodref.rel_err(b.rods.x[0, 0], a.rods.x[0, 0]) > 1e-7
 
 
 def test_two_rods_in_contact_bitwise(rng, rodref):

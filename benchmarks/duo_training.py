@@ -1,0 +1,175 @@
+"""How fast DUO's ensembles train and sample, against this machine's matmul limit.
+
+    python -m benchmarks.duo_training [--quick] [--json PATH] [--threads N]
+
+Prints, in one run:
+  * the reference: dense batched-matmul throughput (GFLOP/s) at the layer
+    sizes of the networks, (E, B, W) @ (E, W, W) — the physical limit of a
+    step whose time is spent in those matmuls;
+  * ensemble training throughput (GFLOP/s, counting 3 x the forward matmul
+    FLOPs per step: forward, input gradient, weight gradient) and its fraction
+    of the limit, at the default size (paper: E = 8, width 512, batch 256,
+    d = 216) — goal >= 60 %;
+  * batched ensemble vs E separate models (a Python loop of one-member
+    models, each with its own Adam) at the default and a small size — goal:
+    never slower, >= 3x at the small size;
+  * bf16 autocast vs fp32 training step;
+  * sampling throughput: controls/s at K = 64 with classifier-free guidance;
+  * one ``local``-preset iteration at d = 216 (fit + propose 200 of 600).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+from benchmarks._common import emit, parser
+from duo import DUO, DUOConfig, make_benchmark
+from duo.networks import EnsembleDenoiser, member_slice
+from duo.sampling import sample
+from duo.schedule import DDPMScheduler
+from duo.training import autocast, denoiser_loss
+
+DIM = 216
+
+
+def _timeit(fn, repeats: int, warmup: int = 2) -> float:
+    """Median wall time [s] of fn() over ``repeats`` calls after ``warmup``."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def matmul_gflops(e: int, b: int, w: int, repeats: int, dtype=torch.float32) -> float:
+    """Dense (E, B, W) @ (E, W, W) throughput [GFLOP/s]."""
+    x = torch.randn(e, b, w, dtype=dtype)
+    m = torch.randn(e, w, w, dtype=dtype)
+    out = torch.empty(e, b, w, dtype=dtype)
+    inner = 10
+    t = _timeit(lambda: [torch.bmm(x, m, out=out) for _ in range(inner)], repeats)
+    return 2 * e * b * w * w * inner / t / 1e9
+
+
+class _Trainer:
+    """One Adam training step of an ensemble (or of a list of one-member models)."""
+
+    def __init__(self, nets: list[EnsembleDenoiser], batch: int, bf16: bool = False) -> None:
+        self.nets, self.batch, self.bf16 = nets, batch, bf16
+        self.sched = DDPMScheduler(64)
+        self.gen = torch.Generator().manual_seed(0)
+        self.u = torch.rand(2048, DIM, generator=self.gen) * 2 - 1
+        self.y = torch.rand(2048, generator=self.gen)
+        self.opts = [torch.optim.Adam(n.parameters(), lr=1e-3) for n in nets]
+
+    def step(self) -> None:
+        for net, opt in zip(self.nets, self.opts, strict=True):
+            with autocast(torch.device("cpu"), self.bf16):
+                loss = denoiser_loss(net, self.sched, self.u, self.y, self.batch, 0.15, self.gen).sum()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+
+
+def _denoiser(e: int, width: int, blocks: int) -> EnsembleDenoiser:
+    return EnsembleDenoiser(e, DIM, width, blocks, 64, 64, generator=torch.Generator().manual_seed(1))
+
+
+def training_figures(e: int, width: int, blocks: int, batch: int, repeats: int) -> dict[str, float]:
+    net = _denoiser(e, width, blocks)
+    flops = 3 * net.matmul_flops(batch)
+    batched = _Trainer([net], batch)
+    t_batched = _timeit(batched.step, repeats)
+    separate = _Trainer([member_slice(net, i) for i in range(e)], batch)
+    t_sep = _timeit(separate.step, repeats)
+    return {
+        "step_ms": 1e3 * t_batched,
+        "train_gflops": flops / t_batched / 1e9,
+        "separate_step_ms": 1e3 * t_sep,
+        "batched_speedup": t_sep / t_batched,
+        "params_per_member": sum(p.numel() for p in net.parameters()) // e,
+    }
+
+
+def bf16_figures(e: int, width: int, blocks: int, batch: int, repeats: int) -> dict[str, float]:
+    net = _denoiser(e, width, blocks)
+    t32 = _timeit(_Trainer([net], batch).step, repeats)
+    t16 = _timeit(_Trainer([net], batch, bf16=True).step, repeats)
+    return {"fp32_step_ms": 1e3 * t32, "bf16_step_ms": 1e3 * t16, "bf16_speedup": t32 / t16}
+
+
+def sampling_figures(e: int, width: int, blocks: int, per_member: int, repeats: int) -> dict[str, float]:
+    net = _denoiser(e, width, blocks).eval()
+    sched = DDPMScheduler(64)
+    gen = torch.Generator().manual_seed(2)
+    y = torch.ones(e, per_member)
+    t = _timeit(lambda: sample(net, sched, y, guidance_scale=2.0, generator=gen), repeats, warmup=1)
+    return {"controls": e * per_member, "sample_s": t, "controls_per_s": e * per_member / t}
+
+
+def local_iteration(batch: int, quick: bool) -> dict[str, float]:
+    f = make_benchmark("rastrigin", DIM)
+    overrides = {"denoiser_steps": 200, "surrogate_steps": 100} if quick else {}
+    opt = DUO(DUOConfig.preset("local", dim=DIM, **overrides))
+    u = opt.ask(batch)
+    opt.tell(u, f.evaluate(u).values)
+    t0 = time.perf_counter()
+    opt.fit()
+    t_fit = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    opt.propose(batch)
+    t_prop = time.perf_counter() - t0
+    return {"denoiser_steps": opt.config.denoiser_steps, "surrogate_steps": opt.config.surrogate_steps,
+            "fit_s": t_fit, "propose_s": t_prop, "pool": opt.last_proposal["pool_size"]}
+
+
+def main() -> None:
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    args = p.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    rep = 3 if args.quick else 10
+    e = 8
+    default = {"width": 512, "blocks": 2, "batch": 256}
+    small = {"width": 64, "blocks": 2, "batch": 64}
+    print(f"DUO ensemble training, E = {e}, d = {DIM}, torch threads = {torch.get_num_threads()}")
+    figs: dict[str, object] = {"threads": torch.get_num_threads(), "E": e, "d": DIM}
+    for label, s in (("default", default), ("small", small)):
+        limit = matmul_gflops(e, s["batch"], s["width"], rep)
+        tr = training_figures(e, s["width"], s["blocks"], s["batch"], rep)
+        tr["matmul_limit_gflops"] = limit
+        tr["fraction_of_limit"] = tr["train_gflops"] / limit
+        figs[label] = {**s, **tr}
+        print(f"[{label}] width {s['width']}, {s['blocks']} blocks, batch {s['batch']}/member, "
+              f"{tr['params_per_member']:,} params/member")
+        print(f"  reference: dense bmm ({e},{s['batch']},{s['width']})@({e},{s['width']},{s['width']}) "
+              f"= {limit:.1f} GFLOP/s")
+        print(f"  batched train step {tr['step_ms']:.2f} ms = {tr['train_gflops']:.1f} GFLOP/s "
+              f"= {100 * tr['fraction_of_limit']:.0f} % of the limit")
+        print(f"  {e} separate models {tr['separate_step_ms']:.2f} ms -> batched is "
+              f"{tr['batched_speedup']:.2f}x faster")
+    bf = bf16_figures(e, default["width"], default["blocks"], default["batch"], rep)
+    figs["bf16"] = bf
+    print(f"[bf16] default size: fp32 {bf['fp32_step_ms']:.1f} ms, bf16 autocast {bf['bf16_step_ms']:.1f} ms "
+          f"-> {bf['bf16_speedup']:.2f}x (CPU capability {torch.backends.cpu.get_cpu_capability()})")
+    for label, s in (("default", default), ("local", {"width": 128, "blocks": 2})):
+        sm = sampling_figures(e, s["width"], s["blocks"], 32 if args.quick else 64, 1 if args.quick else 3)
+        figs[f"sampling_{label}"] = {**s, **sm}
+        print(f"[sampling] width {s['width']}: {sm['controls']} controls, K = 64, guidance w = 2: "
+              f"{sm['sample_s']:.2f} s = {sm['controls_per_s']:.0f} controls/s")
+    it = local_iteration(200, args.quick)
+    figs["local_iteration"] = it
+    print(f"[local preset] d = {DIM}, I = 200: fit ({it['denoiser_steps']} + {it['surrogate_steps']} steps) "
+          f"{it['fit_s']:.1f} s, propose (pool {it['pool']}) {it['propose_s']:.2f} s")
+    emit(figs, args.json)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,38 @@
+"""Energies of one rod (PyElastica ``CosseratRodEnergy`` formulas), for checks and plots.
+
+All take the state of one rod (x (3, n+1) [m], v (3, n+1) [m/s], Q (3, 3, n),
+w (3, n) [rad/s]) and its :class:`sim.rods.RodParams`; results in [J].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim import _rod_kernels as K
+from sim._rod_layout import W_DIL, W_KAPPA, W_SIGMA
+from sim.rods import RodParams, new_workspace, pack_params
+
+
+def _strains(rod: RodParams, x: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    ws = new_workspace(rod.n)
+    K.update_geometry(np.ascontiguousarray(x), np.ascontiguousarray(Q), pack_params(rod), ws)
+    return ws
+
+
+def rod_energies(rod: RodParams, x, v, Q, w) -> dict[str, float]:
+    """translational ½ Σ m v², rotational ½ Σ ω·Jω/e, bending ½ Σ Δκ·BΔκ D̂,
+    shear ½ Σ Δσ·SΔσ l̂, and their sum ``total`` [J]."""
+    n = rod.n
+    ws = _strains(rod, x, Q)
+    e = ws[W_DIL, :n]
+    dk = ws[W_KAPPA : W_KAPPA + 3, : n - 1] - rod.rest_kappa
+    ds = ws[W_SIGMA : W_SIGMA + 3, :n] - rod.rest_sigma
+    out = {
+        "translational": 0.5 * float(np.sum(rod.mass * np.sum(v * v, axis=0))),
+        "rotational": 0.5 * float(np.sum(w * (rod.inertia * w) / e)),
+        "bending": 0.5 * float(np.sum(np.sum(dk * rod.bend_matrix * dk, axis=0)
+                                      * rod.rest_voronoi_lengths)),
+        "shear": 0.5 * float(np.sum(np.sum(ds * rod.shear_matrix * ds, axis=0) * rod.rest_lengths)),
+    }
+    out["total"] = sum(out.values())
+    return out

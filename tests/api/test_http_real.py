@@ -1,0 +1,194 @@
+"""End to end over real HTTP (uvicorn on a loopback port) and in-process, against the
+model of a small real coordinator run, its store and the real simulator."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import httpx
+import numpy as np
+import pytest
+from api_fakes import KEY
+from fastapi.testclient import TestClient
+
+from api.app import create_app
+from sim.control import DIM, constraint_preset
+
+pytestmark = pytest.mark.timeout(300)
+
+ARM = 27
+DPHI_DEG = 45.0
+
+
+def _restored(real_run):
+    """The run's latest checkpoint restored independently of the API."""
+    from coordinator.checkpoint import load_checkpoint
+    from coordinator.store import Store
+    from duo import DUO
+
+    root, run_id = real_run
+    with Store(root, readonly=True) as store:
+        ckpt = [c for c in store.checkpoints(run_id) if not c.deleted][-1]
+        return DUO.from_state_dict(load_checkpoint(store.root, ckpt), device="cpu"), ckpt.iteration
+
+
+def _a_delta_p_gamma(u: np.ndarray, phi_deg: float) -> np.ndarray:
+    """u_phi = A_delta P^gamma u written out from the paper, independently of sim.symmetry."""
+    k = math.floor(phi_deg / DPHI_DEG + 0.5)
+    gamma, delta = k % 8, phi_deg - k * DPHI_DEG
+    blocks = u.reshape(-1, 8, ARM)
+    # P maps [u1..u8] to [u8, u1, ..., u7]: arm m gets arm m-1's block
+    p_gamma = np.concatenate([blocks[:, 8 - gamma:], blocks[:, : 8 - gamma]], axis=1)
+    shift = 1 if delta > 0 else 7  # P^{sgn delta}; P^{-1} = P^7
+    p_next = np.concatenate([p_gamma[:, 8 - shift:], p_gamma[:, : 8 - shift]], axis=1)
+    w = abs(delta) / DPHI_DEG
+    return ((1 - w) * p_gamma + w * p_next).reshape(-1, DIM)
+
+
+def test_health_ready_models(http, real_run):
+    assert http.get("/v1/health", headers={"X-API-Key": ""}).json()["status"] == "ok"
+    ready = http.get("/v1/ready")
+    assert ready.status_code == 200, ready.text
+    assert {c["name"] for c in ready.json()["checks"]} == {"model", "store"}
+    model, iteration = _restored(real_run)
+    (info,) = httpx.get(f"{http.base_url}/v1/models").json()["models"]  # no key needed
+    assert info["run"] == real_run[1] and info["iteration"] == iteration
+    assert (info["y_min"], info["y_max"]) == model.y_range
+    assert info["objective"] == "octopus-fast" and info["preset"] == "test" and info["dim"] == DIM
+    assert info["observations"] == 12 and info["diffusion_steps"] == 64
+
+
+def test_auth_over_http(real_server):
+    body = {"n": 1, "seed": 0}
+    assert httpx.post(f"{real_server}/v1/samples", json=body).status_code == 401
+    for wrong in ("duo-dev-key", KEY[:-1], KEY + "0", "x" * 200):
+        r = httpx.post(f"{real_server}/v1/samples", json=body, headers={"X-API-Key": wrong})
+        assert r.status_code == 401 and r.headers["content-type"] == "application/problem+json"
+    assert httpx.get(f"{real_server}/v1/runs").status_code == 401
+    ok = httpx.post(f"{real_server}/v1/samples", json=body, headers={"X-API-Key": KEY}, timeout=60)
+    assert ok.status_code == 200
+
+
+def test_samples_are_duos_samples(http, real_run):
+    model, _ = _restored(real_run)
+    y_min, y_max = model.y_range
+    r = http.post("/v1/samples", json={"n": 6, "seed": 11, "target_fraction": 0.75, "guidance_scale": 1.5})
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert body["target"] == pytest.approx(y_min + 0.75 * (y_max - y_min))
+    got = np.array([s["control"] for s in body["samples"]])
+    want = model.sample(6, body["target"], guidance_scale=1.5, seed=11)
+    np.testing.assert_array_equal(got, want)  # JSON round-trips float64 exactly
+    mu, sigma = model.predict(want)
+    np.testing.assert_array_equal([s["prediction"]["mean"] for s in body["samples"]], mu)
+    np.testing.assert_array_equal([s["prediction"]["std"] for s in body["samples"]], sigma)
+    assert np.all(np.abs(got) <= 1.0)
+
+
+@pytest.mark.parametrize("phi_deg", [0.0, 30.0, 45.0, 100.0, -60.0, 200.5, 337.5])
+def test_sampled_direction_controls_are_a_delta_p_gamma(http, phi_deg):
+    base = http.post("/v1/samples", json={"n": 4, "seed": 5}).json()
+    r = http.post("/v1/samples", json={"n": 4, "seed": 5, "direction_deg": phi_deg}).json()
+    canonical = np.array([s["control"] for s in base["samples"]])
+    np.testing.assert_array_equal(np.array([s["control"] for s in r["samples"]]), canonical)
+    u_phi = np.array([s["control_phi"] for s in r["samples"]])
+    # equal up to the rounding of the blend weight |delta|/dphi (degrees here, radians in the API)
+    np.testing.assert_allclose(u_phi, _a_delta_p_gamma(canonical, phi_deg), rtol=0, atol=1e-12)
+    assert abs(r["delta_deg"]) <= DPHI_DEG / 2
+    assert math.remainder(r["gamma"] * DPHI_DEG + r["delta_deg"] - phi_deg, 360.0) == pytest.approx(0, abs=1e-9)
+    s0 = r["samples"][0]
+    assert s0["structured"]["arm3"]["OM+"]["width"] == s0["control_phi"][2 * ARM + 5 * 3 + 1]
+
+
+@pytest.mark.parametrize("preset", ["muscles_x0.75", "suction_x0.25", "arms_1357_off"])
+def test_edits_satisfy_presets_exactly(http, preset):
+    originals = [s["control"] for s in http.post("/v1/samples", json={"n": 3, "seed": 2}).json()["samples"]]
+    r = http.post("/v1/edits", json={"controls": originals, "preset": preset, "seed": 4, "resample_steps": 2})
+    assert r.status_code == 200, r.text
+    body = r.json()
+    u = np.array(originals)
+    mask, values = constraint_preset(preset, u)
+    edited = np.array([c["edited"] for c in body["controls"]])
+    np.testing.assert_array_equal(edited[:, mask], values[:, mask])  # exact, not approximately
+    np.testing.assert_array_equal(np.array([c["constrained"] for c in body["controls"]])[:, mask], values[:, mask])
+    assert np.all(np.abs(edited) <= 1.0)
+    assert not np.array_equal(edited[:, ~mask], u[:, ~mask])  # the free channels were re-generated
+    assert all(c["max_violation"] == 0.0 for c in body["controls"])
+    assert len(body["constrained_channels"]) == int(mask.sum())
+
+
+def test_edit_with_channel_bounds_and_values(http):
+    originals = [s["control"] for s in http.post("/v1/samples", json={"n": 2, "seed": 8}).json()["samples"]]
+    r = http.post("/v1/edits", json={
+        "controls": originals, "seed": 1, "noise_level": 0.25, "resample_steps": 1,
+        "constraints": [
+            {"channels": ["arm3.*.amp"], "value": -1.0},
+            {"channels": ["arm*.LM?.phase"], "lower": -0.25, "upper": 0.25},
+            {"channels": [0, 1], "upper": -0.5},
+        ],
+    })
+    assert r.status_code == 200, r.text
+    edited = np.array([c["edited"] for c in r.json()["controls"]])
+    amp3 = [2 * ARM + 3 * e for e in range(9)]
+    assert np.all(edited[:, amp3] == -1.0)
+    lm_phase = [m * ARM + 3 * e + 2 for m in range(8) for e in range(4)]
+    assert np.all(np.abs(edited[:, lm_phase]) <= 0.25)
+    assert np.all(edited[:, :2] <= -0.5)
+
+
+def test_evaluate_job_matches_the_simulator(http):
+    from sim.objective import CrawlObjective
+    from sim.octopus import PlantModifiers
+
+    u = [s["control_phi"] for s in http.post("/v1/samples", json={"n": 2, "seed": 9}).json()["samples"]]
+    mods = {"suction_scale": 0.25, "disabled_arms": [3]}
+    r = http.post("/v1/evaluations", json={"controls": u, "modifiers": mods})
+    assert r.status_code == 202 and r.json()["status"] in ("queued", "running")
+    location = r.headers["location"]
+    deadline = time.monotonic() + 120
+    while (job := http.get(location, params={"wait_s": 5}).json())["status"] not in ("done", "failed"):
+        assert time.monotonic() < deadline
+    assert job["status"] == "done", job
+    assert job["sim_preset"] == "fast" and job["modifiers"]["disabled_arms"] == [3]
+    direct = CrawlObjective("fast", PlantModifiers(suction_scale=0.25, disabled_arms=(3,))).evaluate(np.array(u))
+    got = [res["value"] for res in job["results"]]
+    np.testing.assert_array_equal(got, direct.values)  # same simulator, deterministic
+    assert job["results"][0]["info"]["dx_m"] == direct.info["dx_m"][0]
+
+
+def test_runs_over_http(http, real_run):
+    runs = http.get("/v1/runs").json()["runs"]
+    assert [r["run"] for r in runs] == [real_run[1]]
+    detail = http.get(f"/v1/runs/{real_run[1]}").json()
+    assert detail["summary"]["evaluations_done"] == 12 and detail["summary"]["status"] == "COMPLETE"
+    assert [i["iteration"] for i in detail["iterations"]] == [0, 1]
+    assert detail["iterations"][1]["n_candidates"] == 4
+    by_name = http.get("/v1/runs/api-e2e").json()
+    assert by_name["summary"]["run"] == real_run[1]
+    r = http.get("/v1/runs/nope")
+    assert r.status_code == 404 and "no run" in r.json()["detail"]
+
+
+def test_in_process_client_same_answers(real_settings, http):
+    body = {"n": 3, "seed": 21, "direction_deg": 12.5}
+    with TestClient(create_app(real_settings), headers={"X-API-Key": KEY}) as client:
+        local = client.post("/v1/samples", json=body).json()
+    assert local == http.post("/v1/samples", json=body).json()
+
+
+@pytest.fixture
+def anyio_backend():
+    return "asyncio"
+
+
+@pytest.mark.anyio
+async def test_asgi_transport(real_settings):
+    app = create_app(real_settings)
+    async with app.router.lifespan_context(app):
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://api") as client:
+            r = await client.post("/v1/samples", json={"n": 2}, headers={"X-API-Key": KEY})
+            assert r.status_code == 200 and len(r.json()["samples"]) == 2
+            r = await client.post("/v1/samples", json={"n": 65}, headers={"X-API-Key": KEY})
+            assert r.status_code == 422 and "limit of 64" in r.json()["detail"]

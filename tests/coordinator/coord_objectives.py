@@ -1,0 +1,50 @@
+"""Objectives for the coordinator/worker tests, loaded through ``kind = "python"``.
+
+They must be importable by Ray workers, so tests put this folder on
+PYTHONPATH before starting Ray (see conftest.py).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from duo.benchmarks import make_benchmark
+from duo.problem import BatchObjective, EvalStatus, EvaluationBatch
+
+
+class Faulty(BatchObjective):
+    """Ackley on [-1, 1]^d, except controls with u[0] > threshold misbehave.
+
+    mode "failed": they come back FAILED with a divergence reason (the contract);
+    mode "raise": evaluate raises for a batch containing them (a buggy objective);
+    mode "nan": they come back OK with a NaN value (a silently broken objective).
+    """
+
+    def __init__(self, dim: int = 4, threshold: float = 0.6, mode: str = "failed", delay_s: float = 0.0) -> None:
+        self.dim, self.threshold, self.mode, self.delay_s = dim, threshold, mode, delay_s
+        self.name = f"faulty-{mode}"
+        self.inner = make_benchmark("ackley", dim)
+
+    def evaluate(self, controls: np.ndarray) -> EvaluationBatch:
+        u = self.check_controls(controls)
+        time.sleep(self.delay_s * len(u))
+        bad = u[:, 0] > self.threshold
+        if self.mode == "raise" and bad.any():
+            raise FloatingPointError(f"overflow at u[0]={u[bad][0, 0]:.3f}")
+        res = self.inner.evaluate(u)
+        values = res.values.copy()
+        status = res.status.copy()
+        reasons = list(res.reasons)
+        for i in np.flatnonzero(bad):
+            values[i] = np.nan
+            if self.mode == "failed":
+                status[i] = EvalStatus.FAILED
+                reasons[i] = f"diverged: |x| > bound at u[0]={u[i, 0]:.3f}"
+        info = {"dx_m": values * 0.01, "sim_s": np.zeros(len(u))}
+        return EvaluationBatch(values=values, status=status, reasons=tuple(reasons), info=info)
+
+
+def faulty(dim: int = 4, threshold: float = 0.6, mode: str = "failed", delay_s: float = 0.0) -> Faulty:
+    return Faulty(dim, threshold, mode, delay_s)

@@ -1,0 +1,196 @@
+"""The iteration loop in-process: end to end, failures, interruption + exact resume, refusals."""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from coordinator.checkpoint import CheckpointError
+from coordinator.config import load_config
+from coordinator.lock import RunLock
+from coordinator.loop import resume_run, start_run
+from coordinator.progress import RunProgress
+from coordinator.read_api import (
+    best_evaluations,
+    evaluation_arrays,
+    iteration_stats,
+    list_runs,
+    load_optimizer,
+    run_progress,
+)
+from coordinator.report import pca_2d, write_report
+from coordinator.store import StorageError, Store
+from workers import InProcessEvaluator
+
+FAST_DUO = "optimizer.options={denoiser_steps = 120, surrogate_steps = 60}"
+
+
+def _config(tmp_path, *extra, duo=True):
+    return load_config(overrides=[
+        f"run_dir={str(tmp_path)!r}", "name=t", "seed=3", "torch_threads=1", "optimizer.preset=test",
+        *([FAST_DUO] if duo else []), "dispatch.backend=inprocess", "dispatch.batch_size=3", "budget.iterations=2",
+        "budget.evals_per_iteration=8", "budget.initial_evals=10", "objective.name=ackley",
+        "objective.dim=4", *extra,
+    ])
+
+
+def _quiet(cfg) -> RunProgress:
+    return RunProgress(cfg.budget.total_evals, quiet=True)
+
+
+def _data(root, run_id):
+    a = evaluation_arrays(root, run_id)
+    return a.iteration, a.candidate, a.controls, a.y, a.status
+
+
+def _assert_same_data(root_a, run_a, root_b, run_b):
+    for x, y in zip(_data(root_a, run_a), _data(root_b, run_b), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """One uninterrupted run that the interrupted ones must reproduce exactly."""
+    root = tmp_path_factory.mktemp("reference")
+    cfg = _config(root)
+    return root, start_run(cfg, progress=_quiet(cfg)), cfg
+
+
+def test_end_to_end_run_store_read_api_and_report(reference):
+    root, result, cfg = reference
+    assert result.evaluations == cfg.budget.total_evals == 26 and result.failed == 0
+    its = iteration_stats(root, result.run_id)
+    assert [it.index for it in its] == [0, 1, 2] and all(it.phase == "COMPLETE" for it in its)
+    assert its[0].train_s == 0.0 and all(it.train_s > 0 for it in its[1:])
+    a = evaluation_arrays(root, result.run_id)
+    assert a.controls.shape == (26, 4) and set(a.status) == {"COMPLETE"}
+    best = np.maximum.accumulate([it.y_max for it in its])
+    np.testing.assert_array_equal([it.best_so_far for it in its], best)
+    assert result.best_y == best[-1] == a.y.max()
+    p = run_progress(root, result.run_id)
+    assert (p.run.status, p.evals_done, p.evals_pending, p.iterations_done) == ("COMPLETE", 26, 0, 3)
+    assert [r.id for r in list_runs(root)] == [result.run_id]
+    assert best_evaluations(root, result.run_id, k=1)[0].y == a.y.max()
+    assert (root / result.run_id / "config.json").is_file()
+
+    loaded = load_optimizer(root, result.run_id)
+    assert type(loaded.optimizer).__name__ == "DUO" and loaded.checkpoint.phase == "TOLD"
+    u, y = loaded.optimizer.data
+    np.testing.assert_array_equal(u, a.controls)
+    np.testing.assert_array_equal(y, a.y)
+    assert loaded.objective == cfg.objective
+    with Store(root, readonly=True) as s:
+        assert len(s.checkpoints(result.run_id)) == cfg.checkpoint.keep_last
+
+    index = write_report(root, result.run_id)
+    for name in ("progress.png", "pca.png", "timings.png"):
+        assert (index.parent / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "best y" in index.read_text()
+
+
+def test_pca_projection_is_orthogonal_and_ranked():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(200, 5)) * np.array([5.0, 2.0, 0.1, 0.1, 0.1])
+    scores, ratio = pca_2d(x)
+    assert ratio[0] > ratio[1] > 0 and ratio.sum() > 0.95
+    assert abs(np.corrcoef(scores.T)[0, 1]) < 1e-8
+    assert pca_2d(x[:1])[0].shape == (1, 2)
+
+
+def test_failed_controls_are_recorded_and_the_run_goes_on(tmp_path):
+    cfg = load_config(overrides=[
+        f"run_dir={str(tmp_path)!r}", "torch_threads=1", "optimizer.preset=test", FAST_DUO,
+        "dispatch.backend=inprocess", "budget.iterations=1", "budget.evals_per_iteration=8",
+        "objective.kind=python", "objective.factory='coord_objectives:faulty'",
+        "objective.kwargs={threshold = 0.3}",
+    ])
+    result = start_run(cfg, progress=_quiet(cfg))
+    with Store(tmp_path, readonly=True) as s:
+        rows = s.evaluations(result.run_id)
+    failed = [r for r in rows if r.status == "FAILED"]
+    assert failed and result.failed == len(failed) and result.evaluations == 16
+    assert all(r.control[0] > 0.3 and r.reason.startswith("diverged") and r.y is None for r in failed)
+    assert all(r.control[0] <= 0.3 for r in rows if r.status == "COMPLETE")
+    _, y = load_optimizer(tmp_path, result.run_id).optimizer.data
+    assert np.isnan(y).sum() == len(failed)
+
+
+class _CrashAfter(InProcessEvaluator):
+    """Raises (like a crash) after ``n`` batches of iteration ``it`` were delivered."""
+
+    def __init__(self, spec, it: int, n: int):
+        super().__init__(spec)
+        self.it, self.n, self.calls, self.iteration = it, n, 0, -1
+
+    def map_batches(self, batches):
+        self.iteration += 1
+        for res in super().map_batches(batches):
+            if self.iteration == self.it and self.calls == self.n:
+                raise KeyboardInterrupt("simulated crash during dispatch")
+            self.calls += self.iteration == self.it
+            yield res
+
+
+class _CrashInTraining(RunProgress):
+    def phase(self, label, what):
+        if label.startswith("iteration 2/") and what == "training":
+            raise KeyboardInterrupt("simulated crash during training")
+        super().phase(label, what)
+
+
+def test_interrupted_dispatch_resumes_to_identical_data(tmp_path, reference):
+    cfg = _config(tmp_path)
+    with pytest.raises(KeyboardInterrupt):
+        start_run(cfg, evaluator=_CrashAfter(cfg.objective, it=1, n=1), progress=_quiet(cfg))
+    (run,) = list_runs(tmp_path)
+    p = run_progress(tmp_path, run.id)
+    assert p.current_iteration == 1 and p.current_phase == "DISPATCHING" and p.evals_pending == 5
+    result = resume_run(tmp_path, run.id, progress=_quiet(cfg))
+    assert result.evaluations == 26
+    _assert_same_data(tmp_path, run.id, reference[0], reference[1].run_id)
+    assert run_progress(tmp_path, run.id).run.status == "COMPLETE"
+    with pytest.raises(StorageError, match="already complete"):
+        resume_run(tmp_path, run.id)
+
+
+def test_interrupted_training_resumes_to_identical_data(tmp_path, reference):
+    cfg = _config(tmp_path)
+    with pytest.raises(KeyboardInterrupt):
+        start_run(cfg, progress=_CrashInTraining(cfg.budget.total_evals, quiet=True))
+    (run,) = list_runs(tmp_path)
+    assert run_progress(tmp_path, run.id).evals_done == 18
+    resume_run(tmp_path, run.id, progress=_quiet(cfg))
+    _assert_same_data(tmp_path, run.id, reference[0], reference[1].run_id)
+
+
+def test_resume_refuses_corrupt_checkpoint_and_a_second_coordinator(tmp_path):
+    cfg = _config(tmp_path)
+    with pytest.raises(KeyboardInterrupt):
+        start_run(cfg, evaluator=_CrashAfter(cfg.objective, it=1, n=0), progress=_quiet(cfg))
+    (run,) = list_runs(tmp_path)
+    with Store(tmp_path, readonly=True) as s:
+        latest = s.latest_checkpoint(run.id)
+    ckpt = tmp_path / latest.path
+    good = ckpt.read_bytes()
+    ckpt.write_bytes(good[:-10] + b"0123456789")
+    db = tmp_path / "duo.sqlite"
+    before = hashlib.sha256(db.read_bytes()).hexdigest()
+    with pytest.raises(CheckpointError, match="it0001-proposed.pt.*is corrupt"):
+        resume_run(tmp_path, run.id, progress=_quiet(cfg))
+    ckpt.unlink()
+    with pytest.raises(CheckpointError, match="is missing"):
+        resume_run(tmp_path, run.id, progress=_quiet(cfg))
+    assert hashlib.sha256(db.read_bytes()).hexdigest() == before
+    ckpt.write_bytes(good)
+    with RunLock(tmp_path / run.id), pytest.raises(StorageError, match="in use by another coordinator"):
+        resume_run(tmp_path, run.id, progress=_quiet(cfg))
+    assert resume_run(tmp_path, run.id, progress=_quiet(cfg)).evaluations == 26
+
+
+def test_random_search_runs_through_the_same_loop(tmp_path):
+    cfg = _config(tmp_path, "optimizer.method=random", duo=False)
+    result = start_run(cfg, progress=_quiet(cfg))
+    assert result.evaluations == 26
+    assert type(load_optimizer(tmp_path, result.run_id).optimizer).__name__ == "RandomSearch"

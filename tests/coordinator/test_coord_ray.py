@@ -1,0 +1,61 @@
+"""The loop on real Ray actors (2 CPUs) and a real SQLite file: failures and a lost worker."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+
+import numpy as np
+import pytest
+
+from coordinator.config import load_config
+from coordinator.loop import start_run
+from coordinator.progress import RunProgress
+from coordinator.read_api import evaluations, iteration_stats
+from workers import make_evaluator
+
+
+class _KillWorkerDuringDispatch(RunProgress):
+    """SIGKILLs one actor's process shortly after iteration 1's dispatch starts."""
+
+    def __init__(self, total, pid):
+        super().__init__(total, quiet=True)
+        self.pid, self.timer = pid, None
+
+    def start_dispatch(self, n, done_already):
+        if self._label.startswith("iteration 1/") and self.timer is None:
+            self.timer = threading.Timer(0.3, os.kill, args=(self.pid, signal.SIGKILL))
+            self.timer.start()
+        super().start_dispatch(n, done_already)
+
+
+@pytest.mark.timeout(300)
+def test_ray_run_survives_a_killed_worker_and_records_failures(tmp_path, ray_local):
+    cfg = load_config(overrides=[
+        f"run_dir={str(tmp_path)!r}", "torch_threads=1", "optimizer.preset=test",
+        "optimizer.options={denoiser_steps = 120, surrogate_steps = 60}", "dispatch.backend=ray",
+        "dispatch.num_workers=2", "dispatch.batch_size=2", "dispatch.max_restarts=2",
+        "dispatch.max_task_retries=2", "budget.iterations=2", "budget.evals_per_iteration=12",
+        "objective.kind=python", "objective.factory='coord_objectives:faulty'",
+        "objective.kwargs={threshold = 0.4, delay_s = 0.1}",
+    ])
+    with make_evaluator(cfg.objective, cfg.dispatch) as ev:
+        pids = ev.worker_pids()
+        progress = _KillWorkerDuringDispatch(cfg.budget.total_evals, pids[0])
+        result = start_run(cfg, evaluator=ev, progress=progress)
+        progress.timer.join()
+        assert pids[0] not in ev.worker_pids()  # the actor was restarted in a new process
+    rows = evaluations(tmp_path, result.run_id)
+    assert len(rows) == 36 and len({(r.iteration, r.candidate) for r in rows}) == 36
+    assert all(r.status in ("COMPLETE", "FAILED") for r in rows)
+    # only the controls the objective rejects failed; the lost worker's batch was retried
+    for r in rows:
+        assert (r.status == "FAILED") == (r.control[0] > 0.4), r
+        assert r.status == "COMPLETE" or r.reason.startswith("diverged")
+    assert {r.worker.split("@")[0] for r in rows} == {"w0", "w1"}
+    its = iteration_stats(tmp_path, result.run_id)
+    assert all(it.phase == "COMPLETE" for it in its)
+    assert sum(it.n_failed for it in its) == result.failed > 0
+    ok = [r.y for r in rows if r.status == "COMPLETE"]
+    assert result.best_y == max(ok) and np.isfinite(result.best_y)

@@ -1,0 +1,145 @@
+"""docs/cluster.md's one-machine rehearsal runs exactly as written.
+
+The fenced blocks tagged ``cluster-test`` (```` ```bash cluster-test ````)
+are concatenated and run by bash with ``set -euo pipefail``: a Ray head and a
+second Ray node as separate processes (``ray start --head`` + ``ray start
+--address``), a tiny ``duo run --address`` through them, then ``duo runs``
+and ``duo runs show``. The results are then checked in the run's SQLite store.
+
+Only the processes this test started are stopped: every one of them carries
+a unique environment variable (inherited by everything Ray spawns), and the
+test ends exactly the processes that carry it, by PID. It never runs
+``ray stop``, which would stop other Ray clusters on the machine too.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+from deploy_helpers import REPO
+
+from coordinator.read_api import evaluations, list_runs, run_progress
+
+DOC = REPO / "docs" / "cluster.md"
+TAG = "cluster-test"
+#: the ports this area's tests may bind (0 = the OS picks a free one)
+PORTS = range(6400, 6410)
+
+
+def tested_blocks(text: str) -> list[str]:
+    """The bodies of the fenced blocks whose info string is ``bash cluster-test``."""
+    blocks, body, inside = [], [], False
+    for line in text.splitlines():
+        fence = re.match(r"^\s*```(.*)$", line)
+        if fence and not inside:
+            inside, tagged, body = True, fence.group(1).split() == ["bash", TAG], []
+        elif fence and inside:
+            inside = False
+            if tagged:
+                blocks.append("\n".join(body))
+        elif inside:
+            body.append(line)
+    if inside:
+        raise ValueError(f"{DOC.name}: unclosed code fence")
+    return blocks
+
+
+def _marked_pids(marker: str) -> list[int]:
+    wanted = marker.encode()
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            environ = (entry / "environ").read_bytes()
+        except OSError:
+            continue  # gone, or not ours to read
+        if wanted in environ.split(b"\0"):
+            found.append(int(entry.name))
+    return found
+
+
+def _end_marked(marker: str, grace_s: float = 15.0) -> list[int]:
+    """SIGTERM, then SIGKILL, every process carrying ``marker``; return the PIDs."""
+    pids = _marked_pids(marker)
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+    deadline = time.monotonic() + grace_s
+    while time.monotonic() < deadline and _marked_pids(marker):
+        time.sleep(0.3)
+    for pid in _marked_pids(marker):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    return pids
+
+
+def test_doc_has_a_rehearsal_that_stays_in_its_lane():
+    blocks = tested_blocks(DOC.read_text())
+    assert len(blocks) >= 2
+    script = "\n".join(blocks)
+    for needed in ("ray start --head", "ray start --address", "duo run --address",
+                   "duo runs --run-dir", "duo runs show"):
+        assert needed in script, needed
+    assert not re.search(r"\bray\s+stop\b", script), "the tested commands must not run `ray stop`"
+    ports = [int(p) for p in re.findall(r"--[\w-]*port=(\d+)", script)]
+    assert ports and all(p == 0 or p in PORTS for p in ports), ports
+    assert re.search(r"ray start --head[^\n]*(\\\n[^\n]*)*--temp-dir=", script)
+
+
+def test_tested_blocks_parser_reads_only_tagged_blocks():
+    text = "```bash\nno\n```\n```bash cluster-test\nyes 1\n```\n```\nno\n```\n```bash cluster-test\nyes 2\n```\n"
+    assert tested_blocks(text) == ["yes 1", "yes 2"]
+    with pytest.raises(ValueError, match="unclosed"):
+        tested_blocks("```bash cluster-test\nls\n")
+
+
+@pytest.mark.timeout(300)
+def test_rehearsal_runs_as_written():
+    script = "set -euo pipefail\n" + "\n".join(tested_blocks(DOC.read_text())) + "\n"
+    # A short base folder: Ray's Unix socket paths under it must stay < 108 bytes.
+    base = Path(tempfile.mkdtemp(prefix="duo-deploy-", dir="/tmp"))
+    marker = f"DUO_DEPLOY_TEST_MARK={uuid.uuid4().hex}"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_")}
+    env.update({
+        marker.split("=")[0]: marker.split("=")[1],
+        "TMPDIR": str(base),  # `mktemp -d` in the doc lands here
+        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}",
+        "RAY_USAGE_STATS_ENABLED": "0",  # no network here
+    })
+    try:
+        done = subprocess.run(["bash", "-c", script], env=env, cwd=base, capture_output=True,
+                              text=True, timeout=240)
+        output = done.stdout + done.stderr
+        assert done.returncode == 0, output[-6000:]
+        # `ray status`: both nodes joined.
+        active = output.split("Active:", 1)[1].split("Pending:", 1)[0]
+        assert len(re.findall(r"\bnode_[0-9a-f]+", active)) == 2, active
+        assert "COMPLETE" in output and "evaluations 24/24 (0 failed, 0 pending)" in output
+        (runs,) = base.glob("tmp.*/runs")
+        (run,) = list_runs(runs)
+        progress = run_progress(runs, run.id)
+        assert progress.run.status == "COMPLETE" and progress.evals_done == 24
+        # Two actors (one per node: each node offers one CPU) did the work.
+        workers = {e.worker for e in evaluations(runs, run.id)}
+        assert len(workers) == 2, workers
+        assert run.config.dispatch.address == "127.0.0.1:6400"
+    finally:
+        _end_marked(marker)
+        leftover = _marked_pids(marker)
+        shutil.rmtree(base, ignore_errors=True)
+    assert not leftover, f"processes of the rehearsal still alive: {leftover}"

@@ -1,0 +1,117 @@
+"""Whole-robot simulation at the ``fast`` preset: rest, reference gait, determinism,
+divergence isolation, the CrawlObjective contract."""
+
+import pickle
+
+import numpy as np
+import pytest
+
+from duo.problem import BatchObjective, EvalStatus
+from sim.control import DIM
+from sim.objective import CrawlObjective, f_value
+from sim.octopus import PlantModifiers, evaluate_batch, initial_state, run_cycles
+from sim.octopus.gaits import reference_gait
+
+ZERO = -np.ones(DIM)  # every amplitude at activation 0
+#: stated bounds
+ZERO_CONTROL_MAX_MOVE_M = 1e-4
+ZERO_CONTROL_MAX_YAW_RAD = 1e-3
+REFERENCE_MIN_DX_FAST_M = 0.03
+
+
+@pytest.fixture(scope="module")
+def base_results():
+    u = np.stack([ZERO, reference_gait(), np.random.default_rng(3).uniform(-1, 1, DIM)])
+    return u, evaluate_batch(u, "fast")
+
+
+def test_zero_control_stays_put(base_results):
+    _, r = base_results
+    assert r.status[0] == "ok"
+    assert np.hypot(r.dx_m[0], r.dy_m[0]) < ZERO_CONTROL_MAX_MOVE_M
+    assert abs(r.dphi_rad[0]) < ZERO_CONTROL_MAX_YAW_RAD
+
+
+def test_reference_gait_crawls_forward(base_results):
+    _, r = base_results
+    assert r.status[1] == "ok"
+    assert r.dx_m[1] > REFERENCE_MIN_DX_FAST_M
+    # mirror-symmetric gait: straight, no net yaw
+    assert abs(r.dy_m[1]) < 0.05 * r.dx_m[1]
+    assert abs(r.dphi_rad[1]) < 0.02
+
+
+def test_same_control_same_numbers(base_results):
+    u, r = base_results
+    again = evaluate_batch(u[::-1], "fast")
+    np.testing.assert_array_equal(again.dx_m[::-1], r.dx_m)
+    np.testing.assert_array_equal(again.dy_m[::-1], r.dy_m)
+    np.testing.assert_array_equal(again.dphi_rad[::-1], r.dphi_rad)
+
+
+def test_divergence_is_isolated(base_results):
+    u, _ = base_results
+    # ten-fold muscles overwhelm the explicit step for a fully active control
+    mods = PlantModifiers(muscle_scale=10.0)
+    batch = np.stack([ZERO, np.ones(DIM), ZERO])
+    r = evaluate_batch(batch, "fast", mods)
+    assert r.status == ("ok", "diverged", "ok")
+    assert r.reasons[1].startswith("diverged:") and "arm" in r.reasons[1] or "body" in r.reasons[1]
+    assert np.isnan(r.dx_m[1]) and r.steps[1] < r.steps[0]
+    alone = evaluate_batch(ZERO[None], "fast", mods)
+    assert r.dx_m[0] == alone.dx_m[0] == r.dx_m[2]
+
+
+def test_nan_state_is_reported_not_raised():
+    state = initial_state(2, "fast")
+    state.v[1, 3, 0, 5] = np.nan
+    r = run_cycles(state, np.stack([ZERO, ZERO]), "fast")
+    assert r.status == ("ok", "diverged") and "NaN" in r.reasons[1]
+
+
+def test_bad_controls_raise():
+    with pytest.raises(ValueError):
+        evaluate_batch(np.zeros((2, 215)), "fast")
+    with pytest.raises(ValueError):
+        evaluate_batch(np.full((1, DIM), 1.5), "fast")
+    with pytest.raises(ValueError):
+        evaluate_batch(np.full((1, DIM), np.nan), "fast")
+    with pytest.raises(ValueError):
+        evaluate_batch(np.zeros((1, DIM)), "slow")
+
+
+def test_crawl_objective_contract(base_results):
+    u, r = base_results
+    obj = CrawlObjective("fast")
+    assert isinstance(obj, BatchObjective) and obj.dim == 216 and obj.name == "octopus-fast"
+    obj = pickle.loads(pickle.dumps(obj))
+    res = obj.evaluate(u[:2])
+    assert len(res) == 2 and np.all(res.status == EvalStatus.OK)
+    for key in ("dx_m", "dy_m", "dphi_rad", "dx_b_m", "dy_b_m", "dphi_b_rad", "sim_s"):
+        assert res.info[key].shape == (2,)
+    # canonical run equals the plain simulation of u
+    np.testing.assert_array_equal(res.info["dx_m"], r.dx_m[:2])
+    expected = f_value(*(res.info[k] for k in ("dx_m", "dy_m", "dphi_rad", "dx_b_m", "dy_b_m", "dphi_b_rad")))
+    np.testing.assert_allclose(res.values, expected)
+    # the reference gait's boundary run crawls toward +22.5 deg
+    bearing = np.degrees(np.arctan2(res.info["dy_b_m"][1], res.info["dx_b_m"][1]))
+    assert 12.0 < bearing < 33.0
+    assert res.values[1] > res.values[0]
+    with pytest.raises(ValueError):
+        obj.evaluate(np.zeros((1, 3)))
+    with pytest.raises(ValueError):
+        CrawlObjective("fast", modifiers="weak")
+
+
+def test_crawl_objective_failed_entry():
+    obj = CrawlObjective("fast", modifiers=PlantModifiers(muscle_scale=10.0))
+    res = obj.evaluate(np.stack([ZERO, np.ones(DIM)]))
+    assert list(res.status) == [EvalStatus.OK, EvalStatus.FAILED]
+    assert np.isnan(res.values[1]) and np.isfinite(res.values[0])
+    assert "diverged" in res.reasons[1]
+
+
+def test_disabled_arms_weaken_the_gait(base_results):
+    u, r = base_results
+    weak = evaluate_batch(u[1:2], "fast", PlantModifiers(disabled_arms=(1, 3, 5, 7)))
+    assert weak.dx_m[0] < 0.8 * r.dx_m[1]
