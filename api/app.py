@@ -11,10 +11,14 @@ import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
+from typing import Any
+
 from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
 
 from api import __version__, errors, routers
 from api.deps import Services
+from api.schemas import Problem
 from api.settings import ApiSettings
 
 log = logging.getLogger(__name__)
@@ -56,4 +60,28 @@ def create_app(settings: ApiSettings | None = None, services: Services | None = 
     errors.install(app)
     for router in routers.ALL:
         app.include_router(router)
+    app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     return app
+
+
+def _openapi(app: FastAPI) -> dict[str, Any]:
+    """FastAPI's schema, with every error response described as what it is:
+    ``application/problem+json`` with the :class:`~api.schemas.Problem` body
+    (FastAPI documents its 422 as ``application/json`` HTTPValidationError)."""
+    if app.openapi_schema is not None:
+        return app.openapi_schema
+    spec = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+    components = spec.setdefault("components", {}).setdefault("schemas", {})
+    components["Problem"] = Problem.model_json_schema(ref_template="#/components/schemas/{model}")
+    problem = {errors.PROBLEM_MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/Problem"}}}
+    ours = {f"#/components/schemas/{name}" for name in ("Problem", "HTTPValidationError")}
+    for operations in spec["paths"].values():
+        for op in operations.values():
+            for response in op.get("responses", {}).values():
+                ref = response.get("content", {}).get("application/json", {}).get("schema", {}).get("$ref")
+                if ref in ours:
+                    response["content"] = problem
+    for unused in ("HTTPValidationError", "ValidationError"):
+        components.pop(unused, None)
+    app.openapi_schema = spec
+    return spec

@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections import OrderedDict
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,11 @@ log = logging.getLogger(__name__)
 
 def _opt(x: float | None) -> float | None:
     return None if x is None or not np.isfinite(x) else float(x)
+
+
+def _utc(t: datetime | None) -> datetime | None:
+    """The store keeps naive UTC times (SQLite has no zones); answer with the zone."""
+    return None if t is None or t.tzinfo is not None else t.replace(tzinfo=UTC)
 
 
 class StoreCatalog(RunCatalog):
@@ -88,7 +94,7 @@ class StoreCatalog(RunCatalog):
             iterations_planned=run.iterations_planned,
             evaluations_done=counts[COMPLETE] + counts[FAILED], evaluations_planned=run.evals_planned,
             failed=counts[FAILED], pending=counts[PENDING], best=_opt(max(bests)) if bests else None,
-            created_at=run.created_at, updated_at=run.updated_at, error=run.error,
+            created_at=_utc(run.created_at), updated_at=_utc(run.updated_at), error=run.error,
         )
 
     def list_runs(self) -> list[schemas.RunSummary]:
@@ -103,7 +109,7 @@ class StoreCatalog(RunCatalog):
                 n_failed=i.n_failed, y_min=_opt(i.y_min), y_max=_opt(i.y_max), y_mean=_opt(i.y_mean),
                 best_so_far=_opt(i.best_so_far), train_s=i.train_s, propose_s=i.propose_s,
                 simulate_s=i.simulate_s, persist_s=i.persist_s, checkpoint_s=i.checkpoint_s,
-                started_at=i.started_at, finished_at=i.finished_at,
+                started_at=_utc(i.started_at), finished_at=_utc(i.finished_at),
             )
             for i in self._open().iterations(run.id)
         ]

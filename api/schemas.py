@@ -17,11 +17,12 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from sim.control import CONSTRAINT_PRESETS, DIM, N_ARMS
 
 #: hard schema bounds (settings may only lower them)
-MAX_N = 4096
-MAX_BATCH = 4096
+MAX_N = 1024
+MAX_BATCH = 1024
 MAX_RESAMPLE = 100
 MAX_JUMP = 1024
-MAX_SEED = 2**63 - 1
+#: seeds stay exact as JSON numbers (IEEE doubles hold integers up to 2**53)
+MAX_SEED = 2**53
 
 Unit = Annotated[float, Field(ge=-1.0, le=1.0, allow_inf_nan=False)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -34,7 +35,8 @@ Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # strict: no coercion (false is not a seed, "3" is not a count)
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 # --- health and models -------------------------------------------------------

@@ -60,16 +60,16 @@ class ApiSettings(BaseSettings):
     """torch intra-op threads of the server; None = torch's default. On a
     shared or busy CPU, 1 avoids the spin-wait slowdown of oversubscription."""
 
-    max_samples: int = Field(256, ge=1, le=4096)
-    """Largest N of one sample request."""
+    max_samples: int = Field(256, ge=1, le=1024)
+    """Largest N of one sample request (the schema allows at most 1024)."""
 
-    max_edit_controls: int = Field(256, ge=1, le=4096)
+    max_edit_controls: int = Field(256, ge=1, le=1024)
     """Largest number of controls in one edit request."""
 
     max_resample_steps: int = Field(20, ge=1, le=100)
     """Largest RePaint resampling count r of one edit request."""
 
-    max_eval_controls: int = Field(64, ge=1, le=4096)
+    max_eval_controls: int = Field(64, ge=1, le=1024)
     """Largest number of controls in one evaluation job."""
 
     max_pending_jobs: int = Field(16, ge=1, le=1000)

@@ -30,13 +30,18 @@ from duo import DUO, DUOConfig, make_benchmark
 from duo.networks import EnsembleDenoiser, member_slice
 from duo.sampling import sample
 from duo.schedule import DDPMScheduler
-from duo.training import autocast, denoiser_loss
+from duo.training import autocast, denoiser_loss, make_adam
 
 DIM = 216
 
 
 def _timeit(fn, repeats: int, warmup: int = 2) -> float:
-    """Median wall time [s] of fn() over ``repeats`` calls after ``warmup``."""
+    """Best wall time [s] of fn() over ``repeats`` calls after ``warmup``.
+
+    The minimum, not the median: on a shared machine other processes only
+    ever add time, so the best run is the closest to what the code costs,
+    and the reference and the measured step are taken the same way.
+    """
     for _ in range(warmup):
         fn()
     times = []
@@ -44,7 +49,7 @@ def _timeit(fn, repeats: int, warmup: int = 2) -> float:
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+    return float(np.min(times))
 
 
 def matmul_gflops(e: int, b: int, w: int, repeats: int, dtype=torch.float32) -> float:
@@ -66,7 +71,7 @@ class _Trainer:
         self.gen = torch.Generator().manual_seed(0)
         self.u = torch.rand(2048, DIM, generator=self.gen) * 2 - 1
         self.y = torch.rand(2048, generator=self.gen)
-        self.opts = [torch.optim.Adam(n.parameters(), lr=1e-3) for n in nets]
+        self.opts = [make_adam(n.parameters(), 1e-3) for n in nets]
 
     def step(self) -> None:
         for net, opt in zip(self.nets, self.opts, strict=True):

@@ -42,8 +42,17 @@ def save_checkpoint(
     path = Path(root) / rel
     path.parent.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
-    torch.save({"format": FORMAT, "run_id": run_id, "iteration": iteration, "phase": phase,
-                "method": method, "state": state}, buf)
+    torch.save(
+        {
+            "format": FORMAT,
+            "run_id": run_id,
+            "iteration": iteration,
+            "phase": phase,
+            "method": method,
+            "state": state,
+        },
+        buf,
+    )
     data = buf.getvalue()
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as fh:
@@ -56,9 +65,16 @@ def save_checkpoint(
         os.fsync(dir_fd)
     finally:
         os.close(dir_fd)
-    return CheckpointRecord(run_id=run_id, iteration=iteration, phase=phase, path=rel,
-                            sha256=hashlib.sha256(data).hexdigest(), size_bytes=len(data),
-                            deleted=False, created_at=now())
+    return CheckpointRecord(
+        run_id=run_id,
+        iteration=iteration,
+        phase=phase,
+        path=rel,
+        sha256=hashlib.sha256(data).hexdigest(),
+        size_bytes=len(data),
+        deleted=False,
+        created_at=now(),
+    )
 
 
 def load_checkpoint(root: Path, record: CheckpointRecord) -> dict[str, Any]:
@@ -69,25 +85,38 @@ def load_checkpoint(root: Path, record: CheckpointRecord) -> dict[str, Any]:
             a file that belongs to another run/iteration.
     """
     path = Path(root) / record.path
-    where = f"checkpoint {record.path} (run {record.run_id}, iteration {record.iteration}, {record.phase})"
+    where = (
+        f"checkpoint {record.path} (run {record.run_id}, iteration {record.iteration}, "
+        f"{record.phase})"
+    )
     if record.deleted:
         raise CheckpointError(f"{where} was pruned (checkpoint.keep_last); cannot resume from it")
     if not path.is_file():
-        raise CheckpointError(f"{where} is missing at {path}; nothing was changed. Restore the file "
-                              "(e.g. from a backup) to resume this run")
+        raise CheckpointError(
+            f"{where} is missing at {path}; nothing was changed. Restore the file "
+            "(e.g. from a backup) to resume this run"
+        )
     data = path.read_bytes()
     digest = hashlib.sha256(data).hexdigest()
     if len(data) != record.size_bytes or digest != record.sha256:
-        raise CheckpointError(f"{where} is corrupt: {len(data)} bytes with SHA-256 {digest[:12]}…, the "
-                              f"store recorded {record.size_bytes} bytes, {record.sha256[:12]}…; "
-                              "nothing was changed")
+        raise CheckpointError(
+            f"{where} is corrupt: {len(data)} bytes with SHA-256 {digest[:12]}…, the "
+            f"store recorded {record.size_bytes} bytes, {record.sha256[:12]}…; "
+            "nothing was changed"
+        )
     try:
         payload = torch.load(io.BytesIO(data), map_location="cpu", weights_only=False)
     except Exception as err:  # noqa: BLE001 - any unpickling failure means a bad file
         raise CheckpointError(f"{where} cannot be read: {err}") from err
-    if payload.get("format") != FORMAT or payload.get("run_id") != record.run_id or \
-            payload.get("iteration") != record.iteration or payload.get("phase") != record.phase:
-        raise CheckpointError(f"{where} does not match its store record (format/run/iteration/phase)")
+    if (
+        payload.get("format") != FORMAT
+        or payload.get("run_id") != record.run_id
+        or payload.get("iteration") != record.iteration
+        or payload.get("phase") != record.phase
+    ):
+        raise CheckpointError(
+            f"{where} does not match its store record (format/run/iteration/phase)"
+        )
     return payload["state"]
 
 

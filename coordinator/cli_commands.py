@@ -12,13 +12,23 @@ from coordinator.store import StorageError
 
 RunDir = Annotated[
     Path | None,
-    typer.Option("--run-dir", help="folder holding duo.sqlite and the runs (default: $DUO_RUN_DIR or ./runs)"),
+    typer.Option(
+        "--run-dir", help="folder holding duo.sqlite and the runs (default: $DUO_RUN_DIR or ./runs)"
+    ),
 ]
 
 
 def _fail(err: Exception, code: int) -> None:
     typer.echo(f"error: {err}", err=True)
     raise typer.Exit(code)
+
+
+def _console():
+    """Rich console; wide when not on a terminal so tables stay unwrapped in files and pipes."""
+    from rich.console import Console
+
+    con = Console()
+    return con if con.is_terminal else Console(width=160)
 
 
 def _root(run_dir: Path | None) -> Path:
@@ -28,18 +38,33 @@ def _root(run_dir: Path | None) -> Path:
 
 
 def run(
-    config: Annotated[Path | None, typer.Option("--config", "-c", help="TOML or YAML run configuration")] = None,
-    preset: Annotated[str | None, typer.Option("--preset", "-p", help="base settings: local | paper")] = None,
+    config: Annotated[
+        Path | None, typer.Option("--config", "-c", help="TOML or YAML run configuration")
+    ] = None,
+    preset: Annotated[
+        str | None, typer.Option("--preset", "-p", help="base settings: local | paper")
+    ] = None,
     address: Annotated[
-        str | None, typer.Option("--address", help="join a Ray cluster: auto | HOST:PORT (default: start Ray here)")
+        str | None,
+        typer.Option(
+            "--address", help="join a Ray cluster: auto | HOST:PORT (default: start Ray here)"
+        ),
     ] = None,
-    workers: Annotated[int | None, typer.Option("--workers", "-w", help="simulation actors")] = None,
+    workers: Annotated[
+        int | None, typer.Option("--workers", "-w", help="simulation actors")
+    ] = None,
     overrides: Annotated[
-        list[str] | None, typer.Option("--set", "-s", help="override a setting: section.key=value (repeatable)")
+        list[str] | None,
+        typer.Option("--set", "-s", help="override a setting: section.key=value (repeatable)"),
     ] = None,
-    resume: Annotated[str | None, typer.Option("--resume", help="continue the interrupted run RUN")] = None,
+    resume: Annotated[
+        str | None, typer.Option("--resume", help="continue the interrupted run RUN")
+    ] = None,
     run_dir: RunDir = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress output")] = False,
+    with_report: Annotated[
+        bool, typer.Option("--report", help="write the figures when the run is done")
+    ] = False,
 ) -> None:
     """Run an optimisation (or resume one); results go to RUN_DIR/duo.sqlite."""
     from coordinator.loop import load_run_config, resume_run, start_run
@@ -54,8 +79,10 @@ def run(
     try:
         if resume is not None:
             if config is not None or preset is not None or items:
-                raise ConfigError("--resume continues a stored run: --config, --preset and --set do not apply "
-                                  "(only --address/--workers may change where it runs)")
+                raise ConfigError(
+                    "--resume continues a stored run: --config, --preset and --set do not apply "
+                    "(only --address/--workers may change where it runs)"
+                )
             root = _root(run_dir)
             from coordinator.read_api import get_run
 
@@ -63,8 +90,10 @@ def run(
             progress = RunProgress(run_record.evals_planned, quiet=quiet) if quiet else None
             result = resume_run(root, resume, dispatch_overrides=tuple(dispatch), progress=progress)
         else:
-            if config is None and preset is None:
-                raise ConfigError("give --config FILE and/or --preset NAME (local | paper), or --resume RUN")
+            if config is None and preset is None and not items:
+                raise ConfigError(
+                    "give --config FILE and/or --preset NAME (local | paper), or --resume RUN"
+                )
             if run_dir is not None:
                 items.append(f"run_dir={str(run_dir)!r}")
             cfg = load_run_config(config, preset, tuple(items + dispatch))
@@ -74,14 +103,23 @@ def run(
         _fail(err, 2)
     except StorageError as err:
         _fail(err, 1)
-    typer.echo(f"run {result.run_id}: {result.evaluations} evaluations ({result.failed} failed), "
-               f"best y {result.best_y}")
+    typer.echo(
+        f"run {result.run_id}: {result.evaluations} evaluations ({result.failed} failed), "
+        f"best y {result.best_y}"
+    )
     typer.echo(f"store: {result.store_path}")
     typer.echo(f"checkpoints: {result.run_folder / 'checkpoints'}")
-    typer.echo(f"figures: duo report {result.run_id} --run-dir {result.store_path.parent}")
+    if with_report:
+        from coordinator.report import write_report
+
+        typer.echo(f"figures: {write_report(result.store_path.parent, result.run_id).parent}")
+    else:
+        typer.echo(f"figures: duo report {result.run_id} --run-dir {result.store_path.parent}")
 
 
-runs_app = typer.Typer(help="List stored runs, or show one.", no_args_is_help=False, invoke_without_command=True)
+runs_app = typer.Typer(
+    help="List stored runs, or show one.", no_args_is_help=False, invoke_without_command=True
+)
 
 
 @runs_app.callback()
@@ -89,7 +127,6 @@ def runs_list(ctx: typer.Context, run_dir: RunDir = None) -> None:
     """List the runs in the store."""
     if ctx.invoked_subcommand is not None:
         return
-    from rich.console import Console
     from rich.table import Table
 
     from coordinator.read_api import list_runs, run_progress
@@ -98,23 +135,41 @@ def runs_list(ctx: typer.Context, run_dir: RunDir = None) -> None:
     try:
         records = list_runs(root)
         table = Table(title=f"runs in {root}")
-        for col in ("run", "status", "objective", "method", "iterations", "evals", "failed", "best y", "created"):
+        for col in (
+            "run",
+            "status",
+            "objective",
+            "method",
+            "iterations",
+            "evals",
+            "failed",
+            "best y",
+            "created",
+        ):
             table.add_column(col)
         for r in records:
             p = run_progress(root, r.id)
-            table.add_row(r.id, r.status, r.objective, r.method,
-                          f"{max(p.iterations_done - 1, 0)}/{r.iterations_planned}",
-                          f"{p.evals_done}/{r.evals_planned}", str(p.evals_failed),
-                          "—" if p.best_y is None else f"{p.best_y:.5g}", f"{r.created_at:%Y-%m-%d %H:%M}")
+            table.add_row(
+                r.id,
+                r.status,
+                r.objective,
+                r.method,
+                f"{max(p.iterations_done - 1, 0)}/{r.iterations_planned}",
+                f"{p.evals_done}/{r.evals_planned}",
+                str(p.evals_failed),
+                "—" if p.best_y is None else f"{p.best_y:.5g}",
+                f"{r.created_at:%Y-%m-%d %H:%M}",
+            )
     except StorageError as err:
         _fail(err, 1)
-    Console().print(table)
+    _console().print(table)
 
 
 @runs_app.command("show")
-def runs_show(run_id: Annotated[str, typer.Argument(help="run id")], run_dir: RunDir = None) -> None:
+def runs_show(
+    run_id: Annotated[str, typer.Argument(help="run id")], run_dir: RunDir = None
+) -> None:
     """Show one run: status, configuration, per-iteration statistics and timings."""
-    from rich.console import Console
     from rich.table import Table
 
     from coordinator.read_api import iteration_stats, run_progress
@@ -125,25 +180,53 @@ def runs_show(run_id: Annotated[str, typer.Argument(help="run id")], run_dir: Ru
         its = iteration_stats(root, run_id)
     except StorageError as err:
         _fail(err, 1)
-    con = Console()
+    con = _console()
     r = p.run
-    con.print(f"[bold]{r.id}[/bold] {r.status}  objective {r.objective}  method {r.method}  seed {r.seed}")
-    con.print(f"evaluations {p.evals_done}/{p.evals_planned} ({p.evals_failed} failed, {p.evals_pending} pending)"
-              f"  best y {p.best_y}")
+    con.print(
+        f"[bold]{r.id}[/bold] {r.status}  objective {r.objective}  method {r.method}  seed {r.seed}"
+    )
+    con.print(
+        f"evaluations {p.evals_done}/{p.evals_planned} "
+        f"({p.evals_failed} failed, {p.evals_pending} pending)"
+        f"  best y {p.best_y}"
+    )
     if r.error:
         con.print(f"[red]error:[/red] {r.error}")
     table = Table()
-    for col in ("it", "phase", "n", "ok", "min y", "max y", "mean y", "best", "train s", "propose s",
-                "simulate s", "persist s"):
+    for col in (
+        "it",
+        "phase",
+        "n",
+        "ok",
+        "min y",
+        "max y",
+        "mean y",
+        "best",
+        "train s",
+        "propose s",
+        "simulate s",
+        "persist s",
+    ):
         table.add_column(col, justify="right")
 
     def f(v: float | None, fmt: str = ".4g") -> str:
         return "—" if v is None else format(v, fmt)
 
     for it in its:
-        table.add_row(str(it.index), it.phase, str(it.n_candidates), f(it.n_ok, "d"), f(it.y_min), f(it.y_max),
-                      f(it.y_mean), f(it.best_so_far), f(it.train_s, ".2f"), f(it.propose_s, ".2f"),
-                      f(it.simulate_s, ".2f"), f(it.persist_s, ".3f"))
+        table.add_row(
+            str(it.index),
+            it.phase,
+            str(it.n_candidates),
+            f(it.n_ok, "d"),
+            f(it.y_min),
+            f(it.y_max),
+            f(it.y_mean),
+            f(it.best_so_far),
+            f(it.train_s, ".2f"),
+            f(it.propose_s, ".2f"),
+            f(it.simulate_s, ".2f"),
+            f(it.persist_s, ".3f"),
+        )
     con.print(table)
     con.print("configuration:")
     con.print_json(r.config_json)
@@ -152,7 +235,9 @@ def runs_show(run_id: Annotated[str, typer.Argument(help="run id")], run_dir: Ru
 def report(
     run_id: Annotated[str, typer.Argument(help="run id")],
     run_dir: RunDir = None,
-    out: Annotated[Path | None, typer.Option("--out", help="output folder (default RUN_DIR/RUN/report)")] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="output folder (default RUN_DIR/RUN/report)")
+    ] = None,
 ) -> None:
     """Write PNG figures and an HTML page for a run."""
     from coordinator.report import write_report

@@ -34,16 +34,25 @@ class _Spec(BaseModel):
 class PlantModifiersSpec(_Spec):
     """Changes to the simulated octopus (``sim.octopus.PlantModifiers``)."""
 
-    muscle_scale: float = Field(1.0, ge=0.0, le=10.0, description="factor on every muscle's maximum stress")
-    suction_scale: float = Field(1.0, ge=0.0, le=10.0, description="factor on sucker adhesion and damping")
-    disabled_arms: tuple[int, ...] = Field((), description="arms (1..8) whose nine elements produce nothing")
+    muscle_scale: float = Field(
+        1.0, ge=0.0, le=10.0, description="factor on every muscle's maximum stress"
+    )
+    suction_scale: float = Field(
+        1.0, ge=0.0, le=10.0, description="factor on sucker adhesion and damping"
+    )
+    disabled_arms: tuple[int, ...] = Field(
+        (), description="arms (1..8) whose nine elements produce nothing"
+    )
     friction: tuple[float, float, float] | None = Field(
-        None, description="kinetic floor coefficients (forward, backward, sideways); None = preset's"
+        None,
+        description="kinetic floor coefficients (forward, backward, sideways); None = preset's",
     )
 
     @field_validator("friction")
     @classmethod
-    def _friction_range(cls, value: tuple[float, float, float] | None) -> tuple[float, float, float] | None:
+    def _friction_range(
+        cls, value: tuple[float, float, float] | None
+    ) -> tuple[float, float, float] | None:
         if value is not None and any(not 0.0 <= c <= 5.0 for c in value):
             raise ValueError(f"friction coefficients must lie in [0, 5], got {value}")
         return value
@@ -62,7 +71,9 @@ class OctopusObjective(_Spec):
 
     kind: Literal["octopus"] = "octopus"
     preset: str = Field("fast", description="simulator fidelity preset (sim.octopus presets)")
-    lam: float = Field(0.5, ge=0.0, description="penalty weight λ on angular deviation and rotation")
+    lam: float = Field(
+        0.5, ge=0.0, description="penalty weight λ on angular deviation and rotation"
+    )
     modifiers: PlantModifiersSpec = Field(default_factory=PlantModifiersSpec)
 
 
@@ -90,7 +101,9 @@ class PythonObjective(_Spec):
 
     kind: Literal["python"] = "python"
     factory: str = Field(..., description='import path "package.module:callable"')
-    kwargs: dict[str, Any] = Field(default_factory=dict, description="keyword arguments of the factory")
+    kwargs: dict[str, Any] = Field(
+        default_factory=dict, description="keyword arguments of the factory"
+    )
 
     @field_validator("factory")
     @classmethod
@@ -116,9 +129,12 @@ class OptimizerSpec(_Spec):
     ablation: Literal["target_ymax", "no_control_score", "no_target_score"] | None = Field(
         None, description="DUO ablation of the paper's Table 'DUO ablation'; None = full DUO"
     )
-    device: str = Field("cpu", description='torch device for training and sampling: "cpu", "cuda", "auto"')
+    device: str = Field(
+        "cpu", description='torch device for training and sampling: "cpu", "cuda", "auto"'
+    )
     options: dict[str, Any] = Field(
-        default_factory=dict, description="DUOConfig fields overriding the preset (e.g. train_steps)"
+        default_factory=dict,
+        description="DUOConfig fields overriding the preset (e.g. train_steps)",
     )
 
     @field_validator("device")
@@ -132,7 +148,9 @@ class OptimizerSpec(_Spec):
 class BudgetSpec(_Spec):
     """How many simulator evaluations, in which rhythm."""
 
-    iterations: int = Field(3, ge=1, description="L: optimisation iterations after the initial dataset")
+    iterations: int = Field(
+        3, ge=1, description="L: optimisation iterations after the initial dataset"
+    )
     evals_per_iteration: int = Field(16, ge=1, description="I: candidates evaluated per iteration")
     initial_evals: int | None = Field(
         None, ge=1, description="size of the initial dataset D_0 (uniform random); None = I"
@@ -166,7 +184,9 @@ class DispatchSpec(_Spec):
     batch_size: int = Field(4, ge=1, description="controls per Ray task")
     max_in_flight: int = Field(2, ge=1, description="tasks queued per actor at once (backpressure)")
     max_restarts: int = Field(3, ge=-1, description="Ray restarts of a dead actor (-1 = unlimited)")
-    max_task_retries: int = Field(3, ge=-1, description="Ray retries of a task whose actor died (-1 = unlimited)")
+    max_task_retries: int = Field(
+        3, ge=-1, description="Ray retries of a task whose actor died (-1 = unlimited)"
+    )
     resubmits: int = Field(
         2, ge=0, description="coordinator-level resubmissions of a batch after Ray gave up on it"
     )
@@ -180,7 +200,9 @@ class DispatchSpec(_Spec):
             return value
         host, sep, port = value.rpartition(":")
         if not sep or not host or not port.isdigit():
-            raise ValueError(f'address must be "auto", "HOST:PORT" or "ray://HOST:PORT", got {value!r}')
+            raise ValueError(
+                f'address must be "auto", "HOST:PORT" or "ray://HOST:PORT", got {value!r}'
+            )
         return value
 
 
@@ -199,7 +221,9 @@ class RunConfig(_Spec):
     run_dir: Path = Field(
         Path("runs"), description="root folder: the SQLite store duo.sqlite and one folder per run"
     )
-    seed: int = Field(0, ge=0, description="seed of the optimizer (its RNG streams and network inits)")
+    seed: int = Field(
+        0, ge=0, description="seed of the optimizer (its RNG streams and network inits)"
+    )
     torch_threads: int | None = Field(
         None, ge=1, description="torch intra-op threads of the coordinator; None = torch's default"
     )
@@ -213,7 +237,11 @@ class RunConfig(_Spec):
     @classmethod
     def _objective_kind_default(cls, data: Any) -> Any:
         # The default objective is a benchmark; a table without ``kind`` refines it.
-        if isinstance(data, dict) and isinstance(data.get("objective"), dict) and "kind" not in data["objective"]:
+        if (
+            isinstance(data, dict)
+            and isinstance(data.get("objective"), dict)
+            and "kind" not in data["objective"]
+        ):
             data = {**data, "objective": {"kind": "benchmark", **data["objective"]}}
         return data
 
@@ -314,7 +342,9 @@ def merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
         if isinstance(value, dict) and isinstance(out.get(key), dict) and key != "kwargs":
             # An objective of another kind replaces the whole table: the
             # fields of one kind are meaningless for another.
-            if key == "objective" and value.get("kind", out[key].get("kind")) != out[key].get("kind"):
+            if key == "objective" and value.get("kind", out[key].get("kind")) != out[key].get(
+                "kind"
+            ):
                 out[key] = copy.deepcopy(value)
             else:
                 out[key] = merge(out[key], value)
@@ -331,13 +361,19 @@ def validate(data: dict[str, Any]) -> RunConfig:
         lines = []
         for e in err.errors():
             where = ".".join(str(p) for p in e["loc"]) or "(top level)"
-            got = f" (got {e['input']!r})" if "input" in e and not isinstance(e["input"], dict) else ""
+            got = (
+                f" (got {e['input']!r})"
+                if "input" in e and not isinstance(e["input"], dict)
+                else ""
+            )
             lines.append(f"  {where}: {e['msg']}{got}")
         raise ConfigError("invalid run configuration:\n" + "\n".join(lines)) from None
 
 
 def load_config(
-    path: Path | None = None, preset_name: str | None = None, overrides: list[str] | tuple[str, ...] = ()
+    path: Path | None = None,
+    preset_name: str | None = None,
+    overrides: list[str] | tuple[str, ...] = (),
 ) -> RunConfig:
     """Build a run configuration: preset, then file, then ``key=value`` overrides."""
     data: dict[str, Any] = preset(preset_name) if preset_name else {}

@@ -27,8 +27,10 @@ class RunLock:
         except BlockingIOError:
             holder = os.read(fd, 64).decode(errors="replace").strip() or "unknown"
             os.close(fd)
-            raise StorageError(f"run folder {self.path.parent} is in use by another coordinator "
-                               f"(pid {holder}); wait for it or stop it first") from None
+            raise StorageError(
+                f"run folder {self.path.parent} is in use by another coordinator "
+                f"(pid {holder}); wait for it or stop it first"
+            ) from None
         os.ftruncate(fd, 0)
         os.write(fd, str(os.getpid()).encode())
         self._fd = fd

@@ -85,7 +85,10 @@ def _code_version() -> str:
 
 
 def start_run(
-    config: RunConfig, *, evaluator: Evaluator | None = None, progress: RunProgress | None = None,
+    config: RunConfig,
+    *,
+    evaluator: Evaluator | None = None,
+    progress: RunProgress | None = None,
     run_id: str | None = None,
 ) -> RunResult:
     """Create a run in ``config.run_dir`` and drive it to completion.
@@ -104,9 +107,15 @@ def start_run(
         with RunLock(folder):
             (folder / "config.json").write_text(config.to_json())
             run = store.create_run(
-                run_id, config.to_json(), name=config.name, objective=objective_label(config),
-                method=config.optimizer.method, dim=dim, seed=config.seed,
-                iterations_planned=config.budget.iterations, evals_planned=config.budget.total_evals,
+                run_id,
+                config.to_json(),
+                name=config.name,
+                objective=objective_label(config),
+                method=config.optimizer.method,
+                dim=dim,
+                seed=config.seed,
+                iterations_planned=config.budget.iterations,
+                evals_planned=config.budget.total_evals,
                 code_version=_code_version(),
             )
             return _drive(store, run, config, optimizer, None, evaluator, progress)
@@ -115,8 +124,12 @@ def start_run(
 
 
 def resume_run(
-    root: Path | str, run_id: str, *, dispatch_overrides: tuple[str, ...] = (),
-    evaluator: Evaluator | None = None, progress: RunProgress | None = None,
+    root: Path | str,
+    run_id: str,
+    *,
+    dispatch_overrides: tuple[str, ...] = (),
+    evaluator: Evaluator | None = None,
+    progress: RunProgress | None = None,
 ) -> RunResult:
     """Continue an interrupted run from its latest checkpoint.
 
@@ -180,7 +193,12 @@ def _prune(store: Store, run_id: str, keep_last: int) -> None:
 
 
 def _drive(
-    store: Store, run: RunRecord, config: RunConfig, optimizer: Optimizer, resume_from, evaluator,
+    store: Store,
+    run: RunRecord,
+    config: RunConfig,
+    optimizer: Optimizer,
+    resume_from,
+    evaluator,
     progress: RunProgress | None,
 ) -> RunResult:
     run_id, root = run.id, store.root
@@ -190,9 +208,11 @@ def _drive(
         torch.set_num_threads(config.torch_threads)
     budget = config.budget
     counts = store.status_counts(run_id)
-    progress = progress or RunProgress(budget.total_evals, done_evals=counts[COMPLETE] + counts["FAILED"])
+    progress = progress or RunProgress(
+        budget.total_evals, done_evals=counts[COMPLETE] + counts["FAILED"]
+    )
     progress.say(f"run [bold]{run_id}[/bold] → store {store.path}")
-    progress.say(config.to_json())
+    progress.say(config.to_json(), markup=False)
     prior_best = [it.best_so_far for it in store.iterations(run_id) if it.best_so_far is not None]
     progress.best = max(prior_best) if prior_best else None
 
@@ -209,11 +229,23 @@ def _drive(
             progress.say(f"starting {config.dispatch.backend} evaluator …")
             evaluator = make_evaluator(config.objective, config.dispatch)
             for info in getattr(evaluator, "worker_info", []):
-                progress.say(f"worker {info['label']} on node {info['node'][:12]} warm in {info['warm_s']:.1f} s")
+                progress.say(
+                    f"worker {info['label']} on node {info['node'][:12]} "
+                    f"warm in {info['warm_s']:.1f} s"
+                )
             progress.restart_clock()
         for index in range(first, budget.iterations + 1):
-            _iteration(store, run_id, root, config, optimizer, evaluator, progress, index,
-                       resume=has_candidates and index == first)
+            _iteration(
+                store,
+                run_id,
+                root,
+                config,
+                optimizer,
+                evaluator,
+                progress,
+                index,
+                resume=has_candidates and index == first,
+            )
         store.set_run_status(run_id, RUN_COMPLETE)
     except BaseException as err:
         status = RUN_FAILED if isinstance(err, Exception) else RUNNING
@@ -228,14 +260,29 @@ def _drive(
     counts = store.status_counts(run_id)
     its = store.iterations(run_id)
     best = its[-1].best_so_far if its else None
-    progress.say(f"run {run_id} complete: best y {best}, store {store.path}, folder {root / run_id}")
-    return RunResult(run_id, store.path, root / run_id, best, counts[COMPLETE] + counts["FAILED"],
-                     counts["FAILED"])
+    progress.say(
+        f"run {run_id} complete: best y {best}, store {store.path}, folder {root / run_id}"
+    )
+    return RunResult(
+        run_id,
+        store.path,
+        root / run_id,
+        best,
+        counts[COMPLETE] + counts["FAILED"],
+        counts["FAILED"],
+    )
 
 
 def _iteration(
-    store: Store, run_id: str, root: Path, config: RunConfig, optimizer: Optimizer, evaluator: Evaluator,
-    progress: RunProgress, index: int, resume: bool,
+    store: Store,
+    run_id: str,
+    root: Path,
+    config: RunConfig,
+    optimizer: Optimizer,
+    evaluator: Evaluator,
+    progress: RunProgress,
+    index: int,
+    resume: bool,
 ) -> None:
     budget, method = config.budget, config.optimizer.method
     n = budget.n_initial if index == 0 else budget.evals_per_iteration
@@ -257,12 +304,17 @@ def _iteration(
         ckpt = save_checkpoint(root, run_id, index, PROPOSED, method, optimizer.state_dict())
         checkpoint_s += time.perf_counter() - t0
         t0 = time.perf_counter()
-        store.add_candidates(run_id, index, controls, train_s=train_s, propose_s=propose_s, checkpoint=ckpt)
+        store.add_candidates(
+            run_id, index, controls, train_s=train_s, propose_s=propose_s, checkpoint=ckpt
+        )
         persist_s += time.perf_counter() - t0
         records = None
 
-    pending = (np.arange(len(controls)) if records is None
-               else np.array([r.candidate for r in records if r.status == PENDING], dtype=np.int64))
+    pending = (
+        np.arange(len(controls))
+        if records is None
+        else np.array([r.candidate for r in records if r.status == PENDING], dtype=np.int64)
+    )
     size = config.dispatch.batch_size
     chunks = [tuple(int(c) for c in pending[i : i + size]) for i in range(0, len(pending), size)]
     progress.start_dispatch(len(controls), len(controls) - len(pending))
@@ -271,11 +323,20 @@ def _iteration(
     try:
         for res in evaluator.map_batches((chunk, controls[list(chunk)]) for chunk in chunks):
             t0 = time.perf_counter()
-            store.record_results(run_id, index, res.key, res.result, worker=res.worker,
-                                 wall_s=res.wall_s, attempts=res.attempts)
+            store.record_results(
+                run_id,
+                index,
+                res.key,
+                res.result,
+                worker=res.worker,
+                wall_s=res.wall_s,
+                attempts=res.attempts,
+            )
             result_write_s += time.perf_counter() - t0
             ok = np.isfinite(res.result.values)
-            progress.evaluated(len(res.key), float(res.result.values[ok].max()) if ok.any() else None)
+            progress.evaluated(
+                len(res.key), float(res.result.values[ok].max()) if ok.any() else None
+            )
     finally:
         progress.end_dispatch()
     # Results are written while other batches are still simulating; only the
@@ -291,13 +352,21 @@ def _iteration(
     t0 = time.perf_counter()
     ckpt = save_checkpoint(root, run_id, index, TOLD, method, optimizer.state_dict())
     checkpoint_s += time.perf_counter() - t0
-    it = store.finish_iteration(run_id, index, simulate_s=simulate_s, persist_s=persist_s,
-                                checkpoint_s=checkpoint_s, checkpoint=ckpt)
+    it = store.finish_iteration(
+        run_id,
+        index,
+        simulate_s=simulate_s,
+        persist_s=persist_s,
+        checkpoint_s=checkpoint_s,
+        checkpoint=ckpt,
+    )
     _prune(store, run_id, config.checkpoint.keep_last)
     progress.iteration_done(index, it.y_max, it.best_so_far, time.perf_counter() - t_start)
 
 
-def load_run_config(path: Path | None, preset_name: str | None, overrides: tuple[str, ...]) -> RunConfig:
+def load_run_config(
+    path: Path | None, preset_name: str | None, overrides: tuple[str, ...]
+) -> RunConfig:
     """CLI helper: the validated configuration of a new run."""
     return load_config(path, preset_name, list(overrides))
 

@@ -28,17 +28,27 @@ def build_optimizer(config: RunConfig, dim: int) -> Optimizer:
         from duo.random_search import RandomSearch
 
         if opt.options:
-            raise ConfigError(f"optimizer.options: random search takes no options, got {sorted(opt.options)}")
+            raise ConfigError(
+                f"optimizer.options: random search takes no options, got {sorted(opt.options)}"
+            )
         return RandomSearch(dim, seed=config.seed)
     from duo import DUO, DUOConfig
 
     reserved = {"dim", "seed", "ablation", "device"} & set(opt.options)
     if reserved:
-        raise ConfigError(f"optimizer.options: set {sorted(reserved)} with their own fields "
-                          "(seed, optimizer.ablation, optimizer.device), not in options")
+        raise ConfigError(
+            f"optimizer.options: set {sorted(reserved)} with their own fields "
+            "(seed, optimizer.ablation, optimizer.device), not in options"
+        )
     try:
-        duo_config = DUOConfig.preset(opt.preset, dim=dim, seed=config.seed, ablation=opt.ablation,
-                                      device=opt.device, **opt.options)
+        duo_config = DUOConfig.preset(
+            opt.preset,
+            dim=dim,
+            seed=config.seed,
+            ablation=opt.ablation,
+            device=opt.device,
+            **opt.options,
+        )
         return DUO(duo_config)
     except (ValueError, TypeError) as err:
         raise ConfigError(f"optimizer: {err}") from err

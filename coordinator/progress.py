@@ -33,8 +33,13 @@ class RunProgress:
         quiet: print nothing.
     """
 
-    def __init__(self, total_evals: int, done_evals: int = 0, console: Console | None = None,
-                 quiet: bool = False) -> None:
+    def __init__(
+        self,
+        total_evals: int,
+        done_evals: int = 0,
+        console: Console | None = None,
+        quiet: bool = False,
+    ) -> None:
         self.console = console or Console()
         self.quiet = quiet
         self.total = total_evals
@@ -65,13 +70,15 @@ class RunProgress:
 
     def summary(self) -> str:
         best = "—" if self.best is None else f"{self.best:.5g}"
-        return (f"evals {self.done}/{self.total} | best y {best} | {self.throughput:.2f} evals/s | "
-                f"ETA {_fmt_s(self.eta_s)}")
+        return (
+            f"evals {self.done}/{self.total} | best y {best} | {self.throughput:.2f} evals/s | "
+            f"ETA {_fmt_s(self.eta_s)}"
+        )
 
     # --------------------------------------------------------------- events
-    def say(self, text: str) -> None:
+    def say(self, text: str, markup: bool = True) -> None:
         if not self.quiet:
-            self.console.print(text, highlight=False)
+            self.console.print(text, highlight=False, markup=markup)
 
     def phase(self, label: str, what: str) -> None:
         self._label = label
@@ -81,12 +88,19 @@ class RunProgress:
         if self.quiet or not self.console.is_terminal:
             self.say(f"{self._label} dispatching {n - done_already} of {n} evaluations")
             return
-        self._bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                             TimeElapsedColumn(), TextColumn("{task.fields[summary]}"),
-                             console=self.console, transient=True)
+        self._bar = Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            TextColumn("{task.fields[summary]}"),
+            console=self.console,
+            transient=True,
+        )
         self._bar.start()
-        self._task = self._bar.add_task(f"{self._label} simulating", total=n, completed=done_already,
-                                        summary=self.summary())
+        self._task = self._bar.add_task(
+            f"{self._label} simulating", total=n, completed=done_already, summary=self.summary()
+        )
 
     def evaluated(self, n: int, best: float | None) -> None:
         self.done += n
@@ -100,7 +114,9 @@ class RunProgress:
             self._bar.stop()
             self._bar = None
 
-    def iteration_done(self, index: int, y_max: float | None, best: float | None, wall_s: float) -> None:
+    def iteration_done(
+        self, index: int, y_max: float | None, best: float | None, wall_s: float
+    ) -> None:
         if best is not None and (self.best is None or best > self.best):
             self.best = best
         batch = "—" if y_max is None else f"{y_max:.5g}"

@@ -35,8 +35,16 @@ from coordinator.store.records import ITERATION_COMPLETE
 from duo.base import Optimizer
 
 __all__ = [
-    "LoadedRun", "RunProgressInfo", "best_evaluations", "evaluation_arrays", "evaluations",
-    "get_run", "iteration_stats", "list_runs", "load_optimizer", "run_progress",
+    "LoadedRun",
+    "RunProgressInfo",
+    "best_evaluations",
+    "evaluation_arrays",
+    "evaluations",
+    "get_run",
+    "iteration_stats",
+    "list_runs",
+    "load_optimizer",
+    "run_progress",
 ]
 
 
@@ -115,10 +123,16 @@ def run_progress(root: Path | str, run_id: str) -> RunProgressInfo:
     done = [it for it in its if it.phase == ITERATION_COMPLETE]
     bests = [it.best_so_far for it in done if it.best_so_far is not None]
     return RunProgressInfo(
-        run=run, evals_done=counts[COMPLETE] + counts[FAILED], evals_failed=counts[FAILED],
-        evals_pending=counts[PENDING], evals_planned=run.evals_planned, iterations_done=len(done),
-        iterations_planned=run.iterations_planned, current_iteration=its[-1].index if its else None,
-        current_phase=its[-1].phase if its else None, best_y=max(bests) if bests else None,
+        run=run,
+        evals_done=counts[COMPLETE] + counts[FAILED],
+        evals_failed=counts[FAILED],
+        evals_pending=counts[PENDING],
+        evals_planned=run.evals_planned,
+        iterations_done=len(done),
+        iterations_planned=run.iterations_planned,
+        current_iteration=its[-1].index if its else None,
+        current_phase=its[-1].phase if its else None,
+        best_y=max(bests) if bests else None,
     )
 
 
@@ -151,7 +165,11 @@ def best_evaluations(root: Path | str, run_id: str, k: int = 10) -> list[Evaluat
         ok = np.flatnonzero(arrays.status == COMPLETE)
         top = ok[np.argsort(-arrays.y[ok], kind="stable")[:k]]
         wanted = {(int(arrays.iteration[i]), int(arrays.candidate[i])) for i in top}
-        rows = [r for r in s.evaluations(run_id, status=COMPLETE) if (r.iteration, r.candidate) in wanted]
+        rows = [
+            r
+            for r in s.evaluations(run_id, status=COMPLETE)
+            if (r.iteration, r.candidate) in wanted
+        ]
     return sorted(rows, key=lambda r: -r.y)
 
 
@@ -170,7 +188,9 @@ def load_optimizer(root: Path | str, run_id: str, device: str | None = None) -> 
         record = s.latest_checkpoint(run_id)
         store_root = s.root
     if record is None:
-        raise CheckpointError(f"run {run_id} has no checkpoint yet (it has not finished iteration 0)")
+        raise CheckpointError(
+            f"run {run_id} has no checkpoint yet (it has not finished iteration 0)"
+        )
     state: dict[str, Any] = load_checkpoint(store_root, record)
     config = run.config
     if config.optimizer.method == "duo":
@@ -181,4 +201,6 @@ def load_optimizer(root: Path | str, run_id: str, device: str | None = None) -> 
         from coordinator.optimizers import restore_optimizer
 
         optimizer = restore_optimizer(config, run.dim, state)
-    return LoadedRun(optimizer=optimizer, objective=config.objective, config=config, checkpoint=record)
+    return LoadedRun(
+        optimizer=optimizer, objective=config.objective, config=config, checkpoint=record
+    )

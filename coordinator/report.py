@@ -115,10 +115,13 @@ def write_report(root: Path | str, run_id: str, out: Path | None = None) -> Path
     best_line = "none yet"
     if ok.any():
         i = int(np.flatnonzero(ok)[np.argmax(arrays.y[ok])])
-        best_line = (f"{arrays.y[i]:.6g} (iteration {arrays.iteration[i]}, candidate {arrays.candidate[i]})")
+        best_line = (
+            f"{arrays.y[i]:.6g} (iteration {arrays.iteration[i]}, candidate {arrays.candidate[i]})"
+        )
     rows = "\n".join(
-        f"<tr><td>{it.index}</td><td>{it.phase}</td><td>{it.n_candidates}</td><td>{it.n_failed or 0}</td>"
-        f"<td>{_f(it.y_min)}</td><td>{_f(it.y_max)}</td><td>{_f(it.y_mean)}</td><td>{_f(it.best_so_far)}</td>"
+        f"<tr><td>{it.index}</td><td>{it.phase}</td><td>{it.n_candidates}</td>"
+        f"<td>{it.n_failed or 0}</td><td>{_f(it.y_min)}</td><td>{_f(it.y_max)}</td>"
+        f"<td>{_f(it.y_mean)}</td><td>{_f(it.best_so_far)}</td>"
         f"<td>{_f(it.train_s)}</td><td>{_f(it.propose_s)}</td><td>{_f(it.simulate_s)}</td>"
         f"<td>{_f(it.persist_s)}</td></tr>"
         for it in its
@@ -126,7 +129,8 @@ def write_report(root: Path | str, run_id: str, out: Path | None = None) -> Path
     page = f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>{html.escape(run_id)}</title>
 <style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}
-table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:2px 6px;text-align:right}}</style>
+table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:2px 6px;text-align:right}}</style>
 </head><body>
 <h1>{html.escape(title)}</h1>
 <p>status <b>{p.run.status}</b>; evaluations {p.evals_done}/{p.evals_planned}
@@ -135,8 +139,9 @@ table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:2px 6px;te
 <img src="pca.png" alt="PCA of the evaluated controls">
 <img src="timings.png" alt="per-iteration time breakdown">
 <h2>Iterations</h2>
-<table><tr><th>it</th><th>phase</th><th>n</th><th>failed</th><th>min y</th><th>max y</th><th>mean y</th>
-<th>best</th><th>train s</th><th>propose s</th><th>simulate s</th><th>persist s</th></tr>
+<table><tr><th>it</th><th>phase</th><th>n</th><th>failed</th><th>min y</th><th>max y</th>
+<th>mean y</th><th>best</th><th>train s</th><th>propose s</th><th>simulate s</th>
+<th>persist s</th></tr>
 {rows}
 </table>
 <h2>Configuration</h2><pre>{html.escape(p.run.config_json)}</pre>

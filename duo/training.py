@@ -18,6 +18,13 @@ from duo.networks import EnsembleDenoiser, EnsembleSurrogate
 from duo.schedule import DDPMScheduler
 
 
+def make_adam(params, lr: float) -> torch.optim.Adam:
+    """Adam with the fused kernel: one pass over each stacked weight instead of
+    ~10 elementwise passes (5x faster on the 2-core CPU at width 512, where
+    the foreach Adam took as long as the matmuls)."""
+    return torch.optim.Adam(params, lr=lr, fused=True)
+
+
 def autocast(device: torch.device, enabled: bool) -> contextlib.AbstractContextManager:
     """bf16 autocast on ``device`` when enabled, else a no-op context."""
     if not enabled:
@@ -67,7 +74,7 @@ def train_denoisers(
 
     The returned loss is the mean over the last min(50, steps) steps, per member.
     """
-    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    opt = make_adam(net.parameters(), lr)
     tail = []
     net.train()
     for s in range(steps):
@@ -94,7 +101,7 @@ def train_surrogates(
     bf16: bool = False,
 ) -> np.ndarray:
     """MSE-train all J surrogates on (u (N, d), y (N,)); returns (J,) final losses."""
-    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    opt = make_adam(net.parameters(), lr)
     j, dev = net.n_members, u.device
     tail = []
     net.train()

@@ -41,7 +41,7 @@ from sim._rod_layout import (
 )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _elements_to_nodes(ws, row, ext_f, ne):
     """ext_f += half of the element vector ws[row:row+3] on each of its two nodes,
     component-major as PyElastica (node k gets element k-1's share first)."""
@@ -52,7 +52,7 @@ def _elements_to_nodes(ws, row, ext_f, ne):
             ext_f[i, k + 1] += half
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _element_totals(int_f, ext_f, ws, row, ne):
     """ws[row:row+3, :ne] = PyElastica ``_node_to_element_mass_or_force`` of int_f + ext_f."""
     for i in range(3):
@@ -62,7 +62,7 @@ def _element_totals(int_f, ext_f, ws, row, ne):
         ws[row + i, ne - 1] += 0.5 * (int_f[i, ne] + ext_f[i, ne])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _slip_function(speed, tol):
     """1 below the slip tolerance, falling linearly to 0 at twice it [-]."""
     if np.fabs(speed) > tol:
@@ -70,7 +70,7 @@ def _slip_function(speed, tol):
     return 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def plane_contact(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, plane, contact, with_friction):
     """Rod–plane contact (normal spring-damper + no-penetration response) and, when
     ``with_friction``, anisotropic kinetic and static Coulomb friction.
@@ -140,7 +140,7 @@ def plane_contact(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, plane, contac
     _plane_friction(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, nx, ny, nz, contact, ne)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _plane_friction(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, nx, ny, nz, contact, ne):
     """Kinetic then static friction of PyElastica's anisotropic plane contact."""
     slip_tol = contact[C_SLIP_TOL]
@@ -285,7 +285,7 @@ def _plane_friction(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, nx, ny, nz,
     _add_arm_torques(Q, ws, ext_t, nx, ny, nz, ne)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _add_arm_torques(Q, ws, ext_t, nx, ny, nz, ne):
     """ext_t[:, k] += Q (arm × F_B) with arm = -normal · radius (the contact point)."""
     for k in range(ne):
@@ -303,17 +303,17 @@ def _add_arm_torques(Q, ws, ext_t, nx, ny, nz, ne):
             ext_t[i, k] += Q[i, 0, k] * c0 + Q[i, 1, k] * c1 + Q[i, 2, k] * c2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _clip(x, low, high):
     return max(low, min(x, high))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _norm3(a0, a1, a2):
     return np.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _segment_distance(x1, e1, x2, e2):
     """Shortest vector between segments (x1, x1+e1) and (x2, x2+e2), PyElastica's
     ``_find_min_dist``. x1, e1, x2, e2: tuples of 3 floats. Returns the vector
@@ -371,7 +371,7 @@ def _segment_distance(x1, e1, x2, e2):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rods_far_apart(x1, ws1, x2, ws2):
     """PyElastica's AABB pruning: boxes around all nodes grown by max radius + max
     element length. True when the boxes do not intersect."""
@@ -389,7 +389,7 @@ def _rods_far_apart(x1, ws1, x2, ws2):
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rod_rod_contact(x1, v1, int_f1, ext_f1, ws1, x2, v2, int_f2, ext_f2, ws2, k_c, nu_c):
     """Penalty contact between the elements of two rods (PyElastica ``RodRodContact``).
 

@@ -21,7 +21,7 @@ from numba import njit
 from sim._rod_layout import J_K, J_KT, J_NU, J_NUT, S_J, S_JINV, S_MASS
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sphere_half_drift(sx, sv, sQ, sw, half_dt):
     """``x += half_dt v``; ``Q <- R(half_dt ω) Q`` for one rigid body (PyElastica order)."""
     for i in range(3):
@@ -59,7 +59,7 @@ def sphere_half_drift(sx, sv, sQ, sw, half_dt):
     sQ[2, 2] = r20 * q02 + r21 * q12 + r22 * q22
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sphere_kick(sv, sw, sf, st, sprm, dt):
     """``v += dt F/m``; ``ω += dt J⁻¹((Jω)×ω + τ)`` (rigid body: no dilatation)."""
     m = sprm[S_MASS]
@@ -79,14 +79,14 @@ def sphere_kick(sv, sw, sf, st, sprm, dt):
     sw[2] += dt * a2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sphere_gravity(sprm, gravity, sf):
     """``F += m g`` for one rigid body. gravity: (3,) [m/s²]."""
     for i in range(3):
         sf[i] += gravity[i] * sprm[S_MASS]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rotation_vector(p00, p01, p02, p10, p11, p12, p20, p21, p22):
     """PyElastica ``_inv_rotate`` of the pair (identity, P): rotation vector (3-tuple)
     of the rotation that takes the identity frame to P (entries p_ij)."""
@@ -103,13 +103,13 @@ def _rotation_vector(p00, p01, p02, p10, p11, p12, p20, p21, p22):
     return v0 * magnitude, v1 * magnitude, v2 * magnitude
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _dot_row_row(A, i, B, j):
     """sum_m A[i, m] B[j, m] (a row of A times a row of B)."""
     return (A[i, 0] * B[j, 0] + A[i, 1] * B[j, 1]) + A[i, 2] * B[j, 2]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _dev_entry(Q1, Q2, rest_rot, i, j):
     """dev[i, j] = sum_m rel[m, i] C*[m, j] with rel = Q1 Q2ᵀ."""
     return (
@@ -117,7 +117,7 @@ def _dev_entry(Q1, Q2, rest_rot, i, j):
     ) + _dot_row_row(Q1, 2, Q2, i) * rest_rot[2, j]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _torque_component(Q1, w1, Q2, w2, r0, r1, r2, kt, nut, i):
     """Lab-frame joint torque component i: kt (Q2ᵀ r)_i - nut (Q2ᵀ ω2 - Q1ᵀ ω1)_i."""
     rv_in = (Q2[0, i] * r0 + Q2[1, i] * r1) + Q2[2, i] * r2
@@ -126,7 +126,7 @@ def _torque_component(Q1, w1, Q2, w2, r0, r1, r2, kt, nut, i):
     return kt * rv_in - nut * (om2 - om1)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fixed_joint(x1, v1, Q1, w1, f1, t1, x2, v2, Q2, w2, f2, t2, joint, rest_rot):
     """PyElastica ``FixedJoint`` between frame 1 and frame 2.
 

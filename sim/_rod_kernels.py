@@ -1,6 +1,6 @@
 """Per-rod numba building blocks of the Cosserat-rod engine (PyElastica 1.0.0 scheme).
 
-Every function here is ``@njit(cache=True)``, works on the arrays of ONE rod,
+Every function here is ``@njit(cache=True, error_model="numpy")``, works on the arrays of ONE rod,
 writes into preallocated outputs and never allocates, so that another
 compiled loop can call it inside ``prange`` over a batch. The batched engine
 (:mod:`sim.rod_system`) and the CyberOctopus loop both compose them.
@@ -62,6 +62,8 @@ from sim._rod_layout import (
     P_DAMP_W,
     P_J,
     P_JINV,
+    P_INV_REST_LEN,
+    P_INV_REST_VOR,
     P_MASS,
     P_REST_KAPPA,
     P_REST_LEN,
@@ -73,6 +75,7 @@ from sim._rod_layout import (
     W_CSTRESS,
     W_DIL,
     W_DILRATE,
+    W_INV_DIL,
     W_KAPPA,
     W_LEN,
     W_RAD,
@@ -81,6 +84,7 @@ from sim._rod_layout import (
     W_STRESS,
     W_TAN,
     W_TWIST2D,
+    W_TMP,
     W_TWIST3D,
     W_VDIL,
 )
@@ -91,6 +95,7 @@ __all__ = [
     "update_geometry",
     "update_geometry_fast",
     "internal_loads",
+    "internal_loads_fast",
     "add_gravity",
     "add_loads",
     "kick",
@@ -108,7 +113,7 @@ __all__ = [
 ]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def half_drift(x, v, Q, w, half_dt, ws, recompute_rotation):
     """Kinematic half step: ``x += half_dt v`` and ``Q <- R(half_dt ω) Q`` (Rodrigues).
 
@@ -121,14 +126,14 @@ def half_drift(x, v, Q, w, half_dt, ws, recompute_rotation):
     _half_drift(x, v, Q, w, half_dt, ws, recompute_rotation, False)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def half_drift_fast(x, v, Q, w, half_dt, ws, recompute_rotation):
     """:func:`half_drift` of the fast mode: sin and 1 - cos of small angles by
     their Taylor series (within ~1 ulp, vectorisable) instead of libm calls."""
     _half_drift(x, v, Q, w, half_dt, ws, recompute_rotation, True)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _half_drift(x, v, Q, w, half_dt, ws, recompute_rotation, fast):
     nn = x.shape[1]
     ne = Q.shape[2]
@@ -179,7 +184,7 @@ def _half_drift(x, v, Q, w, half_dt, ws, recompute_rotation, fast):
             Q[i, 2, k] = r0 * q02 + r1 * q12 + r2 * q22
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def update_geometry(x, Q, prm, ws):
     """Lengths, tangents, radius, dilatations, strains σ and κ of the current pose.
 
@@ -190,7 +195,7 @@ def update_geometry(x, Q, prm, ws):
     _update_geometry(x, Q, prm, ws, False)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def update_geometry_fast(x, Q, prm, ws):
     """:func:`update_geometry` of the fast mode: the angle between neighbouring
     frames and θ/sin θ from series in 1 - cos θ (within ~1 ulp) instead of arccos
@@ -198,7 +203,7 @@ def update_geometry_fast(x, Q, prm, ws):
     _update_geometry(x, Q, prm, ws, True)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _update_geometry(x, Q, prm, ws, fast):
     ne = Q.shape[2]
     for k in range(ne):
@@ -206,22 +211,38 @@ def _update_geometry(x, Q, prm, ws, fast):
         d1 = x[1, k + 1] - x[1, k]
         d2 = x[2, k + 1] - x[2, k]
         length = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + 1e-14
-        t0 = d0 / length
-        t1 = d1 / length
-        t2 = d2 / length
+        if fast:
+            # one division, then products with reciprocals (≤ 1 ulp each)
+            inv_len = 1.0 / length
+            t0 = d0 * inv_len
+            t1 = d1 * inv_len
+            t2 = d2 * inv_len
+            ws[W_RAD, k] = np.sqrt(prm[P_VOLUME, k] * inv_len * _INV_PI)
+            e = length * prm[P_INV_REST_LEN, k]
+            ws[W_INV_DIL, k] = prm[P_REST_LEN, k] * inv_len
+        else:
+            t0 = d0 / length
+            t1 = d1 / length
+            t2 = d2 / length
+            ws[W_RAD, k] = np.sqrt(prm[P_VOLUME, k] / length / np.pi)
+            e = length / prm[P_REST_LEN, k]
         ws[W_LEN, k] = length
         ws[W_TAN + 0, k] = t0
         ws[W_TAN + 1, k] = t1
         ws[W_TAN + 2, k] = t2
-        ws[W_RAD, k] = np.sqrt(prm[P_VOLUME, k] / length / np.pi)
-        e = length / prm[P_REST_LEN, k]
         ws[W_DIL, k] = e
         for i in range(3):
             qt = Q[i, 0, k] * t0 + Q[i, 1, k] * t1 + Q[i, 2, k] * t2
             ws[W_SIGMA + i, k] = e * qt - (1.0 if i == 2 else 0.0)
-    for k in range(ne - 1):
-        ws[W_VDIL, k] = (0.5 * (ws[W_LEN, k + 1] + ws[W_LEN, k])) / prm[P_REST_VOR, k]
-        # rotation vector of Q_{k+1} Q_kᵀ (PyElastica _inv_rotate), then / D̂
+    nv = ne - 1
+    for k in range(nv):
+        if fast:
+            ws[W_VDIL, k] = (0.5 * (ws[W_LEN, k + 1] + ws[W_LEN, k])) * prm[P_INV_REST_VOR, k]
+        else:
+            ws[W_VDIL, k] = (0.5 * (ws[W_LEN, k + 1] + ws[W_LEN, k])) / prm[P_REST_VOR, k]
+    # rotation vector of Q_{k+1} Q_kᵀ (PyElastica _inv_rotate), then / D̂; the
+    # libm calls sit in their own loop so that the two around it vectorise
+    for k in range(nv):
         a00 = Q[0, 0, k + 1] * Q[0, 0, k] + Q[0, 1, k + 1] * Q[0, 1, k] + Q[0, 2, k + 1] * Q[0, 2, k]
         a11 = Q[1, 0, k + 1] * Q[1, 0, k] + Q[1, 1, k + 1] * Q[1, 1, k] + Q[1, 2, k + 1] * Q[1, 2, k]
         a22 = Q[2, 0, k + 1] * Q[2, 0, k] + Q[2, 1, k + 1] * Q[2, 1, k] + Q[2, 2, k + 1] * Q[2, 2, k]
@@ -231,26 +252,33 @@ def _update_geometry(x, Q, prm, ws, fast):
         a20 = Q[2, 0, k + 1] * Q[0, 0, k] + Q[2, 1, k + 1] * Q[0, 1, k] + Q[2, 2, k + 1] * Q[0, 2, k]
         a10 = Q[1, 0, k + 1] * Q[0, 0, k] + Q[1, 1, k + 1] * Q[0, 1, k] + Q[1, 2, k + 1] * Q[0, 2, k]
         a01 = Q[0, 0, k + 1] * Q[1, 0, k] + Q[0, 1, k + 1] * Q[1, 1, k] + Q[0, 2, k + 1] * Q[1, 2, k]
+        ws[W_KAPPA + 0, k] = a21 - a12
+        ws[W_KAPPA + 1, k] = a02 - a20
+        ws[W_KAPPA + 2, k] = a10 - a01
         trace = (a00 + a11) + a22
         trace = min(trace, 3.0)
         trace = max(trace, -1.0)
-        cos_theta = 0.5 * trace - 0.5
+        ws[W_TMP, k] = 0.5 * trace - 0.5
+    for k in range(nv):
+        cos_theta = ws[W_TMP, k]
         if fast and cos_theta > 1.0 - SERIES_MAX_ONE_MINUS_COS:
             theta = _arccos_near_one(1.0 - cos_theta) + 1e-14
-            magnitude = -0.5 * theta / _sin_series(theta)
+            ws[W_TMP, k] = -0.5 * theta / _sin_series(theta)
         else:
             theta = np.arccos(cos_theta) + 1e-14
-            magnitude = -0.5 * theta / np.sin(theta)
-        rvl = prm[P_REST_VOR, k]
-        ws[W_KAPPA + 0, k] = ((a21 - a12) * magnitude) / rvl
-        ws[W_KAPPA + 1, k] = ((a02 - a20) * magnitude) / rvl
-        ws[W_KAPPA + 2, k] = ((a10 - a01) * magnitude) / rvl
+            ws[W_TMP, k] = -0.5 * theta / np.sin(theta)
+    for i in range(3):
+        for k in range(nv):
+            if fast:
+                ws[W_KAPPA + i, k] = (ws[W_KAPPA + i, k] * ws[W_TMP, k]) * prm[P_INV_REST_VOR, k]
+            else:
+                ws[W_KAPPA + i, k] = (ws[W_KAPPA + i, k] * ws[W_TMP, k]) / prm[P_REST_VOR, k]
 
 
+_INV_PI = 1.0 / np.pi
 # Fast-mode series: below these bounds the truncated series are within ~1 ulp.
 SERIES_MAX_ANGLE = 0.2  # [rad]; first omitted terms ~θ¹⁵/15!, θ¹⁶/16!
-SERIES_MAX_ONE_MINUS_COS = 0.03  # y = 1 - cos θ; first omitted term ~(y/2)⁸ y^0.5
-
+SERIES_MAX_ONE_MINUS_COS = 0.03  # y = 1 - cos θ; first omitted term ~0.012 (y/2)⁸
 
 # Taylor coefficients (Horner form; multiplications only, no divisions)
 _S3, _S5, _S7, _S9, _S11, _S13 = (-1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362880.0,
@@ -260,19 +288,19 @@ _C2, _C4, _C6, _C8, _C10, _C12, _C14 = (0.5, -1.0 / 24.0, 1.0 / 720.0, -1.0 / 40
                                         1.0 / 87178291200.0)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _sin_series(t):
     t2 = t * t
     return t + t * t2 * (_S3 + t2 * (_S5 + t2 * (_S7 + t2 * (_S9 + t2 * (_S11 + t2 * _S13)))))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _one_minus_cos_series(t):
     t2 = t * t
     return t2 * (_C2 + t2 * (_C4 + t2 * (_C6 + t2 * (_C8 + t2 * (_C10 + t2 * (_C12 + t2 * _C14))))))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _arccos_near_one(y):
     """arccos(1 - y) = sqrt(2y) Σ_k C(2k, k) / (4^k (2k+1)) (y/2)^k, for small y >= 0."""
     h = 0.5 * y
@@ -281,7 +309,7 @@ def _arccos_near_one(y):
     return np.sqrt(2.0 * y) * poly
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def internal_loads(x, v, Q, w, prm, ws, extra_n, extra_tau, int_f, int_t):
     """Internal forces on nodes and torques on elements (PyElastica eq. order).
 
@@ -296,6 +324,18 @@ def internal_loads(x, v, Q, w, prm, ws, extra_n, extra_tau, int_f, int_t):
     n = S(σ - σ0) + extra_n, F = Δʰ(Qᵀ n / e); τ = B(κ - κ0) + extra_tau,
     torque = Δʰ(τ/ε³) + Aʰ((κ×τ) D̂/ε³) + (Q t × n) l̂ + (Jω/e)×ω + (Jω/e) ė/e.
     """
+    _internal_loads(x, v, Q, w, prm, ws, extra_n, extra_tau, int_f, int_t, False)
+
+
+@njit(cache=True, error_model="numpy")
+def internal_loads_fast(x, v, Q, w, prm, ws, extra_n, extra_tau, int_f, int_t):
+    """:func:`internal_loads` of the fast mode: products with 1/e instead of
+    divisions by e (needs :func:`update_geometry_fast`)."""
+    _internal_loads(x, v, Q, w, prm, ws, extra_n, extra_tau, int_f, int_t, True)
+
+
+@njit(cache=True, error_model="numpy")
+def _internal_loads(x, v, Q, w, prm, ws, extra_n, extra_tau, int_f, int_t, fast):
     ne = Q.shape[2]
     nv = ne - 1
     for k in range(ne):
@@ -308,8 +348,13 @@ def internal_loads(x, v, Q, w, prm, ws, extra_n, extra_tau, int_f, int_t):
         n0 = ws[W_STRESS + 0, k]
         n1 = ws[W_STRESS + 1, k]
         n2 = ws[W_STRESS + 2, k]
-        for i in range(3):
-            ws[W_CSTRESS + i, k] = (Q[0, i, k] * n0 + Q[1, i, k] * n1 + Q[2, i, k] * n2) / e
+        if fast:
+            inv_e = ws[W_INV_DIL, k]
+            for i in range(3):
+                ws[W_CSTRESS + i, k] = (Q[0, i, k] * n0 + Q[1, i, k] * n1 + Q[2, i, k] * n2) * inv_e
+        else:
+            for i in range(3):
+                ws[W_CSTRESS + i, k] = (Q[0, i, k] * n0 + Q[1, i, k] * n1 + Q[2, i, k] * n2) / e
     for i in range(3):
         int_f[i, 0] = ws[W_CSTRESS + i, 0]
         for k in range(1, ne):
@@ -338,14 +383,28 @@ def internal_loads(x, v, Q, w, prm, ws, extra_n, extra_tau, int_f, int_t):
         ws[W_TWIST3D + 1, k] = ((k2 * c0 - k0 * c2) * rvl) * inv_cube
         ws[W_TWIST3D + 2, k] = ((k0 * c1 - k1 * c0) * rvl) * inv_cube
 
+    # Δʰ(τ/ε³) + Aʰ((κ×τ) D̂/ε³) with PyElastica's zero padding at both ends,
+    # summed first as PyElastica does; the other three terms are added below
+    for i in range(3):
+        int_t[i, 0] = ws[W_TWIST2D + i, 0] + 0.5 * ws[W_TWIST3D + i, 0]
+        for k in range(1, nv):
+            int_t[i, k] = (ws[W_TWIST2D + i, k] - ws[W_TWIST2D + i, k - 1]) + 0.5 * (
+                ws[W_TWIST3D + i, k] + ws[W_TWIST3D + i, k - 1]
+            )
+        int_t[i, nv] = -ws[W_TWIST2D + i, nv - 1] + 0.5 * ws[W_TWIST3D + i, nv - 1]
     for k in range(ne):
         rdv = x[0, k] * v[0, k] + x[1, k] * v[1, k] + x[2, k] * v[2, k]
         rdv1 = x[0, k + 1] * v[0, k + 1] + x[1, k + 1] * v[1, k + 1] + x[2, k + 1] * v[2, k + 1]
         r1dv = x[0, k + 1] * v[0, k] + x[1, k + 1] * v[1, k] + x[2, k + 1] * v[2, k]
         rdv_1 = x[0, k] * v[0, k + 1] + x[1, k] * v[1, k + 1] + x[2, k] * v[2, k + 1]
         e = ws[W_DIL, k]
-        erate = (rdv + rdv1 - rdv_1 - r1dv) / ws[W_LEN, k] / prm[P_REST_LEN, k]
-        ws[W_DILRATE, k] = erate
+        if fast:
+            inv_e = ws[W_INV_DIL, k]
+            inv_rl = prm[P_INV_REST_LEN, k]
+            erate = (rdv + rdv1 - rdv_1 - r1dv) * (inv_e * inv_rl * inv_rl)
+        else:
+            inv_e = 0.0
+            erate = (rdv + rdv1 - rdv_1 - r1dv) / ws[W_LEN, k] / prm[P_REST_LEN, k]
         t0 = ws[W_TAN + 0, k]
         t1 = ws[W_TAN + 1, k]
         t2 = ws[W_TAN + 2, k]
@@ -356,45 +415,29 @@ def internal_loads(x, v, Q, w, prm, ws, extra_n, extra_tau, int_f, int_t):
         n1 = ws[W_STRESS + 1, k]
         n2 = ws[W_STRESS + 2, k]
         rl = prm[P_REST_LEN, k]
-        ss0 = (qt1 * n2 - qt2 * n1) * rl
-        ss1 = (qt2 * n0 - qt0 * n2) * rl
-        ss2 = (qt0 * n1 - qt1 * n0) * rl
         w0 = w[0, k]
         w1 = w[1, k]
         w2 = w[2, k]
-        jw0 = (prm[P_J + 0, k] * w0) / e
-        jw1 = (prm[P_J + 1, k] * w1) / e
-        jw2 = (prm[P_J + 2, k] * w2) / e
-        lt0 = jw1 * w2 - jw2 * w1
-        lt1 = jw2 * w0 - jw0 * w2
-        lt2 = jw0 * w1 - jw1 * w0
-        for i in range(3):
-            # Δʰ and Aʰ of the Voronoi quantities with PyElastica's zero padding
-            if k == 0:
-                b2 = ws[W_TWIST2D + i, 0]
-                b3 = 0.5 * ws[W_TWIST3D + i, 0]
-            elif k == nv:
-                b2 = -ws[W_TWIST2D + i, nv - 1]
-                b3 = 0.5 * ws[W_TWIST3D + i, nv - 1]
-            else:
-                b2 = ws[W_TWIST2D + i, k] - ws[W_TWIST2D + i, k - 1]
-                b3 = 0.5 * (ws[W_TWIST3D + i, k] + ws[W_TWIST3D + i, k - 1])
-            if i == 0:
-                ss = ss0
-                lt = lt0
-                jw = jw0
-            elif i == 1:
-                ss = ss1
-                lt = lt1
-                jw = jw1
-            else:
-                ss = ss2
-                lt = lt2
-                jw = jw2
-            int_t[i, k] = b2 + b3 + ss + lt + (jw * erate) / e
+        if fast:
+            jw0 = (prm[P_J + 0, k] * w0) * inv_e
+            jw1 = (prm[P_J + 1, k] * w1) * inv_e
+            jw2 = (prm[P_J + 2, k] * w2) * inv_e
+            un0 = (jw0 * erate) * inv_e
+            un1 = (jw1 * erate) * inv_e
+            un2 = (jw2 * erate) * inv_e
+        else:
+            jw0 = (prm[P_J + 0, k] * w0) / e
+            jw1 = (prm[P_J + 1, k] * w1) / e
+            jw2 = (prm[P_J + 2, k] * w2) / e
+            un0 = (jw0 * erate) / e
+            un1 = (jw1 * erate) / e
+            un2 = (jw2 * erate) / e
+        int_t[0, k] = ((int_t[0, k] + (qt1 * n2 - qt2 * n1) * rl) + (jw1 * w2 - jw2 * w1)) + un0
+        int_t[1, k] = ((int_t[1, k] + (qt2 * n0 - qt0 * n2) * rl) + (jw2 * w0 - jw0 * w2)) + un1
+        int_t[2, k] = ((int_t[2, k] + (qt0 * n1 - qt1 * n0) * rl) + (jw0 * w1 - jw1 * w0)) + un2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def add_gravity(prm, gravity, ext_f):
     """``ext_f += m g`` on every node. gravity: (3,) [m/s²]; ext_f: (3, n+1) [N]."""
     nn = ext_f.shape[1]
@@ -404,7 +447,7 @@ def add_gravity(prm, gravity, ext_f):
             ext_f[i, k] += g * prm[P_MASS, k]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def add_loads(force, torque, ext_f, ext_t):
     """``ext_f += force``, ``ext_t += torque``: user loads, force (3, n+1) [N] in the
     lab frame on nodes, torque (3, n) [N m] in the material frame on elements."""
@@ -415,7 +458,7 @@ def add_loads(force, torque, ext_f, ext_t):
             ext_t[i, k] += torque[i, k]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def kick(v, w, int_f, ext_f, int_t, ext_t, prm, ws, dt):
     """Dynamic step: ``v += dt (F_int + F_ext) / m``; ``ω += dt J⁻¹ (τ_int + τ_ext) e``.
 
@@ -432,7 +475,7 @@ def kick(v, w, int_f, ext_f, int_t, ext_t, prm, ws, dt):
             w[i, k] += dt * ((prm[P_JINV + i, k] * (int_t[i, k] + ext_t[i, k])) * ws[W_DIL, k])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def damp(v, w, prm, ws, mode):
     """``AnalyticalLinearDamper``: v *= c_v; ω *= c_ω (DAMP_UNIFORM) or c_ω ** e
     (DAMP_PHYSICAL); nothing for DAMP_NONE. Factors from prm rows P_DAMP_V (n+1)
@@ -452,7 +495,7 @@ def damp(v, w, prm, ws, mode):
                 w[i, k] *= prm[P_DAMP_W + i, k] ** ws[W_DIL, k]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def zero_loads(ext_f, ext_t):
     """Zero the external buffers ext_f (3, n+1) and ext_t (3, n)."""
     for i in range(3):
@@ -462,7 +505,7 @@ def zero_loads(ext_f, ext_t):
             ext_t[i, k] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fix_node_values(x, Q, node, elem, x_fixed, Q_fixed):
     """Clamp one end (PyElastica ``OneEndFixedBC`` values): x[:, node] = x_fixed (3,),
     Q[:, :, elem] = Q_fixed (3, 3)."""
@@ -472,7 +515,7 @@ def fix_node_values(x, Q, node, elem, x_fixed, Q_fixed):
             Q[i, j, elem] = Q_fixed[i, j]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fix_node_rates(v, w, node, elem):
     """Clamp one end (``OneEndFixedBC`` rates): v[:, node] = 0, ω[:, elem] = 0."""
     for i in range(3):
@@ -480,7 +523,7 @@ def fix_node_rates(v, w, node, elem):
         w[i, elem] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def divergence_code(x, v, w, bound_m):
     """DIV_OK, DIV_NONFINITE (NaN/inf in x, v or ω) or DIV_OUT_OF_BOUNDS (some
     |x_i| > bound_m [m]) for one rod."""

@@ -33,7 +33,9 @@ P_REST_SIGMA = 16  # 3 rows (n): rest shear/stretch strain σ0 [-]
 P_REST_KAPPA = 19  # 3 rows (n-1): rest curvature κ0 [1/m]
 P_DAMP_V = 22  # (n+1) translational damping factor per step exp(-γ dt) [-]
 P_DAMP_W = 23  # 3 rows (n): rotational damping factor per step [-]
-N_PRM = 26
+P_INV_REST_LEN = 26  # (n) 1 / l̂ [1/m] (fast mode)
+P_INV_REST_VOR = 27  # (n-1) 1 / D̂ [1/m] (fast mode)
+N_PRM = 28
 
 # ---- ws rows ----------------------------------------------------------------
 W_LEN = 0  # (n) current element length l (+1e-14 as PyElastica) [m]
@@ -59,7 +61,9 @@ W_C_SLIPAX = 46  # (n) axial slip function [-]
 W_C_SLIPROLL = 47  # (n) rolling slip function [-]
 W_C_FA = 48  # 3 rows (n): element force A [N]
 W_C_FB = 51  # 3 rows (n): element force B [N]
-N_WS = 54
+W_TMP = 54  # (n) per-element scratch of a single kernel
+W_INV_DIL = 55  # (n) 1 / e, written by the fast-mode geometry only
+N_WS = 56
 
 # ---- packed small vectors ---------------------------------------------------
 # plane: (6,) = origin (3) [m], unit normal (3)

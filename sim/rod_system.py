@@ -370,7 +370,10 @@ def _candidate_step(
             K.update_geometry_fast(x[m], Q[m], prm[m], ws[m])
         else:
             K.update_geometry(x[m], Q[m], prm[m], ws[m])
-        K.internal_loads(x[m], v[m], Q[m], w[m], prm[m], ws[m], zn, zt, intf[m], intt[m])
+        if fast:
+            K.internal_loads_fast(x[m], v[m], Q[m], w[m], prm[m], ws[m], zn, zt, intf[m], intt[m])
+        else:
+            K.internal_loads(x[m], v[m], Q[m], w[m], prm[m], ws[m], zn, zt, intf[m], intt[m])
     if has_loads:
         for m in range(r):
             K.add_loads(uf[m], ut[m], extf[m], extt[m])

@@ -47,7 +47,7 @@ def _concat(chunks: list[dict]) -> dict:
     # consecutive cycles share their boundary frame: keep it once
     out = {"t_s": np.concatenate([chunks[0]["t_s"]] + [c["t_s"][1:] for c in chunks[1:]])}
     for key in ("arms", "activation", "body"):
-        out[key] = np.concatenate([chunks[0][key]] + [c[key][:, 1:] for c in chunks[1:]], axis=1)
+        out[key] = np.concatenate([chunks[0][key]] + [c[key][1:] for c in chunks[1:]], axis=0)
     return out
 
 

@@ -86,10 +86,13 @@ class Evaluator(abc.ABC):
             values=np.concatenate([p.values for p in ordered]),
             status=np.concatenate([p.status for p in ordered]).astype(np.int8),
             reasons=tuple(r for p in ordered for r in p.reasons),
-            info={k: np.concatenate([p.info.get(k, np.full(len(p), np.nan)) for p in ordered]) for k in keys},
+            info={
+                k: np.concatenate([p.info.get(k, np.full(len(p), np.nan)) for p in ordered])
+                for k in keys
+            },
         )
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook, most evaluators hold nothing
         """Release resources (no-op by default)."""
 
     def __enter__(self) -> Evaluator:
@@ -111,7 +114,9 @@ class InProcessEvaluator(Evaluator):
     num_workers = 1
 
     def __init__(self, objective: ObjectiveSpec | BatchObjective, warm: bool = True) -> None:
-        self.objective = objective if isinstance(objective, BatchObjective) else build_objective(objective)
+        self.objective = (
+            objective if isinstance(objective, BatchObjective) else build_objective(objective)
+        )
         self.dim = self.objective.dim
         self.label = worker_label("inprocess")
         if warm:

@@ -59,11 +59,15 @@ def build_objective(spec: ObjectiveSpec) -> BatchObjective:
         try:
             factory = getattr(importlib.import_module(module_name), attr)
         except (ImportError, AttributeError) as err:
-            raise ValueError(f"objective factory {spec.factory!r} cannot be imported: {err}") from err
+            raise ValueError(
+                f"objective factory {spec.factory!r} cannot be imported: {err}"
+            ) from err
         objective = factory(**spec.kwargs)
         if not isinstance(objective, BatchObjective):
-            raise ValueError(f"objective factory {spec.factory!r} returned {type(objective).__name__}, "
-                             "not a BatchObjective")
+            raise ValueError(
+                f"objective factory {spec.factory!r} returned {type(objective).__name__}, "
+                "not a BatchObjective"
+            )
         return objective
     raise ValueError(f"unknown objective spec {spec!r}")
 
@@ -114,7 +118,9 @@ def evaluate_safely(objective: BatchObjective, controls: np.ndarray) -> Evaluati
         values=np.concatenate([p.values for p in parts]),
         status=np.concatenate([p.status for p in parts]).astype(np.int8),
         reasons=tuple(r for p in parts for r in p.reasons),
-        info={k: np.concatenate([p.info.get(k, np.full(len(p), np.nan)) for p in parts]) for k in keys},
+        info={
+            k: np.concatenate([p.info.get(k, np.full(len(p), np.nan)) for p in parts]) for k in keys
+        },
     )
 
 

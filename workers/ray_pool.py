@@ -60,8 +60,13 @@ class SimWorker:
 
     def info(self) -> dict[str, Any]:
         """Who and where this actor is; also a readiness probe."""
-        return {"label": self.label, "pid": os.getpid(), "node": ray.get_runtime_context().get_node_id(),
-                "warm_s": self.warm_s, "dim": self.objective.dim}
+        return {
+            "label": self.label,
+            "pid": os.getpid(),
+            "node": ray.get_runtime_context().get_node_id(),
+            "warm_s": self.warm_s,
+            "dim": self.objective.dim,
+        }
 
     def evaluate(self, controls: np.ndarray) -> tuple[Any, str, float]:
         """(EvaluationBatch, worker label, wall time [s]) for (B, d) controls."""
@@ -138,8 +143,9 @@ class RayEvaluator(Evaluator):
                 infos = ray.get([a.info.remote() for a in self._actors], timeout=start_timeout_s)
             except GetTimeoutError:
                 raise RuntimeError(
-                    f"{self.num_workers} simulation workers with {cpus_per_worker} CPU each did not "
-                    f"start within {start_timeout_s:.0f} s; the cluster offers {cluster_cpus:g} CPUs"
+                    f"{self.num_workers} simulation workers with {cpus_per_worker} CPU each did "
+                    f"not start within {start_timeout_s:.0f} s; the cluster offers "
+                    f"{cluster_cpus:g} CPUs"
                 ) from None
             except RayActorError as err:
                 raise RuntimeError(f"a simulation worker failed to start: {err}") from err
@@ -201,12 +207,22 @@ class RayEvaluator(Evaluator):
                 if attempts <= self.resubmits:
                     retry.append((key, controls, attempts + 1))
                 else:
-                    yield BatchResult(key, failed_batch(len(controls), f"worker lost: {err}"),
-                                      "lost", 0.0, attempts)
+                    yield BatchResult(
+                        key,
+                        failed_batch(len(controls), f"worker lost: {err}"),
+                        "lost",
+                        0.0,
+                        attempts,
+                    )
                 continue
             except RayTaskError as err:
-                yield BatchResult(key, failed_batch(len(controls), f"task error: {err.cause!r}"),
-                                  "error", 0.0, attempts)
+                yield BatchResult(
+                    key,
+                    failed_batch(len(controls), f"task error: {err.cause!r}"),
+                    "error",
+                    0.0,
+                    attempts,
+                )
                 continue
             yield BatchResult(key, result, label, wall_s, attempts)
 

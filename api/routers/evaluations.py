@@ -14,7 +14,7 @@ from api.routers._responses import problems
 
 router = APIRouter(
     prefix="/v1/evaluations", tags=["evaluate"], dependencies=[Depends(require_api_key)],
-    responses=problems(401, 404, 422, 503),
+    responses=problems(400, 401, 404, 422, 503),
 )
 
 JobId = Annotated[str, Path(min_length=1, max_length=64, pattern=r"^[0-9a-f]+$")]

@@ -10,7 +10,7 @@ from api.routers._responses import problems
 
 router = APIRouter(
     prefix="/v1/samples", tags=["sample"], dependencies=[Depends(require_api_key)],
-    responses=problems(401, 404, 422, 503),
+    responses=problems(400, 401, 404, 422, 503),
 )
 
 

@@ -16,7 +16,20 @@ from coordinator.store.records import (
 from coordinator.store.store import DB_NAME, NotFoundError, Store
 
 __all__ = [
-    "COMPLETE", "DB_NAME", "FAILED", "PENDING", "PROPOSED", "TOLD", "CheckpointRecord",
-    "EvaluationArrays", "EvaluationRecord", "IterationRecord", "NotFoundError", "RunRecord",
-    "StorageError", "Store", "head_revision", "upgrade",
+    "COMPLETE",
+    "DB_NAME",
+    "FAILED",
+    "PENDING",
+    "PROPOSED",
+    "TOLD",
+    "CheckpointRecord",
+    "EvaluationArrays",
+    "EvaluationRecord",
+    "IterationRecord",
+    "NotFoundError",
+    "RunRecord",
+    "StorageError",
+    "Store",
+    "head_revision",
+    "upgrade",
 ]

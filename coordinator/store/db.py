@@ -46,7 +46,10 @@ def head_revision() -> str:
 
 
 def known_revisions() -> set[str]:
-    return {s.revision for s in ScriptDirectory.from_config(_alembic_config("sqlite://")).walk_revisions()}
+    return {
+        s.revision
+        for s in ScriptDirectory.from_config(_alembic_config("sqlite://")).walk_revisions()
+    }
 
 
 def make_engine(path: Path, readonly: bool = False) -> Engine:
@@ -101,7 +104,9 @@ def check_schema(engine: Engine, path: Path) -> bool:
     if current == head:
         missing = EXPECTED_TABLES - tables
         if missing:
-            raise StorageError(f"{path} is at schema revision {head} but lacks tables {sorted(missing)}")
+            raise StorageError(
+                f"{path} is at schema revision {head} but lacks tables {sorted(missing)}"
+            )
         return True
     if current in known_revisions():
         raise StorageError(

@@ -82,7 +82,9 @@ class Store:
         create = create and not readonly
         if not self.path.exists():
             if not create:
-                raise StorageError(f"no run store at {self.path} (start a run with `duo run` first)")
+                raise StorageError(
+                    f"no run store at {self.path} (start a run with `duo run` first)"
+                )
             self.root.mkdir(parents=True, exist_ok=True)
             initialised = False
         else:
@@ -118,20 +120,42 @@ class Store:
     # ------------------------------------------------------------------ runs
 
     def create_run(
-        self, run_id: str, config_json: str, *, name: str | None, objective: str, method: str,
-        dim: int, seed: int, iterations_planned: int, evals_planned: int, code_version: str,
+        self,
+        run_id: str,
+        config_json: str,
+        *,
+        name: str | None,
+        objective: str,
+        method: str,
+        dim: int,
+        seed: int,
+        iterations_planned: int,
+        evals_planned: int,
+        code_version: str,
     ) -> RunRecord:
         self._writable()
         stamp = now()
         with self.session() as s:
             if s.get(RunRow, run_id) is not None:
                 raise StorageError(f"run {run_id} already exists in {self.path}")
-            s.add(RunRow(
-                id=run_id, name=name, status=RUNNING, config_json=config_json, objective=objective,
-                method=method, dim=dim, seed=seed, iterations_planned=iterations_planned,
-                evals_planned=evals_planned, code_version=code_version, error=None,
-                created_at=stamp, updated_at=stamp,
-            ))
+            s.add(
+                RunRow(
+                    id=run_id,
+                    name=name,
+                    status=RUNNING,
+                    config_json=config_json,
+                    objective=objective,
+                    method=method,
+                    dim=dim,
+                    seed=seed,
+                    iterations_planned=iterations_planned,
+                    evals_planned=evals_planned,
+                    code_version=code_version,
+                    error=None,
+                    created_at=stamp,
+                    updated_at=stamp,
+                )
+            )
         return self.get_run(run_id)
 
     def set_run_status(self, run_id: str, status: str, error: str | None = None) -> None:
@@ -164,15 +188,30 @@ class Store:
         self._writable()
         with self.session() as s:
             self._run_row(s, run_id).updated_at = now()
-            row = s.scalars(select(IterationRow).filter_by(run_id=run_id, index=index)).one_or_none()
+            row = s.scalars(
+                select(IterationRow).filter_by(run_id=run_id, index=index)
+            ).one_or_none()
             if row is None:
-                s.add(IterationRow(run_id=run_id, index=index, phase=TRAINING,
-                                   n_candidates=n_candidates, started_at=now()))
+                s.add(
+                    IterationRow(
+                        run_id=run_id,
+                        index=index,
+                        phase=TRAINING,
+                        n_candidates=n_candidates,
+                        started_at=now(),
+                    )
+                )
             elif row.phase != TRAINING:
                 raise StorageError(f"run {run_id} iteration {index} is already {row.phase}")
 
     def add_candidates(
-        self, run_id: str, index: int, controls: np.ndarray, *, train_s: float, propose_s: float,
+        self,
+        run_id: str,
+        index: int,
+        controls: np.ndarray,
+        *,
+        train_s: float,
+        propose_s: float,
         checkpoint: CheckpointRecord | None,
     ) -> None:
         """Persist the iteration's candidates as PENDING, with the post-``ask`` checkpoint.
@@ -187,17 +226,35 @@ class Store:
             if it.phase != TRAINING:
                 raise StorageError(f"run {run_id} iteration {index}: candidates already stored")
             s.add_all(
-                EvaluationRow(run_id=run_id, iteration=index, candidate=i, control=control_to_bytes(u),
-                              status=PENDING, created_at=stamp)
+                EvaluationRow(
+                    run_id=run_id,
+                    iteration=index,
+                    candidate=i,
+                    control=control_to_bytes(u),
+                    status=PENDING,
+                    created_at=stamp,
+                )
                 for i, u in enumerate(np.asarray(controls, dtype=np.float64))
             )
             if checkpoint is not None:
                 s.add(_checkpoint_row(checkpoint))
-            it.phase, it.n_candidates, it.train_s, it.propose_s = DISPATCHING, len(controls), train_s, propose_s
+            it.phase, it.n_candidates, it.train_s, it.propose_s = (
+                DISPATCHING,
+                len(controls),
+                train_s,
+                propose_s,
+            )
 
     def record_results(
-        self, run_id: str, index: int, candidates: Sequence[int], result: EvaluationBatch,
-        *, worker: str, wall_s: float, attempts: int = 1,
+        self,
+        run_id: str,
+        index: int,
+        candidates: Sequence[int],
+        result: EvaluationBatch,
+        *,
+        worker: str,
+        wall_s: float,
+        attempts: int = 1,
     ) -> int:
         """Write one batch's results over PENDING rows; return how many rows changed.
 
@@ -213,38 +270,68 @@ class Store:
         with self.session() as s:
             for j, cand in enumerate(candidates):
                 ok = int(result.status[j]) == EvalStatus.OK
-                cols = {k: _opt_float(result.info[k][j]) if k in result.info else None for k in _COLUMN_EXTRAS}
-                extras = {k: _opt_float(v[j]) for k, v in result.info.items() if k not in _COLUMN_EXTRAS}
+                cols = {
+                    k: _opt_float(result.info[k][j]) if k in result.info else None
+                    for k in _COLUMN_EXTRAS
+                }
+                extras = {
+                    k: _opt_float(v[j]) for k, v in result.info.items() if k not in _COLUMN_EXTRAS
+                }
                 res = s.execute(
                     update(EvaluationRow)
-                    .where(EvaluationRow.run_id == run_id, EvaluationRow.iteration == index,
-                           EvaluationRow.candidate == int(cand), EvaluationRow.status == PENDING)
-                    .values(status=COMPLETE if ok else FAILED,
-                            reason=None if ok else (result.reasons[j] or "failed"),
-                            y=_opt_float(result.values[j]) if ok else None,
-                            info_json=json.dumps(extras) if extras else None, worker=worker,
-                            attempts=attempts, wall_s=per_control_s, finished_at=stamp, **cols)
+                    .where(
+                        EvaluationRow.run_id == run_id,
+                        EvaluationRow.iteration == index,
+                        EvaluationRow.candidate == int(cand),
+                        EvaluationRow.status == PENDING,
+                    )
+                    .values(
+                        status=COMPLETE if ok else FAILED,
+                        reason=None if ok else (result.reasons[j] or "failed"),
+                        y=_opt_float(result.values[j]) if ok else None,
+                        info_json=json.dumps(extras) if extras else None,
+                        worker=worker,
+                        attempts=attempts,
+                        wall_s=per_control_s,
+                        finished_at=stamp,
+                        **cols,
+                    )
                 )
                 written += res.rowcount
         return written
 
     def finish_iteration(
-        self, run_id: str, index: int, *, simulate_s: float, persist_s: float, checkpoint_s: float,
+        self,
+        run_id: str,
+        index: int,
+        *,
+        simulate_s: float,
+        persist_s: float,
+        checkpoint_s: float,
         checkpoint: CheckpointRecord,
     ) -> IterationRecord:
         """Close an iteration: its statistics, its timings and the post-``tell`` checkpoint."""
         self._writable()
         with self.session() as s:
             it = s.scalars(select(IterationRow).filter_by(run_id=run_id, index=index)).one()
-            ys = s.execute(select(EvaluationRow.y, EvaluationRow.status)
-                           .filter_by(run_id=run_id, iteration=index)).all()
+            ys = s.execute(
+                select(EvaluationRow.y, EvaluationRow.status).filter_by(
+                    run_id=run_id, iteration=index
+                )
+            ).all()
             if any(st == PENDING for _, st in ys):
                 raise StorageError(f"run {run_id} iteration {index} still has PENDING evaluations")
             ok = np.array([y for y, st in ys if st == COMPLETE], dtype=np.float64)
-            prev = s.scalar(select(func.max(EvaluationRow.y))
-                            .where(EvaluationRow.run_id == run_id, EvaluationRow.iteration < index,
-                                   EvaluationRow.status == COMPLETE))
-            best = max([v for v in (prev, ok.max() if ok.size else None) if v is not None], default=None)
+            prev = s.scalar(
+                select(func.max(EvaluationRow.y)).where(
+                    EvaluationRow.run_id == run_id,
+                    EvaluationRow.iteration < index,
+                    EvaluationRow.status == COMPLETE,
+                )
+            )
+            best = max(
+                [v for v in (prev, ok.max() if ok.size else None) if v is not None], default=None
+            )
             it.n_ok, it.n_failed = int(ok.size), len(ys) - int(ok.size)
             it.y_min = float(ok.min()) if ok.size else None
             it.y_max = float(ok.max()) if ok.size else None
@@ -259,7 +346,9 @@ class Store:
     def iterations(self, run_id: str) -> list[IterationRecord]:
         with self.session() as s:
             self._run_row(s, run_id)
-            rows = s.scalars(select(IterationRow).filter_by(run_id=run_id).order_by(IterationRow.index))
+            rows = s.scalars(
+                select(IterationRow).filter_by(run_id=run_id).order_by(IterationRow.index)
+            )
             return [_iteration_record(r) for r in rows]
 
     # ----------------------------------------------------------- evaluations
@@ -282,9 +371,15 @@ class Store:
         with self.session() as s:
             run = self._run_row(s, run_id)
             rows = s.execute(
-                select(EvaluationRow.iteration, EvaluationRow.candidate, EvaluationRow.control,
-                       EvaluationRow.y, EvaluationRow.status)
-                .filter_by(run_id=run_id).order_by(EvaluationRow.iteration, EvaluationRow.candidate)
+                select(
+                    EvaluationRow.iteration,
+                    EvaluationRow.candidate,
+                    EvaluationRow.control,
+                    EvaluationRow.y,
+                    EvaluationRow.status,
+                )
+                .filter_by(run_id=run_id)
+                .order_by(EvaluationRow.iteration, EvaluationRow.candidate)
             ).all()
             dim = run.dim
         n = len(rows)
@@ -302,8 +397,11 @@ class Store:
     def status_counts(self, run_id: str) -> dict[str, int]:
         with self.session() as s:
             self._run_row(s, run_id)
-            rows = s.execute(select(EvaluationRow.status, func.count())
-                             .filter_by(run_id=run_id).group_by(EvaluationRow.status)).all()
+            rows = s.execute(
+                select(EvaluationRow.status, func.count())
+                .filter_by(run_id=run_id)
+                .group_by(EvaluationRow.status)
+            ).all()
             counts = {PENDING: 0, COMPLETE: 0, FAILED: 0}
             counts.update({st: int(c) for st, c in rows})
             return counts
@@ -328,8 +426,11 @@ class Store:
         self._writable()
         with self.session() as s:
             for iteration, phase in keys:
-                s.execute(update(CheckpointRow).filter_by(run_id=run_id, iteration=iteration, phase=phase)
-                          .values(deleted=True))
+                s.execute(
+                    update(CheckpointRow)
+                    .filter_by(run_id=run_id, iteration=iteration, phase=phase)
+                    .values(deleted=True)
+                )
 
 
 # ------------------------------------------------------------------ converters
@@ -337,41 +438,89 @@ class Store:
 
 def _run_record(r: RunRow) -> RunRecord:
     return RunRecord(
-        id=r.id, name=r.name, status=r.status, config_json=r.config_json, objective=r.objective,
-        method=r.method, dim=r.dim, seed=r.seed, iterations_planned=r.iterations_planned,
-        evals_planned=r.evals_planned, code_version=r.code_version, error=r.error,
-        created_at=r.created_at, updated_at=r.updated_at,
+        id=r.id,
+        name=r.name,
+        status=r.status,
+        config_json=r.config_json,
+        objective=r.objective,
+        method=r.method,
+        dim=r.dim,
+        seed=r.seed,
+        iterations_planned=r.iterations_planned,
+        evals_planned=r.evals_planned,
+        code_version=r.code_version,
+        error=r.error,
+        created_at=r.created_at,
+        updated_at=r.updated_at,
     )
 
 
 def _iteration_record(r: IterationRow) -> IterationRecord:
     return IterationRecord(
-        run_id=r.run_id, index=r.index, phase=r.phase, n_candidates=r.n_candidates,
-        train_s=r.train_s, propose_s=r.propose_s, simulate_s=r.simulate_s, persist_s=r.persist_s,
-        checkpoint_s=r.checkpoint_s, n_ok=r.n_ok, n_failed=r.n_failed, y_min=r.y_min, y_max=r.y_max,
-        y_mean=r.y_mean, best_so_far=r.best_so_far, started_at=r.started_at, finished_at=r.finished_at,
+        run_id=r.run_id,
+        index=r.index,
+        phase=r.phase,
+        n_candidates=r.n_candidates,
+        train_s=r.train_s,
+        propose_s=r.propose_s,
+        simulate_s=r.simulate_s,
+        persist_s=r.persist_s,
+        checkpoint_s=r.checkpoint_s,
+        n_ok=r.n_ok,
+        n_failed=r.n_failed,
+        y_min=r.y_min,
+        y_max=r.y_max,
+        y_mean=r.y_mean,
+        best_so_far=r.best_so_far,
+        started_at=r.started_at,
+        finished_at=r.finished_at,
     )
 
 
 def _evaluation_record(r: EvaluationRow) -> EvaluationRecord:
     return EvaluationRecord(
-        run_id=r.run_id, iteration=r.iteration, candidate=r.candidate,
-        control=control_from_bytes(r.control), status=r.status, reason=r.reason, y=r.y, dx_m=r.dx_m,
-        dy_m=r.dy_m, dphi_rad=r.dphi_rad, info=EvaluationRecord.parse_info(r.info_json),
-        worker=r.worker, attempts=r.attempts, wall_s=r.wall_s, created_at=r.created_at,
+        run_id=r.run_id,
+        iteration=r.iteration,
+        candidate=r.candidate,
+        control=control_from_bytes(r.control),
+        status=r.status,
+        reason=r.reason,
+        y=r.y,
+        dx_m=r.dx_m,
+        dy_m=r.dy_m,
+        dphi_rad=r.dphi_rad,
+        info=EvaluationRecord.parse_info(r.info_json),
+        worker=r.worker,
+        attempts=r.attempts,
+        wall_s=r.wall_s,
+        created_at=r.created_at,
         finished_at=r.finished_at,
     )
 
 
 def _checkpoint_record(r: CheckpointRow) -> CheckpointRecord:
     return CheckpointRecord(
-        run_id=r.run_id, iteration=r.iteration, phase=r.phase, path=r.path, sha256=r.sha256,
-        size_bytes=r.size_bytes, deleted=r.deleted, created_at=r.created_at,
+        run_id=r.run_id,
+        iteration=r.iteration,
+        phase=r.phase,
+        path=r.path,
+        sha256=r.sha256,
+        size_bytes=r.size_bytes,
+        deleted=r.deleted,
+        created_at=r.created_at,
     )
 
 
 def _checkpoint_row(c: CheckpointRecord) -> CheckpointRow:
     if c.phase not in (PROPOSED, TOLD):
         raise ValueError(f"checkpoint phase must be {PROPOSED} or {TOLD}, got {c.phase!r}")
-    return CheckpointRow(run_id=c.run_id, iteration=c.iteration, phase=c.phase, path=c.path,
-                         sha256=c.sha256, size_bytes=c.size_bytes, deleted=False, created_at=c.created_at)
+    return CheckpointRow(
+        run_id=c.run_id,
+        iteration=c.iteration,
+        phase=c.phase,
+        path=c.path,
+        sha256=c.sha256,
+        size_bytes=c.size_bytes,
+        deleted=False,
+        created_at=c.created_at,
+    )

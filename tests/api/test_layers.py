@@ -58,7 +58,7 @@ def test_dev_key_is_refused_when_keys_are_configured(fake_client):
     [
         ("/v1/samples", {"n": 0}, "n"),
         ("/v1/samples", {"n": 65}, "limit of 64"),
-        ("/v1/samples", {"n": 5000}, "n"),
+        ("/v1/samples", {"n": 1025}, "n"),
         ("/v1/samples", {"n": 2, "direction_deg": 400}, "direction_deg"),
         ("/v1/samples", {"n": 2, "target": 1.0, "target_fraction": 0.5}, "either target"),
         ("/v1/samples", {"n": 2, "target_fraction": 1.5}, "target_fraction"),

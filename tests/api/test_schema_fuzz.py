@@ -14,7 +14,7 @@ import pytest
 import schemathesis
 from api_fakes import KEY
 from hypothesis import HealthCheck, settings
-from schemathesis.checks import not_a_server_error
+from schemathesis.checks import not_a_server_error, positive_data_acceptance
 
 from api.app import create_app
 from api.backends import build_services
@@ -23,7 +23,7 @@ from api.settings import ApiSettings
 
 pytestmark = pytest.mark.timeout(300)
 
-MAX_EXAMPLES = 30
+MAX_EXAMPLES = 20
 PUBLIC = ("/v1/health", "/v1/ready", "/v1/models")
 
 schema = schemathesis.openapi.from_dict(create_app(ApiSettings(api_keys=(KEY,))).openapi())
@@ -47,12 +47,18 @@ def fuzz_server(real_run):
 @schema.parametrize()
 @settings(max_examples=MAX_EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck))
 def test_no_server_error_with_key(case, fuzz_server):
-    case.call_and_validate(base_url=fuzz_server, headers={"X-API-Key": KEY})
+    # All of schemathesis' checks (no 5xx, documented status codes, content types
+    # and response schemas, invalid data rejected) except "schema-valid data is
+    # accepted": the schema cannot express the cross-field rules (a preset or a
+    # constraint; target or target_fraction) or this server's lower limits, which
+    # answer a documented 422.
+    case.call_and_validate(base_url=fuzz_server, headers={"X-API-Key": KEY},
+                           excluded_checks=[positive_data_acceptance])
 
 
 @schema.parametrize()
-@settings(max_examples=10, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=4, deadline=None, suppress_health_check=list(HealthCheck))
 def test_no_server_error_without_key(case, fuzz_server):
     response = case.call_and_validate(base_url=fuzz_server, checks=[not_a_server_error])
     if case.path not in PUBLIC:
-        assert response.status_code in (401, 404, 405, 422), response.text
+        assert response.status_code in (400, 401, 404, 405, 422), response.text

@@ -22,7 +22,9 @@ class Faulty(BatchObjective):
     mode "nan": they come back OK with a NaN value (a silently broken objective).
     """
 
-    def __init__(self, dim: int = 4, threshold: float = 0.6, mode: str = "failed", delay_s: float = 0.0) -> None:
+    def __init__(
+        self, dim: int = 4, threshold: float = 0.6, mode: str = "failed", delay_s: float = 0.0
+    ) -> None:
         self.dim, self.threshold, self.mode, self.delay_s = dim, threshold, mode, delay_s
         self.name = f"faulty-{mode}"
         self.inner = make_benchmark("ackley", dim)
@@ -46,5 +48,7 @@ class Faulty(BatchObjective):
         return EvaluationBatch(values=values, status=status, reasons=tuple(reasons), info=info)
 
 
-def faulty(dim: int = 4, threshold: float = 0.6, mode: str = "failed", delay_s: float = 0.0) -> Faulty:
+def faulty(
+    dim: int = 4, threshold: float = 0.6, mode: str = "failed", delay_s: float = 0.0
+) -> Faulty:
     return Faulty(dim, threshold, mode, delay_s)

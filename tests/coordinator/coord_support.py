@@ -14,7 +14,9 @@ REPO = HERE.parents[1]
 def subprocess_env() -> dict[str, str]:
     """Environment for subprocesses and Ray workers: this folder importable, 1 thread each."""
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(HERE), str(REPO), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env["PYTHONPATH"] = os.pathsep.join([str(HERE), str(REPO), env.get("PYTHONPATH", "")]).rstrip(
+        os.pathsep
+    )
     env.pop("RAY_ADDRESS", None)
     return env
 
@@ -35,4 +37,3 @@ def ray_local():
             os.environ.pop("PYTHONPATH", None)
         else:
             os.environ["PYTHONPATH"] = old
-

@@ -25,11 +25,31 @@ from coord_support import subprocess_env
 from coordinator.read_api import evaluations, list_runs
 
 RAY = str(Path(sys.executable).with_name("ray"))
-HEAD = ["--head", "--port", "6390", "--ray-client-server-port", "6391", "--dashboard-agent-listen-port", "6392",
-        "--node-manager-port", "6393", "--object-manager-port", "6394", "--include-dashboard=false",
-        "--disable-usage-stats"]
-NODE = ["--address", "127.0.0.1:6390", "--node-manager-port", "6395", "--object-manager-port", "6396",
-        "--dashboard-agent-listen-port", "6397"]
+HEAD = [
+    "--head",
+    "--port",
+    "6390",
+    "--ray-client-server-port",
+    "6391",
+    "--dashboard-agent-listen-port",
+    "6392",
+    "--node-manager-port",
+    "6393",
+    "--object-manager-port",
+    "6394",
+    "--include-dashboard=false",
+    "--disable-usage-stats",
+]
+NODE = [
+    "--address",
+    "127.0.0.1:6390",
+    "--node-manager-port",
+    "6395",
+    "--object-manager-port",
+    "6396",
+    "--dashboard-agent-listen-port",
+    "6397",
+]
 
 CONFIG = """
 name = "cluster"
@@ -73,19 +93,33 @@ def _processes_under(temp_dir: str) -> list[int]:
 def two_node_cluster():
     if _port_open(6390):
         pytest.skip("port 6390 is taken (another cluster of this test?)")
-    temp_dir = tempfile.mkdtemp(prefix="coordray", dir="/tmp")  # short: Ray's socket paths are length-limited
+    temp_dir = tempfile.mkdtemp(
+        prefix="coordray", dir="/tmp"
+    )  # short: Ray's socket paths are length-limited
     env = subprocess_env()
     procs = []
     try:
-        procs.append(subprocess.Popen([RAY, "start", *HEAD, "--num-cpus", "1", "--temp-dir", temp_dir, "--block"],
-                                      env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        procs.append(
+            subprocess.Popen(
+                [RAY, "start", *HEAD, "--num-cpus", "1", "--temp-dir", temp_dir, "--block"],
+                env=env,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        )
         deadline = time.monotonic() + 90
         while not _port_open(6390):
             if time.monotonic() > deadline or procs[0].poll() is not None:
                 pytest.fail("the head node did not start")
             time.sleep(0.3)
-        procs.append(subprocess.Popen([RAY, "start", *NODE, "--num-cpus", "1", "--temp-dir", temp_dir, "--block"],
-                                      env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        procs.append(
+            subprocess.Popen(
+                [RAY, "start", *NODE, "--num-cpus", "1", "--temp-dir", temp_dir, "--block"],
+                env=env,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        )
         yield "127.0.0.1:6390"
     finally:
         for p in procs:
@@ -110,9 +144,22 @@ def test_duo_run_on_a_two_node_cluster(tmp_path, two_node_cluster):
     cfg = tmp_path / "cluster.toml"
     cfg.write_text(CONFIG)
     proc = subprocess.run(
-        [sys.executable, "-m", "coordinator.cli", "run", "--config", str(cfg), "--address", two_node_cluster,
-         "--run-dir", str(tmp_path / "runs")],
-        env=subprocess_env(), capture_output=True, text=True, timeout=240,
+        [
+            sys.executable,
+            "-m",
+            "coordinator.cli",
+            "run",
+            "--config",
+            str(cfg),
+            "--address",
+            two_node_cluster,
+            "--run-dir",
+            str(tmp_path / "runs"),
+        ],
+        env=subprocess_env(),
+        capture_output=True,
+        text=True,
+        timeout=240,
     )
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out

@@ -20,7 +20,12 @@ def test_paper_preset_has_the_papers_scale():
     from duo import DUOConfig
 
     duo = DUOConfig.preset(cfg.optimizer.preset, dim=216)
-    assert (duo.n_denoisers, duo.n_surrogates, duo.denoiser_steps, duo.surrogate_steps) == (8, 8, 10_000, 10_000)
+    assert (duo.n_denoisers, duo.n_surrogates, duo.denoiser_steps, duo.surrogate_steps) == (
+        8,
+        8,
+        10_000,
+        10_000,
+    )
 
 
 def test_local_preset_is_the_two_core_octopus_demo():
@@ -40,7 +45,7 @@ def test_example_files_validate_and_match_presets():
 
 def test_precedence_preset_then_file_then_overrides(tmp_path):
     f = tmp_path / "c.toml"
-    f.write_text('seed = 5\n[budget]\niterations = 9\n')
+    f.write_text("seed = 5\n[budget]\niterations = 9\n")
     cfg = load_config(f, "local", ["budget.iterations=2", "objective.preset=paper", "name=none"])
     assert cfg.seed == 5 and cfg.budget.iterations == 2
     assert cfg.budget.evals_per_iteration == PRESETS["local"]["budget"]["evals_per_iteration"]
@@ -60,13 +65,25 @@ def test_yaml_and_toml_agree(tmp_path):
     ("overrides", "message"),
     [
         (["budget.iteratons=3"], r"budget\.iteratons: Extra inputs are not permitted"),
-        (["budget.iterations=0"], r"budget\.iterations: Input should be greater than or equal to 1"),
-        (["optimizer.preset=huge"], r"optimizer\.preset: Input should be 'test', 'local' or 'paper'"),
-        (["objective.kind=robot"], r"objective: Input tag 'robot' found using 'kind' does not match"),
+        (
+            ["budget.iterations=0"],
+            r"budget\.iterations: Input should be greater than or equal to 1",
+        ),
+        (
+            ["optimizer.preset=huge"],
+            r"optimizer\.preset: Input should be 'test', 'local' or 'paper'",
+        ),
+        (
+            ["objective.kind=robot"],
+            r"objective: Input tag 'robot' found using 'kind' does not match",
+        ),
         (["dispatch.address=nowhere"], r'address must be "auto", "HOST:PORT"'),
         (["optimizer.device=tpu"], r'device must be "cpu", "auto" or "cuda'),
         (["dispatch.backend=inprocess", "dispatch.address=auto"], r"dispatch\.address is set but"),
-        (["objective.kind=octopus", "objective.modifiers.disabled_arms=[0, 9]"], r"arms are numbered 1\.\.8"),
+        (
+            ["objective.kind=octopus", "objective.modifiers.disabled_arms=[0, 9]"],
+            r"arms are numbered 1\.\.8",
+        ),
     ],
 )
 def test_bad_settings_name_the_field(overrides, message):

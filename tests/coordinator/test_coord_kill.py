@@ -56,8 +56,13 @@ def _write(tmp_path: Path, backend: str, delay: float) -> Path:
 
 
 def _duo(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "coordinator.cli", *args], env=subprocess_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "coordinator.cli", *args],
+        env=subprocess_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 def _query(db: Path, sql: str) -> list[tuple]:
@@ -113,8 +118,12 @@ def test_sigkill_during_dispatch_with_ray_then_resume(tmp_path, reference):
     db = tmp_path / "runs" / "duo.sqlite"
     proc = _duo("run", "--config", str(cfg), "--run-dir", str(db.parent), "--quiet")
     # iteration 1 is being dispatched: some of its results are in, some are not
-    _kill_when(proc, db, "SELECT 1 FROM evaluations WHERE iteration = 1 GROUP BY iteration "
-                         "HAVING SUM(status = 'PENDING') > 0 AND SUM(status = 'COMPLETE') > 0")
+    _kill_when(
+        proc,
+        db,
+        "SELECT 1 FROM evaluations WHERE iteration = 1 GROUP BY iteration "
+        "HAVING SUM(status = 'PENDING') > 0 AND SUM(status = 'COMPLETE') > 0",
+    )
     (run,) = list_runs(db.parent)
     before = run_progress(db.parent, run.id)
     assert before.current_iteration == 1 and before.current_phase == "DISPATCHING"

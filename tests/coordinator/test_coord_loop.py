@@ -28,12 +28,24 @@ FAST_DUO = "optimizer.options={denoiser_steps = 120, surrogate_steps = 60}"
 
 
 def _config(tmp_path, *extra, duo=True):
-    return load_config(overrides=[
-        f"run_dir={str(tmp_path)!r}", "name=t", "seed=3", "torch_threads=1", "optimizer.preset=test",
-        *([FAST_DUO] if duo else []), "dispatch.backend=inprocess", "dispatch.batch_size=3", "budget.iterations=2",
-        "budget.evals_per_iteration=8", "budget.initial_evals=10", "objective.name=ackley",
-        "objective.dim=4", *extra,
-    ])
+    return load_config(
+        overrides=[
+            f"run_dir={str(tmp_path)!r}",
+            "name=t",
+            "seed=3",
+            "torch_threads=1",
+            "optimizer.preset=test",
+            *([FAST_DUO] if duo else []),
+            "dispatch.backend=inprocess",
+            "dispatch.batch_size=3",
+            "budget.iterations=2",
+            "budget.evals_per_iteration=8",
+            "budget.initial_evals=10",
+            "objective.name=ackley",
+            "objective.dim=4",
+            *extra,
+        ]
+    )
 
 
 def _quiet(cfg) -> RunProgress:
@@ -70,7 +82,12 @@ def test_end_to_end_run_store_read_api_and_report(reference):
     np.testing.assert_array_equal([it.best_so_far for it in its], best)
     assert result.best_y == best[-1] == a.y.max()
     p = run_progress(root, result.run_id)
-    assert (p.run.status, p.evals_done, p.evals_pending, p.iterations_done) == ("COMPLETE", 26, 0, 3)
+    assert (p.run.status, p.evals_done, p.evals_pending, p.iterations_done) == (
+        "COMPLETE",
+        26,
+        0,
+        3,
+    )
     assert [r.id for r in list_runs(root)] == [result.run_id]
     assert best_evaluations(root, result.run_id, k=1)[0].y == a.y.max()
     assert (root / result.run_id / "config.json").is_file()
@@ -100,18 +117,28 @@ def test_pca_projection_is_orthogonal_and_ranked():
 
 
 def test_failed_controls_are_recorded_and_the_run_goes_on(tmp_path):
-    cfg = load_config(overrides=[
-        f"run_dir={str(tmp_path)!r}", "torch_threads=1", "optimizer.preset=test", FAST_DUO,
-        "dispatch.backend=inprocess", "budget.iterations=1", "budget.evals_per_iteration=8",
-        "objective.kind=python", "objective.factory='coord_objectives:faulty'",
-        "objective.kwargs={threshold = 0.3}",
-    ])
+    cfg = load_config(
+        overrides=[
+            f"run_dir={str(tmp_path)!r}",
+            "torch_threads=1",
+            "optimizer.preset=test",
+            FAST_DUO,
+            "dispatch.backend=inprocess",
+            "budget.iterations=1",
+            "budget.evals_per_iteration=8",
+            "objective.kind=python",
+            "objective.factory='coord_objectives:faulty'",
+            "objective.kwargs={threshold = 0.3}",
+        ]
+    )
     result = start_run(cfg, progress=_quiet(cfg))
     with Store(tmp_path, readonly=True) as s:
         rows = s.evaluations(result.run_id)
     failed = [r for r in rows if r.status == "FAILED"]
     assert failed and result.failed == len(failed) and result.evaluations == 16
-    assert all(r.control[0] > 0.3 and r.reason.startswith("diverged") and r.y is None for r in failed)
+    assert all(
+        r.control[0] > 0.3 and r.reason.startswith("diverged") and r.y is None for r in failed
+    )
     assert all(r.control[0] <= 0.3 for r in rows if r.status == "COMPLETE")
     _, y = load_optimizer(tmp_path, result.run_id).optimizer.data
     assert np.isnan(y).sum() == len(failed)
@@ -184,7 +211,10 @@ def test_resume_refuses_corrupt_checkpoint_and_a_second_coordinator(tmp_path):
         resume_run(tmp_path, run.id, progress=_quiet(cfg))
     assert hashlib.sha256(db.read_bytes()).hexdigest() == before
     ckpt.write_bytes(good)
-    with RunLock(tmp_path / run.id), pytest.raises(StorageError, match="in use by another coordinator"):
+    with (
+        RunLock(tmp_path / run.id),
+        pytest.raises(StorageError, match="in use by another coordinator"),
+    ):
         resume_run(tmp_path, run.id, progress=_quiet(cfg))
     assert resume_run(tmp_path, run.id, progress=_quiet(cfg)).evaluations == 26
 

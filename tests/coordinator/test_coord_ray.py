@@ -32,14 +32,24 @@ class _KillWorkerDuringDispatch(RunProgress):
 
 @pytest.mark.timeout(300)
 def test_ray_run_survives_a_killed_worker_and_records_failures(tmp_path, ray_local):
-    cfg = load_config(overrides=[
-        f"run_dir={str(tmp_path)!r}", "torch_threads=1", "optimizer.preset=test",
-        "optimizer.options={denoiser_steps = 120, surrogate_steps = 60}", "dispatch.backend=ray",
-        "dispatch.num_workers=2", "dispatch.batch_size=2", "dispatch.max_restarts=2",
-        "dispatch.max_task_retries=2", "budget.iterations=2", "budget.evals_per_iteration=12",
-        "objective.kind=python", "objective.factory='coord_objectives:faulty'",
-        "objective.kwargs={threshold = 0.4, delay_s = 0.1}",
-    ])
+    cfg = load_config(
+        overrides=[
+            f"run_dir={str(tmp_path)!r}",
+            "torch_threads=1",
+            "optimizer.preset=test",
+            "optimizer.options={denoiser_steps = 120, surrogate_steps = 60}",
+            "dispatch.backend=ray",
+            "dispatch.num_workers=2",
+            "dispatch.batch_size=2",
+            "dispatch.max_restarts=2",
+            "dispatch.max_task_retries=2",
+            "budget.iterations=2",
+            "budget.evals_per_iteration=12",
+            "objective.kind=python",
+            "objective.factory='coord_objectives:faulty'",
+            "objective.kwargs={threshold = 0.4, delay_s = 0.1}",
+        ]
+    )
     with make_evaluator(cfg.objective, cfg.dispatch) as ev:
         pids = ev.worker_pids()
         progress = _KillWorkerDuringDispatch(cfg.budget.total_evals, pids[0])

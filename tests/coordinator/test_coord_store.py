@@ -12,14 +12,32 @@ from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 
 from coordinator.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from coordinator.store import PENDING, PROPOSED, TOLD, NotFoundError, StorageError, Store, head_revision
+from coordinator.store import (
+    PENDING,
+    PROPOSED,
+    TOLD,
+    NotFoundError,
+    StorageError,
+    Store,
+    head_revision,
+)
 from coordinator.store.models import Base
 from duo.problem import EvaluationBatch
 
 
 def _new_run(store: Store, run_id: str = "r1", dim: int = 3) -> None:
-    store.create_run(run_id, "{}", name=None, objective="t", method="random", dim=dim, seed=0,
-                     iterations_planned=1, evals_planned=4, code_version="test")
+    store.create_run(
+        run_id,
+        "{}",
+        name=None,
+        objective="t",
+        method="random",
+        dim=dim,
+        seed=0,
+        iterations_planned=1,
+        evals_planned=4,
+        code_version="test",
+    )
 
 
 def _batch(values, info=None) -> EvaluationBatch:
@@ -58,17 +76,28 @@ def test_candidates_are_unique_and_results_idempotent(tmp_path):
             s.add_candidates("r1", 0, u, train_s=0.0, propose_s=0.0, checkpoint=None)
         assert [r.status for r in s.evaluations("r1")] == [PENDING] * 4
         info = {"dx_m": np.array([0.1, np.nan]), "sim_s": np.array([1.0, 2.0])}
-        assert s.record_results("r1", 0, [2, 0], _batch([5.0, np.nan], info), worker="w", wall_s=2.0) == 2
+        assert (
+            s.record_results("r1", 0, [2, 0], _batch([5.0, np.nan], info), worker="w", wall_s=2.0)
+            == 2
+        )
         # a duplicated delivery (Ray retry, resumed dispatch) changes nothing
         assert s.record_results("r1", 0, [2, 0], _batch([7.0, 1.0]), worker="x", wall_s=1.0) == 0
         rows = {r.candidate: r for r in s.evaluations("r1")}
         assert rows[2].status == "COMPLETE" and rows[2].y == 5.0 and rows[2].dx_m == 0.1
         assert rows[2].info == {"sim_s": 1.0} and rows[2].worker == "w" and rows[2].wall_s == 1.0
-        assert rows[0].status == "FAILED" and rows[0].y is None and rows[0].reason == "diverged: test"
+        assert (
+            rows[0].status == "FAILED" and rows[0].y is None and rows[0].reason == "diverged: test"
+        )
         np.testing.assert_array_equal(rows[3].control, u[3])
         with pytest.raises(StorageError, match="still has PENDING"):
-            s.finish_iteration("r1", 0, simulate_s=0, persist_s=0, checkpoint_s=0,
-                               checkpoint=save_checkpoint(tmp_path, "r1", 0, TOLD, "random", {}))
+            s.finish_iteration(
+                "r1",
+                0,
+                simulate_s=0,
+                persist_s=0,
+                checkpoint_s=0,
+                checkpoint=save_checkpoint(tmp_path, "r1", 0, TOLD, "random", {}),
+            )
         assert s.status_counts("r1") == {"PENDING": 2, "COMPLETE": 1, "FAILED": 1}
 
 
@@ -104,7 +133,9 @@ def test_database_of_another_schema_version_is_refused_untouched(tmp_path):
     with sqlite3.connect(db) as conn:
         conn.execute("UPDATE alembic_version SET version_num = '9999'")
     before = _sha(db)
-    with pytest.raises(StorageError, match=r"revision '9999', unknown to this code.*Nothing was changed"):
+    with pytest.raises(
+        StorageError, match=r"revision '9999', unknown to this code.*Nothing was changed"
+    ):
         Store(tmp_path, create=True)
     assert _sha(db) == before
 
@@ -131,7 +162,11 @@ def _raw_insert_orphan(s: Store) -> None:
     from coordinator.store.store import now
 
     with s.session() as session:
-        session.add(IterationRow(run_id="ghost", index=0, phase="TRAINING", n_candidates=1, started_at=now()))
+        session.add(
+            IterationRow(
+                run_id="ghost", index=0, phase="TRAINING", n_candidates=1, started_at=now()
+            )
+        )
 
 
 def test_checkpoint_round_trip_and_refusals(tmp_path):

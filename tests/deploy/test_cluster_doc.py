@@ -36,7 +36,7 @@ TAG = "cluster-test"
 PORTS = range(6400, 6410)
 
 
-def tested_blocks(text: str) -> list[str]:
+def rehearsal_blocks(text: str) -> list[str]:
     """The bodies of the fenced blocks whose info string is ``bash cluster-test``."""
     blocks, body, inside = [], [], False
     for line in text.splitlines():
@@ -89,7 +89,7 @@ def _end_marked(marker: str, grace_s: float = 15.0) -> list[int]:
 
 
 def test_doc_has_a_rehearsal_that_stays_in_its_lane():
-    blocks = tested_blocks(DOC.read_text())
+    blocks = rehearsal_blocks(DOC.read_text())
     assert len(blocks) >= 2
     script = "\n".join(blocks)
     for needed in ("ray start --head", "ray start --address", "duo run --address",
@@ -102,15 +102,31 @@ def test_doc_has_a_rehearsal_that_stays_in_its_lane():
 
 
 def test_tested_blocks_parser_reads_only_tagged_blocks():
-    text = "```bash\nno\n```\n```bash cluster-test\nyes 1\n```\n```\nno\n```\n```bash cluster-test\nyes 2\n```\n"
-    assert tested_blocks(text) == ["yes 1", "yes 2"]
+    text = (
+        "```bash\nno\n```\n```bash cluster-test\nyes 1\n```\n"
+        "```\nno\n```\n```bash cluster-test\nyes 2\n```\n"
+    )
+    assert rehearsal_blocks(text) == ["yes 1", "yes 2"]
     with pytest.raises(ValueError, match="unclosed"):
-        tested_blocks("```bash cluster-test\nls\n")
+        rehearsal_blocks("```bash cluster-test\nls\n")
+
+
+def _active_nodes(env: dict[str, str], wait_s: float = 30.0) -> int:
+    """Nodes of the rehearsal cluster per `ray status` (its autoscaler view lags a few s)."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        status = subprocess.run(["ray", "status", "--address=127.0.0.1:6400"], env=env,
+                                capture_output=True, text=True, timeout=60).stdout
+        active = status.partition("Active:")[2].partition("Pending:")[0]
+        count = len(re.findall(r"\bnode_[0-9a-f]+", active))
+        if count >= 2 or time.monotonic() > deadline:
+            return count
+        time.sleep(1.0)
 
 
 @pytest.mark.timeout(300)
 def test_rehearsal_runs_as_written():
-    script = "set -euo pipefail\n" + "\n".join(tested_blocks(DOC.read_text())) + "\n"
+    script = "set -euo pipefail\n" + "\n".join(rehearsal_blocks(DOC.read_text())) + "\n"
     # A short base folder: Ray's Unix socket paths under it must stay < 108 bytes.
     base = Path(tempfile.mkdtemp(prefix="duo-deploy-", dir="/tmp"))
     marker = f"DUO_DEPLOY_TEST_MARK={uuid.uuid4().hex}"
@@ -126,9 +142,7 @@ def test_rehearsal_runs_as_written():
                               text=True, timeout=240)
         output = done.stdout + done.stderr
         assert done.returncode == 0, output[-6000:]
-        # `ray status`: both nodes joined.
-        active = output.split("Active:", 1)[1].split("Pending:", 1)[0]
-        assert len(re.findall(r"\bnode_[0-9a-f]+", active)) == 2, active
+        assert _active_nodes(env) == 2
         assert "COMPLETE" in output and "evaluations 24/24 (0 failed, 0 pending)" in output
         (runs,) = base.glob("tmp.*/runs")
         (run,) = list_runs(runs)

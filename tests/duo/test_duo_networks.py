@@ -6,7 +6,7 @@ import torch
 
 from duo.networks import BatchedLinear, EnsembleDenoiser, EnsembleSurrogate, member_slice, sinusoidal_features
 from duo.schedule import DDPMScheduler
-from duo.training import denoiser_loss
+from duo.training import denoiser_loss, make_adam
 
 #: float32 matmuls of different batch shapes may sum in different orders
 F32_TOL = dict(rtol=1e-5, atol=1e-6)
@@ -69,8 +69,8 @@ def test_one_adam_over_stacked_weights_equals_separate_adams():
     e, d = 3, 4
     net = EnsembleSurrogate(e, d, 16, 1, generator=torch.Generator().manual_seed(4))
     singles = [member_slice(net, i) for i in range(e)]
-    opt = torch.optim.Adam(net.parameters(), lr=1e-2)
-    opts = [torch.optim.Adam(s.parameters(), lr=1e-2) for s in singles]
+    opt = make_adam(net.parameters(), 1e-2)
+    opts = [make_adam(s.parameters(), 1e-2) for s in singles]
     g = torch.Generator().manual_seed(5)
     for _ in range(5):
         u = torch.rand(e, 8, d, generator=g)

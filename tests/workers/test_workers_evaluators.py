@@ -33,7 +33,9 @@ def test_build_objective_benchmark_and_python():
 
 
 def test_evaluate_safely_isolates_a_raising_control():
-    obj = build_objective(PythonObjective(factory="coord_objectives:faulty", kwargs={"mode": "raise"}))
+    obj = build_objective(
+        PythonObjective(factory="coord_objectives:faulty", kwargs={"mode": "raise"})
+    )
     u = _controls(6, 4, seed=1)
     u[2, 0], u[4, 0] = 0.9, 0.95
     u[[0, 1, 3, 5], 0] = 0.0
@@ -46,7 +48,9 @@ def test_evaluate_safely_isolates_a_raising_control():
 
 
 def test_evaluate_safely_turns_ok_nan_into_failed():
-    obj = build_objective(PythonObjective(factory="coord_objectives:faulty", kwargs={"mode": "nan"}))
+    obj = build_objective(
+        PythonObjective(factory="coord_objectives:faulty", kwargs={"mode": "nan"})
+    )
     u = np.zeros((3, 4))
     u[1, 0] = 0.99
     res = evaluate_safely(obj, u)
@@ -71,7 +75,9 @@ def test_ray_evaluator_same_results_completion_order_and_worker_loss(ray_local):
     slow = BenchmarkObjective(name="rastrigin", dim=5, delay_s=0.05)
     u = _controls(40, seed=3)
     expected = make_benchmark("rastrigin", 5).evaluate(u).values
-    with RayEvaluator(slow, num_workers=2, max_in_flight=2, max_restarts=2, max_task_retries=2) as ev:
+    with RayEvaluator(
+        slow, num_workers=2, max_in_flight=2, max_restarts=2, max_task_retries=2
+    ) as ev:
         assert ev.num_workers == 2 and ev.dim == 5
         pids = ev.worker_pids()
         assert len(set(pids)) == 2 and os.getpid() not in pids

@@ -35,7 +35,9 @@ def upgrade() -> None:
     op.create_table(
         "iterations",
         sa.Column("id", sa.Integer(), primary_key=True, autoincrement=True),
-        sa.Column("run_id", sa.String(64), sa.ForeignKey("runs.id", ondelete="CASCADE"), nullable=False),
+        sa.Column(
+            "run_id", sa.String(64), sa.ForeignKey("runs.id", ondelete="CASCADE"), nullable=False
+        ),
         sa.Column("index", sa.Integer(), nullable=False),
         sa.Column("phase", sa.String(16), nullable=False),
         sa.Column("n_candidates", sa.Integer(), nullable=False),
@@ -57,7 +59,9 @@ def upgrade() -> None:
     op.create_table(
         "evaluations",
         sa.Column("id", sa.Integer(), primary_key=True, autoincrement=True),
-        sa.Column("run_id", sa.String(64), sa.ForeignKey("runs.id", ondelete="CASCADE"), nullable=False),
+        sa.Column(
+            "run_id", sa.String(64), sa.ForeignKey("runs.id", ondelete="CASCADE"), nullable=False
+        ),
         sa.Column("iteration", sa.Integer(), nullable=False),
         sa.Column("candidate", sa.Integer(), nullable=False),
         sa.Column("control", sa.LargeBinary(), nullable=False),
@@ -79,7 +83,9 @@ def upgrade() -> None:
     op.create_table(
         "checkpoints",
         sa.Column("id", sa.Integer(), primary_key=True, autoincrement=True),
-        sa.Column("run_id", sa.String(64), sa.ForeignKey("runs.id", ondelete="CASCADE"), nullable=False),
+        sa.Column(
+            "run_id", sa.String(64), sa.ForeignKey("runs.id", ondelete="CASCADE"), nullable=False
+        ),
         sa.Column("iteration", sa.Integer(), nullable=False),
         sa.Column("phase", sa.String(16), nullable=False),
         sa.Column("path", sa.Text(), nullable=False),

@@ -1,0 +1,97 @@
+"""The ``duo`` subcommands of this package, through the real root app."""
+
+from __future__ import annotations
+
+import hashlib
+import sqlite3
+
+import pytest
+from typer.testing import CliRunner
+
+from coordinator.cli import app
+
+runner = CliRunner()
+
+
+def _invoke(*args: str):
+    return runner.invoke(app, list(args), catch_exceptions=False)
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("cli")
+    res = _invoke(
+        "run",
+        "--run-dir",
+        str(root),
+        "--quiet",
+        "--report",
+        "-s",
+        "optimizer.method=random",
+        "-s",
+        "dispatch.backend=inprocess",
+        "-s",
+        "budget.iterations=1",
+        "-s",
+        "objective.dim=3",
+    )
+    assert res.exit_code == 0, res.output
+    assert "run run-" in res.output and "store:" in res.output
+    (run_id,) = [p.name for p in root.iterdir() if p.is_dir()]
+    assert f"figures: {root / run_id / 'report'}" in res.output.replace("\n", "")
+    return root, run_id
+
+
+def test_runs_list_show_and_report(finished_run):
+    root, run_id = finished_run
+    res = _invoke("runs", "--run-dir", str(root))
+    assert res.exit_code == 0 and "COMPLETE" in res.output
+    res = _invoke("runs", "show", run_id, "--run-dir", str(root))
+    assert (
+        res.exit_code == 0
+        and "evaluations 32/32" in res.output
+        and '"method": "random"' in res.output
+    )
+    res = _invoke("report", run_id, "--run-dir", str(root))
+    assert res.exit_code == 0
+    assert (root / run_id / "report" / "index.html").is_file()
+    assert (root / run_id / "report" / "progress.png").is_file()
+    res = _invoke("db", "check", str(root))
+    assert res.exit_code == 0 and "(current)" in res.output
+
+
+def test_unknown_run_and_missing_store_are_clear(finished_run, tmp_path):
+    root, _ = finished_run
+    res = runner.invoke(app, ["runs", "show", "nope", "--run-dir", str(root)])
+    assert res.exit_code == 1 and "no run 'nope'" in res.output
+    res = runner.invoke(app, ["runs", "--run-dir", str(tmp_path / "empty")])
+    assert res.exit_code == 1 and "no run store at" in res.output
+
+
+def test_bad_config_exits_2_and_creates_nothing(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[budget]\niterations = -1\n")
+    res = runner.invoke(app, ["run", "--config", str(bad), "--run-dir", str(tmp_path / "runs")])
+    assert res.exit_code == 2 and "budget.iterations" in res.output
+    assert not (tmp_path / "runs").exists()
+    res = runner.invoke(app, ["run", "--run-dir", str(tmp_path / "runs")])
+    assert res.exit_code == 2 and "--config FILE" in res.output
+    res = runner.invoke(app, ["run", "--resume", "x", "--preset", "local"])
+    assert res.exit_code == 2 and "--resume continues a stored run" in res.output
+
+
+def test_store_of_another_schema_is_refused_untouched(finished_run, tmp_path):
+    root, _ = finished_run
+    db = tmp_path / "duo.sqlite"
+    db.write_bytes((root / "duo.sqlite").read_bytes())
+    with sqlite3.connect(db) as conn:
+        conn.execute("UPDATE alembic_version SET version_num = 'ffff'")
+    digest = hashlib.sha256(db.read_bytes()).hexdigest()
+    for args in (
+        ["runs", "--run-dir", str(tmp_path)],
+        ["run", "--run-dir", str(tmp_path), "-s", "dispatch.backend=inprocess"],
+        ["db", "check", str(db)],
+    ):
+        res = runner.invoke(app, args)
+        assert res.exit_code == 1 and "unknown to this code" in res.output, res.output
+    assert hashlib.sha256(db.read_bytes()).hexdigest() == digest
