@@ -10,7 +10,6 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-
 from typing import Any
 
 from fastapi import FastAPI
@@ -70,7 +69,9 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
     (FastAPI documents its 422 as ``application/json`` HTTPValidationError)."""
     if app.openapi_schema is not None:
         return app.openapi_schema
-    spec = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+    spec = get_openapi(
+        title=app.title, version=app.version, description=app.description, routes=app.routes
+    )
     components = spec.setdefault("components", {}).setdefault("schemas", {})
     components["Problem"] = Problem.model_json_schema(ref_template="#/components/schemas/{model}")
     problem = {errors.PROBLEM_MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/Problem"}}}
@@ -78,7 +79,12 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
     for operations in spec["paths"].values():
         for op in operations.values():
             for response in op.get("responses", {}).values():
-                ref = response.get("content", {}).get("application/json", {}).get("schema", {}).get("$ref")
+                ref = (
+                    response.get("content", {})
+                    .get("application/json", {})
+                    .get("schema", {})
+                    .get("$ref")
+                )
                 if ref in ours:
                     response["content"] = problem
     for unused in ("HTTPValidationError", "ValidationError"):

@@ -10,6 +10,8 @@ from __future__ import annotations
 import logging
 import threading
 from collections import OrderedDict
+from collections.abc import Iterator
+from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -35,108 +37,136 @@ def _utc(t: datetime | None) -> datetime | None:
 
 
 class StoreCatalog(RunCatalog):
-    """Runs under ``runs_dir`` (``<runs_dir>/duo.sqlite`` and one folder per run).
+    """Runs under ``runs_dir`` through the coordinator's read API
+    (:mod:`coordinator.read_api`: read-only, safe while a run is writing).
 
-    The store is opened on first use, so a server started before the first
-    run exists becomes ready once the coordinator has created it.
+    A run is named by its id or by its label (the newest run with that
+    ``name``). A missing store is "not ready", so a server started before the
+    first run exists becomes ready once the coordinator has created it.
     """
 
     def __init__(self, runs_dir: Path) -> None:
         self.runs_dir = Path(runs_dir)
-        self._store = None
-        self._lock = threading.Lock()
 
-    def _open(self):
-        from coordinator.store import StorageError, Store
+    @contextmanager
+    def _errors(self) -> Iterator[None]:
+        from coordinator.store import NotFoundError, StorageError
 
-        with self._lock:
-            if self._store is None:
-                try:
-                    self._store = Store(self.runs_dir, readonly=True)
-                except StorageError as err:
-                    raise NotReady(str(err)) from err
-            return self._store
-
-    def close(self) -> None:
-        with self._lock:
-            if self._store is not None:
-                self._store.close()
-                self._store = None
+        try:
+            yield
+        except NotFoundError as err:
+            raise NotFound(str(err)) from err
+        except StorageError as err:
+            raise NotReady(str(err)) from err
 
     def ping(self) -> str:
-        store = self._open()
-        return f"{store.path}: {len(store.list_runs())} runs"
+        from coordinator import read_api
 
-    def _record(self, name: str):
-        """The run with id ``name``, else the newest run labelled ``name``."""
-        from coordinator.store import StorageError
+        with self._errors():
+            return f"{self.runs_dir}: {len(read_api.list_runs(self.runs_dir))} runs"
 
-        store = self._open()
-        try:
-            return store.get_run(name)
-        except StorageError:
-            named = [r for r in store.list_runs() if r.name == name]
-            if not named:
-                raise NotFound(f"no run with id or name {name!r} in {store.path}") from None
-            return named[-1]
+    def _run_id(self, name: str) -> str:
+        from coordinator import read_api
 
-    def _summary(self, run) -> schemas.RunSummary:
-        from coordinator.store.records import COMPLETE, FAILED, ITERATION_COMPLETE, PENDING
+        with self._errors():
+            runs = read_api.list_runs(self.runs_dir)
+        if any(r.id == name for r in runs):
+            return name
+        named = [r for r in runs if r.name == name]
+        if not named:
+            raise NotFound(f"no run with id or name {name!r} in {self.runs_dir}")
+        return named[-1].id
 
-        store = self._open()
-        iters = store.iterations(run.id)
-        counts = store.status_counts(run.id)
-        bests = [i.best_so_far for i in iters if i.best_so_far is not None]
+    def _summary(self, run_id: str) -> schemas.RunSummary:
+        from coordinator import read_api
+
+        with self._errors():
+            p = read_api.run_progress(self.runs_dir, run_id)
+        run = p.run
         return schemas.RunSummary(
-            run=run.id, name=run.name, status=run.status, objective=run.objective, method=run.method,
+            run=run.id,
+            name=run.name,
+            status=run.status,
+            objective=run.objective,
+            method=run.method,
             dim=run.dim,
-            iterations_done=sum(1 for i in iters if i.phase == ITERATION_COMPLETE and i.index > 0),
-            iterations_planned=run.iterations_planned,
-            evaluations_done=counts[COMPLETE] + counts[FAILED], evaluations_planned=run.evals_planned,
-            failed=counts[FAILED], pending=counts[PENDING], best=_opt(max(bests)) if bests else None,
-            created_at=_utc(run.created_at), updated_at=_utc(run.updated_at), error=run.error,
+            # the read API counts the initial design (iteration 0) among the done ones
+            iterations_done=max(0, p.iterations_done - 1),
+            iterations_planned=p.iterations_planned,
+            current_iteration=p.current_iteration,
+            current_phase=p.current_phase,
+            evaluations_done=p.evals_done,
+            evaluations_planned=p.evals_planned,
+            failed=p.evals_failed,
+            pending=p.evals_pending,
+            best=_opt(p.best_y),
+            created_at=_utc(run.created_at),
+            updated_at=_utc(run.updated_at),
+            error=run.error,
         )
 
     def list_runs(self) -> list[schemas.RunSummary]:
-        runs = self._open().list_runs()
-        return [self._summary(r) for r in reversed(runs)]
+        from coordinator import read_api
+
+        with self._errors():
+            runs = read_api.list_runs(self.runs_dir)
+        return [self._summary(r.id) for r in reversed(runs)]
 
     def run(self, name: str) -> schemas.RunDetail:
-        run = self._record(name)
+        from coordinator import read_api
+
+        run_id = self._run_id(name)
+        with self._errors():
+            records = read_api.iteration_stats(self.runs_dir, run_id)
         iterations = [
             schemas.IterationStats(
-                iteration=i.index, phase=i.phase, n_candidates=i.n_candidates, n_ok=i.n_ok,
-                n_failed=i.n_failed, y_min=_opt(i.y_min), y_max=_opt(i.y_max), y_mean=_opt(i.y_mean),
-                best_so_far=_opt(i.best_so_far), train_s=i.train_s, propose_s=i.propose_s,
-                simulate_s=i.simulate_s, persist_s=i.persist_s, checkpoint_s=i.checkpoint_s,
-                started_at=_utc(i.started_at), finished_at=_utc(i.finished_at),
+                iteration=i.index,
+                phase=i.phase,
+                n_candidates=i.n_candidates,
+                n_ok=i.n_ok,
+                n_failed=i.n_failed,
+                y_min=_opt(i.y_min),
+                y_max=_opt(i.y_max),
+                y_mean=_opt(i.y_mean),
+                best_so_far=_opt(i.best_so_far),
+                train_s=i.train_s,
+                propose_s=i.propose_s,
+                simulate_s=i.simulate_s,
+                persist_s=i.persist_s,
+                checkpoint_s=i.checkpoint_s,
+                started_at=_utc(i.started_at),
+                finished_at=_utc(i.finished_at),
             )
-            for i in self._open().iterations(run.id)
+            for i in records
         ]
-        return schemas.RunDetail(summary=self._summary(run), iterations=iterations)
+        return schemas.RunDetail(summary=self._summary(run_id), iterations=iterations)
 
     def load_model(self, name: str, device: str = "cpu") -> ServedModel:
-        from coordinator.checkpoint import load_checkpoint
-        from duo import DUO
+        from coordinator import read_api
+        from coordinator.loop import objective_label
 
-        store = self._open()
-        run = self._record(name)
-        if run.method != "duo":
-            raise InvalidRequest(f"run {run.id} uses {run.method!r}; only DUO runs can serve")
-        live = [c for c in store.checkpoints(run.id) if not c.deleted]
-        if not live:
-            raise NotReady(f"run {run.id} has no checkpoint yet")
-        ckpt = live[-1]
-        model = DUO.from_state_dict(load_checkpoint(store.root, ckpt), device=device)
+        run_id = self._run_id(name)
+        with self._errors():
+            loaded = read_api.load_optimizer(self.runs_dir, run_id, device=device)
+        model = loaded.optimizer
+        if loaded.config.optimizer.method != "duo":
+            raise InvalidRequest(
+                f"run {run_id} uses {loaded.config.optimizer.method!r}; only DUO runs can serve"
+            )
         try:
             model.predict(np.zeros((1, model.dim)))
         except ValueError as err:  # a checkpoint of the initial design, before any training
-            raise NotReady(f"run {run.id}, iteration {ckpt.iteration}: no trained model yet ({err})") from err
+            it = loaded.checkpoint.iteration
+            raise NotReady(f"run {run_id}, iteration {it}: no trained model yet ({err})") from err
         _, y = model.data
         return ServedModel(
-            run=run.id, iteration=ckpt.iteration, objective=run.objective,
-            preset=run.config.optimizer.preset, observations=int(np.isfinite(y).sum()),
-            diffusion_steps=model.config.diffusion_steps, guidance_scale=model.config.guidance_scale,
+            run=run_id,
+            iteration=loaded.checkpoint.iteration,
+            objective=objective_label(loaded.config),
+            preset=loaded.config.optimizer.preset,
+            observations=int(np.isfinite(y).sum()),
+            diffusion_steps=model.config.diffusion_steps,
+            guidance_scale=model.config.guidance_scale,
             model=model,
         )
 
@@ -155,7 +185,9 @@ class CoordinatorEvaluation:
         from coordinator.config import OctopusObjective, PlantModifiersSpec
         from workers import make_evaluator
 
-        spec = OctopusObjective(preset=sim_preset, modifiers=PlantModifiersSpec(**modifiers.model_dump()))
+        spec = OctopusObjective(
+            preset=sim_preset, modifiers=PlantModifiersSpec(**modifiers.model_dump())
+        )
         key = spec.model_dump_json()
         with self._lock:
             if key in self._evaluators:
@@ -168,7 +200,9 @@ class CoordinatorEvaluation:
                 self._evaluators.popitem(last=False)[1].close()
         return evaluator
 
-    def __call__(self, controls: np.ndarray, sim_preset: str, modifiers: schemas.Modifiers) -> EvaluationBatch:
+    def __call__(
+        self, controls: np.ndarray, sim_preset: str, modifiers: schemas.Modifiers
+    ) -> EvaluationBatch:
         import torch
 
         threads = torch.get_num_threads()
@@ -201,4 +235,6 @@ def build_services(settings: ApiSettings) -> Services:
         except Exception as err:  # readiness reports it; the rest of the service still runs
             log.error("cannot serve run %s: %s", name, err)
             registry.errors[name] = f"{type(err).__name__}: {err}"
-    return Services(models=registry, catalog=catalog, jobs=JobManager(CoordinatorEvaluation(), settings))
+    return Services(
+        models=registry, catalog=catalog, jobs=JobManager(CoordinatorEvaluation(), settings)
+    )

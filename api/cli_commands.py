@@ -14,7 +14,8 @@ def register(app: typer.Typer) -> None:
 
 def serve(
     run: Annotated[
-        list[str], typer.Option("--run", help="run to serve (its latest checkpoint); repeat for several")
+        list[str],
+        typer.Option("--run", help="run to serve (its latest checkpoint); repeat for several"),
     ],
     host: Annotated[str, typer.Option(help="interface to listen on")] = "127.0.0.1",
     port: Annotated[int, typer.Option(min=0, max=65535, help="TCP port (0: any free one)")] = 8000,
@@ -43,5 +44,8 @@ def serve(
         typer.echo(f"duo serve: refusing to start: {err}", err=True)
         raise typer.Exit(2) from None
     if settings.mode == "development" and not settings.api_keys:
-        typer.echo("duo serve: development mode, accepting only the development key (docs/api.md)", err=True)
+        typer.echo(
+            "duo serve: development mode, accepting only the development key (docs/api.md)",
+            err=True,
+        )
     uvicorn.run(create_app(settings), host=host, port=port, log_level=log_level)

@@ -32,7 +32,9 @@ def structured(u: np.ndarray) -> dict[str, dict[str, dict[str, float]]]:
     """One control (216,) as ``{"arm1": {"LM1": {"amp": c, ...}, ...}, ...}``."""
     s = to_structured(np.asarray(u, dtype=np.float64))
     return {
-        f"arm{m + 1}": {e: {p: float(s[m, i, j]) for j, p in enumerate(PARAMS)} for i, e in enumerate(ELEMENTS)}
+        f"arm{m + 1}": {
+            e: {p: float(s[m, i, j]) for j, p in enumerate(PARAMS)} for i, e in enumerate(ELEMENTS)
+        }
         for m in range(N_ARMS)
     }
 
@@ -48,7 +50,9 @@ def select_channels(selectors: list[int | str]) -> np.ndarray:
         elif any(c in sel for c in "*?["):
             hits = [i for i, name in enumerate(_NAMES) if fnmatch.fnmatchcase(name, sel)]
             if not hits:
-                raise InvalidRequest(f"channel pattern {sel!r} matches no channel (names look like 'arm3.LM1.amp')")
+                raise InvalidRequest(
+                    f"channel pattern {sel!r} matches no channel (names look like 'arm3.LM1.amp')"
+                )
             mask[hits] = True
         else:
             try:
@@ -85,7 +89,10 @@ class Constraint:
 
     def box(self) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper), each (B, 216): a held channel is the box [value, value]."""
-        return (np.where(self.mask, self.values, self.lower), np.where(self.mask, self.values, self.upper))
+        return (
+            np.where(self.mask, self.values, self.lower),
+            np.where(self.mask, self.values, self.upper),
+        )
 
     def impose(self, u: np.ndarray) -> np.ndarray:
         """(B, 216): ``u`` with held channels replaced and the rest clipped to the bounds."""

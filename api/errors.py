@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 from typing import Any
 
+import pydantic
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
@@ -60,7 +61,11 @@ class ProblemResponse(JSONResponse):
 
 
 def problem(
-    status: int, title: str, detail: str, request: Request, headers: dict[str, str] | None = None,
+    status: int,
+    title: str,
+    detail: str,
+    request: Request,
+    headers: dict[str, str] | None = None,
     **extra: Any,
 ) -> ProblemResponse:
     body = {
@@ -78,7 +83,11 @@ def _jsonable_errors(errors: list[dict[str, Any]]) -> list[dict[str, Any]]:
     # pydantic puts the offending input and exception objects in ``input`` and
     # ``ctx``; they may be huge or not JSON (NaN), so keep the location and text.
     return [
-        {"loc": [str(p) for p in e.get("loc", ())], "msg": str(e.get("msg", "")), "type": str(e.get("type", ""))}
+        {
+            "loc": [str(p) for p in e.get("loc", ())],
+            "msg": str(e.get("msg", "")),
+            "type": str(e.get("type", "")),
+        }
         for e in errors[:50]
     ]
 
@@ -94,7 +103,12 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(ValueError)
     async def _value(request: Request, exc: ValueError) -> ProblemResponse:
         # The optimizer and the simulator validate at their edges with
-        # ValueError; for the client that is a request it cannot fulfil.
+        # ValueError; for the client that is a request it cannot fulfil. A
+        # pydantic ValidationError (also a ValueError) here comes from building
+        # a response, never from the request (that is RequestValidationError):
+        # a bug of ours, so a 500.
+        if isinstance(exc, pydantic.ValidationError):
+            return await _unexpected(request, exc)
         return problem(422, "Invalid request", str(exc), request)
 
     @app.exception_handler(RequestValidationError)

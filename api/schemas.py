@@ -28,7 +28,11 @@ Unit = Annotated[float, Field(ge=-1.0, le=1.0, allow_inf_nan=False)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Control = Annotated[
     list[Unit],
-    Field(min_length=DIM, max_length=DIM, description=f"flat control, {DIM} values in [-1, 1], arm-major"),
+    Field(
+        min_length=DIM,
+        max_length=DIM,
+        description=f"flat control, {DIM} values in [-1, 1], arm-major",
+    ),
 ]
 ConstraintPreset = Literal[CONSTRAINT_PRESETS]  # type: ignore[valid-type]
 Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
@@ -124,9 +128,13 @@ class SampleRequest(Strict):
 
 class SampledControl(Strict):
     control: list[float] = Field(description="canonical control u (direction 0), flat")
-    control_phi: list[float] = Field(description="direction-rotated control u_phi = A_delta P^gamma u, flat")
+    control_phi: list[float] = Field(
+        description="direction-rotated control u_phi = A_delta P^gamma u, flat"
+    )
     structured: Structured = Field(description="u_phi per arm / element / parameter")
-    prediction: Prediction = Field(description="surrogates' f(u) (direction-independent by symmetry)")
+    prediction: Prediction = Field(
+        description="surrogates' f(u) (direction-independent by symmetry)"
+    )
 
 
 class SampleResponse(Strict):
@@ -163,7 +171,11 @@ class ChannelConstraint(Strict):
 
     @model_validator(mode="after")
     def _one_kind(self) -> ChannelConstraint:
-        kinds = [self.value is not None, self.scale is not None, self.lower is not None or self.upper is not None]
+        kinds = [
+            self.value is not None,
+            self.scale is not None,
+            self.lower is not None or self.upper is not None,
+        ]
         if sum(kinds) != 1:
             raise ValueError("give exactly one of value, scale, or lower/upper bounds")
         if self.lower is not None and self.upper is not None and self.lower > self.upper:
@@ -182,15 +194,20 @@ class EditRequest(Strict):
     controls: Annotated[list[Control], Field(min_length=1, max_length=MAX_BATCH)]
     preset: ConstraintPreset | None = None
     constraints: Annotated[list[ChannelConstraint], Field(max_length=DIM)] | None = None
-    target: Finite | None = Field(None, description="target objective of the edit; default the run's y_max")
+    target: Finite | None = Field(
+        None, description="target objective of the edit; default the run's y_max"
+    )
     target_fraction: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
     noise_level: Annotated[float, Field(gt=0.0, le=1.0)] = Field(
-        0.5, description="fraction of the K diffusion steps the control is noised to (k0 = round(fraction K))"
+        0.5,
+        description="fraction of the K diffusion steps to noise to: k0 = round(fraction K)",
     )
     resample_steps: Annotated[int, Field(ge=1, le=MAX_RESAMPLE)] = Field(
         4, description="RePaint r: traversals of each segment (1 = no resampling)"
     )
-    jump: Annotated[int, Field(ge=1, le=MAX_JUMP)] = Field(4, description="RePaint jump length j [steps]")
+    jump: Annotated[int, Field(ge=1, le=MAX_JUMP)] = Field(
+        4, description="RePaint jump length j [steps]"
+    )
     guidance_scale: Annotated[float, Field(ge=0.0, le=20.0)] | None = None
     seed: Seed | None = None
     run: str | None = None
@@ -234,7 +251,9 @@ class Modifiers(Strict):
 
     muscle_scale: Annotated[float, Field(ge=0.0, le=2.0)] = 1.0
     suction_scale: Annotated[float, Field(ge=0.0, le=2.0)] = 1.0
-    disabled_arms: Annotated[list[Annotated[int, Field(ge=1, le=N_ARMS)]], Field(max_length=N_ARMS)] = []
+    disabled_arms: Annotated[
+        list[Annotated[int, Field(ge=1, le=N_ARMS)]], Field(max_length=N_ARMS)
+    ] = []
     friction: Annotated[float, Field(gt=0.0, le=10.0)] | None = Field(
         None, description="scale of the floor's friction coefficients; default nominal"
     )
@@ -285,8 +304,14 @@ class RunSummary(Strict):
     objective: str
     method: str
     dim: int
-    iterations_done: int = Field(description="optimisation iterations completed (the initial design is iteration 0)")
+    iterations_done: int = Field(
+        description="optimisation iterations completed (the initial design is iteration 0)"
+    )
     iterations_planned: int
+    current_iteration: int | None = Field(
+        description="the latest iteration (0: the initial design)"
+    )
+    current_phase: str | None = Field(description="its phase: TRAINING, DISPATCHING or COMPLETE")
     evaluations_done: int = Field(description="evaluations finished (complete or failed)")
     evaluations_planned: int
     failed: int

@@ -60,8 +60,14 @@ class ServedModel:
     def info(self) -> schemas.ModelInfo:
         y_min, y_max = self.y_range()
         return schemas.ModelInfo(
-            run=self.run, iteration=self.iteration, objective=self.objective, preset=self.preset,
-            dim=int(self.model.dim), observations=self.observations, y_min=y_min, y_max=y_max,
+            run=self.run,
+            iteration=self.iteration,
+            objective=self.objective,
+            preset=self.preset,
+            dim=int(self.model.dim),
+            observations=self.observations,
+            y_min=y_min,
+            y_max=y_max,
             diffusion_steps=self.diffusion_steps,
         )
 
@@ -71,7 +77,11 @@ class ServedModel:
 
     def sim_preset(self) -> str | None:
         """The simulator preset of an ``octopus-<preset>`` objective, else None."""
-        return self.objective.removeprefix("octopus-") if self.objective.startswith("octopus-") else None
+        return (
+            self.objective.removeprefix("octopus-")
+            if self.objective.startswith("octopus-")
+            else None
+        )
 
 
 class RunCatalog(abc.ABC):
@@ -93,7 +103,7 @@ class RunCatalog(abc.ABC):
     def load_model(self, name: str, device: str = "cpu") -> ServedModel:
         """The run's latest optimizer checkpoint as a servable model."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook, most catalogs hold nothing
         """Release connections (nothing by default)."""
 
 
@@ -125,6 +135,12 @@ class ModelRegistry:
         return list(self._models.values())
 
 
+def check_limit(what: str, value: int, limit: int) -> None:
+    """Refuse a request above one of this server's limits (lower than the schema's)."""
+    if value > limit:
+        raise InvalidRequest(f"{what} = {value} is above this server's limit of {limit}")
+
+
 def _seed(seed: int | None) -> int:
     return secrets.randbits(62) if seed is None else seed
 
@@ -142,25 +158,36 @@ def _predictions(mu: np.ndarray, sigma: np.ndarray) -> list[schemas.Prediction]:
     return [schemas.Prediction(mean=float(m), std=float(s)) for m, s in zip(mu, sigma, strict=True)]
 
 
-def sample(settings: ApiSettings, model: ServedModel, req: schemas.SampleRequest) -> schemas.SampleResponse:
+def sample(
+    settings: ApiSettings, model: ServedModel, req: schemas.SampleRequest
+) -> schemas.SampleResponse:
     """N controls at a target and direction (see :class:`schemas.SampleRequest`)."""
-    if req.n > settings.max_samples:
-        raise InvalidRequest(f"n = {req.n} is above this server's limit of {settings.max_samples}")
+    check_limit("n", req.n, settings.max_samples)
     target = _target(model, req.target, req.target_fraction)
     seed = _seed(req.seed)
     phi = math.radians(req.direction_deg)
     gamma, delta = split_direction(phi)
     with model.lock:
-        u = np.asarray(model.model.sample(req.n, target, guidance_scale=req.guidance_scale, seed=seed))
+        u = np.asarray(
+            model.model.sample(req.n, target, guidance_scale=req.guidance_scale, seed=seed)
+        )
         mu, sigma = model.model.predict(u)
     u_phi = direction_control(u, phi)
     w = model.guidance_scale if req.guidance_scale is None else req.guidance_scale
     return schemas.SampleResponse(
-        run=model.run, iteration=model.iteration, direction_deg=req.direction_deg, gamma=gamma,
-        delta_deg=math.degrees(delta), target=target, guidance_scale=w, seed=seed,
+        run=model.run,
+        iteration=model.iteration,
+        direction_deg=req.direction_deg,
+        gamma=gamma,
+        delta_deg=math.degrees(delta),
+        target=target,
+        guidance_scale=w,
+        seed=seed,
         samples=[
             schemas.SampledControl(
-                control=u[i].tolist(), control_phi=u_phi[i].tolist(), structured=structured(u_phi[i]),
+                control=u[i].tolist(),
+                control_phi=u_phi[i].tolist(),
+                structured=structured(u_phi[i]),
                 prediction=p,
             )
             for i, p in enumerate(_predictions(mu, sigma))
@@ -168,16 +195,12 @@ def sample(settings: ApiSettings, model: ServedModel, req: schemas.SampleRequest
     )
 
 
-def edit(settings: ApiSettings, model: ServedModel, req: schemas.EditRequest) -> schemas.EditResponse:
+def edit(
+    settings: ApiSettings, model: ServedModel, req: schemas.EditRequest
+) -> schemas.EditResponse:
     """Edited controls that satisfy the request's constraints exactly."""
-    if len(req.controls) > settings.max_edit_controls:
-        raise InvalidRequest(
-            f"{len(req.controls)} controls is above this server's limit of {settings.max_edit_controls}"
-        )
-    if req.resample_steps > settings.max_resample_steps:
-        raise InvalidRequest(
-            f"resample_steps = {req.resample_steps} is above this server's limit of {settings.max_resample_steps}"
-        )
+    check_limit("controls", len(req.controls), settings.max_edit_controls)
+    check_limit("resample_steps", req.resample_steps, settings.max_resample_steps)
     u = np.asarray(req.controls, dtype=np.float64)
     con = build_constraint(u, req.preset, req.constraints or [])
     target = _target(model, req.target, req.target_fraction)
@@ -189,21 +212,36 @@ def edit(settings: ApiSettings, model: ServedModel, req: schemas.EditRequest) ->
     with model.lock:
         edited = np.asarray(
             model.model.edit(
-                u, con.channels, lower=lower, upper=upper, target_y=target, noise_level=k0,
-                resample_steps=req.resample_steps, jump=req.jump, seed=seed, guidance_scale=req.guidance_scale,
+                u,
+                con.channels,
+                lower=lower,
+                upper=upper,
+                target_y=target,
+                noise_level=k0,
+                resample_steps=req.resample_steps,
+                jump=req.jump,
+                seed=seed,
+                guidance_scale=req.guidance_scale,
             )
         )
         mu, sigma = model.model.predict(np.concatenate([u, constrained, edited]))
     preds = _predictions(mu, sigma)
     violation = con.violation(edited)
     return schemas.EditResponse(
-        run=model.run, iteration=model.iteration, constrained_channels=channel_list(con.channels),
-        target=target, seed=seed,
+        run=model.run,
+        iteration=model.iteration,
+        constrained_channels=channel_list(con.channels),
+        target=target,
+        seed=seed,
         controls=[
             schemas.EditedControl(
-                original=u[i].tolist(), constrained=constrained[i].tolist(), edited=edited[i].tolist(),
-                structured=structured(edited[i]), prediction_original=preds[i],
-                prediction_constrained=preds[b + i], prediction_edited=preds[2 * b + i],
+                original=u[i].tolist(),
+                constrained=constrained[i].tolist(),
+                edited=edited[i].tolist(),
+                structured=structured(edited[i]),
+                prediction_original=preds[i],
+                prediction_constrained=preds[b + i],
+                prediction_edited=preds[2 * b + i],
                 max_violation=float(violation[i]),
             )
             for i in range(b)
@@ -248,22 +286,29 @@ class JobManager:
     def __init__(self, evaluate: EvaluateFn, settings: ApiSettings) -> None:
         self._evaluate = evaluate
         self._settings = settings
-        self._pool = ThreadPoolExecutor(max_workers=settings.eval_workers, thread_name_prefix="duo-eval")
+        self._pool = ThreadPoolExecutor(
+            max_workers=settings.eval_workers, thread_name_prefix="duo-eval"
+        )
         self._jobs: OrderedDict[str, _JobState] = OrderedDict()
         self._lock = threading.Lock()
 
-    def submit(self, controls: np.ndarray, sim_preset: str, modifiers: schemas.Modifiers) -> schemas.Job:
-        if len(controls) > self._settings.max_eval_controls:
-            raise InvalidRequest(
-                f"{len(controls)} controls is above this server's limit of {self._settings.max_eval_controls}"
-            )
+    def submit(
+        self, controls: np.ndarray, sim_preset: str, modifiers: schemas.Modifiers
+    ) -> schemas.Job:
+        check_limit("controls", len(controls), self._settings.max_eval_controls)
         with self._lock:
             pending = sum(1 for s in self._jobs.values() if not s.done.is_set())
             if pending >= self._settings.max_pending_jobs:
                 raise TooManyJobs(f"{pending} evaluation jobs are pending; retry later")
             job = schemas.Job(
-                id=uuid.uuid4().hex, status="queued", created_at=time.time(), started_at=None,
-                finished_at=None, n_controls=len(controls), sim_preset=sim_preset, modifiers=modifiers,
+                id=uuid.uuid4().hex,
+                status="queued",
+                created_at=time.time(),
+                started_at=None,
+                finished_at=None,
+                n_controls=len(controls),
+                sim_preset=sim_preset,
+                modifiers=modifiers,
             )
             state = _JobState(job)
             self._jobs[job.id] = state
@@ -286,14 +331,21 @@ class JobManager:
         except Exception as err:  # a job's failure is its result, never the server's
             results, status, error = None, "failed", f"{type(err).__name__}: {err}"
         with self._lock:
-            job.results, job.status, job.error, job.finished_at = results, status, error, time.time()
+            job.results, job.status, job.error, job.finished_at = (
+                results,
+                status,
+                error,
+                time.time(),
+            )
         state.done.set()
 
     def get(self, job_id: str, wait_s: float = 0.0) -> schemas.Job:
         with self._lock:
             state = self._jobs.get(job_id)
         if state is None:
-            raise NotFound(f"no evaluation job {job_id!r} (finished jobs are kept for a while only)")
+            raise NotFound(
+                f"no evaluation job {job_id!r} (finished jobs are kept for a while only)"
+            )
         if wait_s > 0:
             state.done.wait(wait_s)
         with self._lock:

@@ -53,22 +53,36 @@ def _pyelastica_cycle_s(preset: str, steps: int) -> float:
     for r in model.rods:
         d = r.directors[2, :, 0]
         rod = ea.CosseratRod.straight_rod(
-            p.n_elements, r.position[:, 0].copy(), d.copy(), r.directors[0, :, 0].copy(), p.arm_length_m,
-            r.radius.copy(), p.arm_density_kg_m3, youngs_modulus=p.arm_youngs_pa, shear_modulus=p.arm_shear_pa,
+            p.n_elements,
+            r.position[:, 0].copy(),
+            d.copy(),
+            r.directors[0, :, 0].copy(),
+            p.arm_length_m,
+            r.radius.copy(),
+            p.arm_density_kg_m3,
+            youngs_modulus=p.arm_youngs_pa,
+            shear_modulus=p.arm_shear_pa,
         )
         sim.append(rod)
         rods.append(rod)
     plane = ea.Plane(plane_origin=np.zeros(3), plane_normal=np.array([0.0, 0.0, 1.0]))
     sim.append(plane)
     for rod in rods:
-        sim.add_forcing_to(rod).using(ea.GravityForces, acc_gravity=np.array([0.0, 0.0, -p.gravity_m_s2]))
+        sim.add_forcing_to(rod).using(
+            ea.GravityForces, acc_gravity=np.array([0.0, 0.0, -p.gravity_m_s2])
+        )
         sim.detect_contact_between(rod, plane).using(
-            ea.RodPlaneContactWithAnisotropicFriction, k=p.floor_k_n_m, nu=p.floor_nu_ns_m,
-            slip_velocity_tol=p.floor_slip_tol_m_s, static_mu_array=np.array(p.floor_static),
+            ea.RodPlaneContactWithAnisotropicFriction,
+            k=p.floor_k_n_m,
+            nu=p.floor_nu_ns_m,
+            slip_velocity_tol=p.floor_slip_tol_m_s,
+            static_mu_array=np.array(p.floor_static),
             kinetic_mu_array=np.array(p.floor_kinetic),
         )
         sim.dampen(rod).using(
-            ea.AnalyticalLinearDamper, uniform_damping_constant=p.damping_translational_1_s, time_step=p.dt_s
+            ea.AnalyticalLinearDamper,
+            uniform_damping_constant=p.damping_translational_1_s,
+            time_step=p.dt_s,
         )
     sim.finalize()
     stepper = ea.PositionVerlet()
@@ -104,10 +118,12 @@ def main() -> None:
         for threads in threads_list:
             rate, _ = _f_rate(preset, speed_u[: max(n, threads)], threads)
             figures[f"f_per_s_{preset}_{threads}t"] = rate
-            print(f"{preset:>5} preset, {threads} thread(s): {rate:8.3f} f/s  ({1.0 / rate:.3f} s per f)")
+            per_f = 1.0 / rate
+            print(f"{preset:>5} preset, {threads} thread(s): {rate:8.3f} f/s ({per_f:.3f} s per f)")
     one_core_fast = 1.0 / figures["f_per_s_fast_1t"]
     figures["f_seconds_fast_1core"] = one_core_fast
-    print(f"goal: one f at fast <= 0.5 s on one core -> {one_core_fast:.3f} s ({'met' if one_core_fast <= 0.5 else 'NOT met'})")
+    verdict = "met" if one_core_fast <= 0.5 else "NOT met"
+    print(f"goal: one f at fast <= 0.5 s on one core -> {one_core_fast:.3f} s ({verdict})")
 
     numba.set_num_threads(1)
     ref_steps = 300 if quick else 1500
@@ -128,13 +144,23 @@ def main() -> None:
     f_paper = CrawlObjective("paper").evaluate(corr_u).values
     ok = np.isfinite(f_fast) & np.isfinite(f_paper)
     pear = float(np.corrcoef(f_fast[ok], f_paper[ok])[0, 1]) if ok.sum() > 2 else float("nan")
-    spear = float(np.corrcoef(_ranks(f_fast[ok]), _ranks(f_paper[ok]))[0, 1]) if ok.sum() > 2 else float("nan")
-    figures.update(
-        correlation_controls=int(len(corr_u)), correlation_ok=int(ok.sum()), pearson_fast_paper=pear,
-        spearman_fast_paper=spear, f_fast=f_fast.tolist(), f_paper=f_paper.tolist(),
+    spear = (
+        float(np.corrcoef(_ranks(f_fast[ok]), _ranks(f_paper[ok]))[0, 1])
+        if ok.sum() > 2
+        else float("nan")
     )
-    print(f"fast vs paper over {ok.sum()}/{len(corr_u)} controls: Pearson {pear:.3f}, Spearman {spear:.3f} "
-          f"({time.perf_counter() - t0:.0f} s)")
+    figures.update(
+        correlation_controls=int(len(corr_u)),
+        correlation_ok=int(ok.sum()),
+        pearson_fast_paper=pear,
+        spearman_fast_paper=spear,
+        f_fast=f_fast.tolist(),
+        f_paper=f_paper.tolist(),
+    )
+    print(
+        f"fast vs paper over {ok.sum()}/{len(corr_u)} controls: Pearson {pear:.3f}, "
+        f"Spearman {spear:.3f} ({time.perf_counter() - t0:.0f} s)"
+    )
     for a, b in zip(f_fast, f_paper, strict=True):
         print(f"   f fast {a:+.4f}   f paper {b:+.4f}")
     emit(figures, args.json)

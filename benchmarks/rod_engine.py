@@ -83,8 +83,11 @@ def _pyelastica(m: int, steps: int):
 
 
 def _ours(m: int, batch: int, steps: int, threads: int, repeat: int = 2, mode: str = "exact"):
-    rods = [make_tapered_rod(N, LENGTH, R_BASE, R_TIP, RHO, E, start_m=(0.03 * d[0], 0.03 * d[1], R_BASE),
-                             direction=d) for d in _directions(m)]
+    rods = [
+        make_tapered_rod(N, LENGTH, R_BASE, R_TIP, RHO, E,
+                         start_m=(0.03 * d[0], 0.03 * d[1], R_BASE), direction=d)
+        for d in _directions(m)
+    ]
     system = RodSystem(rods, DT, damping=DAMPING, plane=PLANE, mode=mode)
     v0, w0 = _initial(m)
     best = np.inf
@@ -113,7 +116,8 @@ def main() -> None:
     # compile once outside the timings
     _ours(1, 1, 2, 1, repeat=1)
     _ours(1, 1, 2, 1, repeat=1, mode="fast")
-    figures: dict = {"n_elements": N, "dt_s": DT, "pyelastica": {}, "ours": {}, "ratio_per_core": {}}
+    figures: dict = {"n_elements": N, "dt_s": DT, "pyelastica": {}, "ours": {},
+                     "ratio_per_core": {}}
 
     # agreement in the same run: 1 and 8 rods, same steps
     for m in (1, 8):

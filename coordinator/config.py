@@ -270,7 +270,10 @@ PRESETS: dict[str, dict[str, Any]] = {
         "optimizer": {"method": "duo", "preset": "local"},
         "budget": {"iterations": 6, "evals_per_iteration": 32, "initial_evals": 64},
         "dispatch": {"backend": "ray", "num_workers": 2, "batch_size": 4},
-        "torch_threads": 2,
+        # One torch thread: training alternates with simulation, and on a busy
+        # 2-core machine two OpenMP threads spin against each other (measured
+        # 6x slower than one thread under load).
+        "torch_threads": 1,
     },
     # The paper's scale: L = 100 iterations of I = 1,800 evaluations, DUO's
     # paper preset (E = J = 8 models, 10,000 training steps per iteration).

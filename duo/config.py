@@ -16,12 +16,14 @@ Presets (``DUOConfig.preset(name, dim=...)``):
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass
 from typing import Any
 
 ABLATIONS = (None, "target_ymax", "no_control_score", "no_target_score")
 FAILED_RULES = ("impute_min", "drop")
-DEVICES = ("cpu", "cuda", "auto")
+DEVICES = ("cpu", "cuda", "cuda:N", "auto")
+_DEVICE = re.compile(r"cpu|auto|cuda(:\d+)?")
 
 
 @dataclass(frozen=True)
@@ -68,8 +70,13 @@ class DUOConfig:
     warm_start: bool = False
     #: bf16 autocast for the network passes (training and sampling)
     bf16: bool = False
-    #: "cpu", "cuda" or "auto" (cuda when available)
+    #: "cpu", "cuda", "cuda:N" or "auto" (cuda when available)
     device: str = "cpu"
+    #: torch CPU threads while DUO computes (fit, propose, sample, edit,
+    #: predict); None leaves torch's setting. Use 1 when other processes share
+    #: the cores: OpenMP workers spin, and a contended 2-thread step was 10x
+    #: slower than a 1-thread one on the shared 2-core machine
+    threads: int | None = None
     #: κ of α_control = μ + κσ (paper: 1)
     kappa: float = 1.0
     #: η of α = α_control + η α_target (paper: 0.25)
@@ -121,7 +128,9 @@ class DUOConfig:
             raise ValueError(f"DUOConfig.ablation must be one of {ABLATIONS}, got {self.ablation!r}")
         if self.failed_rule not in FAILED_RULES:
             raise ValueError(f"DUOConfig.failed_rule must be one of {FAILED_RULES}, got {self.failed_rule!r}")
-        if self.device not in DEVICES:
+        if self.threads is not None and (not isinstance(self.threads, int) or self.threads < 1):
+            raise ValueError(f"DUOConfig.threads must be None or an integer >= 1, got {self.threads!r}")
+        if not isinstance(self.device, str) or not _DEVICE.fullmatch(self.device):
             raise ValueError(f"DUOConfig.device must be one of {DEVICES}, got {self.device!r}")
 
     PRESETS = ("test", "local", "paper")

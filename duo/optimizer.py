@@ -19,9 +19,12 @@ Rules that are ours (see docs/optimizer.md):
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import math
 import time
-from typing import Any
+from collections.abc import Callable, Iterator
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
@@ -36,6 +39,32 @@ from duo.training import autocast, train_denoisers, train_surrogates
 
 STATE_VERSION = 1
 _PREDICT_CHUNK = 4096
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+@contextlib.contextmanager
+def _torch_threads(n: int | None) -> Iterator[None]:
+    """Run with n torch CPU threads, restoring the previous count (None = as is)."""
+    if n is None:
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def _computes(method: _F) -> _F:
+    """Run a DUO method under the config's torch thread count."""
+
+    @functools.wraps(method)
+    def wrapper(self: DUO, *args: Any, **kwargs: Any) -> Any:
+        with _torch_threads(self.config.threads):
+            return method(self, *args, **kwargs)
+
+    return wrapper  # type: ignore[return-value]
 
 
 class DUO(Optimizer):
@@ -53,8 +82,8 @@ class DUO(Optimizer):
         if config.device == "auto":
             self.device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
         else:
-            if config.device == "cuda" and not torch.cuda.is_available():
-                raise ValueError("DUOConfig.device is 'cuda' but no CUDA device is available")
+            if config.device.startswith("cuda") and not torch.cuda.is_available():
+                raise ValueError(f"DUOConfig.device is {config.device!r} but no CUDA device is available")
             self.device = torch.device(config.device)
         self.scheduler = DDPMScheduler(config.diffusion_steps, config.beta_start, config.beta_end)
         self._rng = np.random.default_rng(config.seed)
@@ -139,6 +168,7 @@ class DUO(Optimizer):
             raise ValueError("DUO has no trained models yet: tell data and call fit() (or ask)")
         return self._stats
 
+    @_computes
     def fit(self) -> dict[str, Any]:
         """Train the E denoisers and J surrogates on the current data (Alg. 1, lines 2-3).
 
@@ -173,6 +203,7 @@ class DUO(Optimizer):
         }
         return self.last_fit
 
+    @_computes
     @torch.no_grad()
     def predict(self, controls: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Surrogate moments μ(u), σ(u) over the J members, in objective units.
@@ -206,6 +237,7 @@ class DUO(Optimizer):
             self.fit()
         return self.propose(int(n))
 
+    @_computes
     def propose(self, n: int) -> np.ndarray:
         """Sample ≥ Î = ⌈ratio·n⌉ candidates on the target grid and return the top n.
 
@@ -268,6 +300,7 @@ class DUO(Optimizer):
             raise ValueError("target y must be finite")
         return self._normalise(y)
 
+    @_computes
     def sample(
         self, n: int, y_target: float | np.ndarray | None = None, guidance_scale: float | None = None,
         seed: int | None = None,
@@ -293,6 +326,7 @@ class DUO(Optimizer):
         return np.clip(out.cpu().numpy()[member, slot].astype(np.float64), -1.0, 1.0)
 
     # --------------------------------------------------------------- editing
+    @_computes
     def edit(
         self,
         controls: np.ndarray,

@@ -30,6 +30,7 @@ from sim._rod_layout import (
     W_C_AXIAL,
     W_C_FA,
     W_C_FB,
+    W_C_FD,
     W_C_NMAG,
     W_C_OFF,
     W_C_ROLL,
@@ -57,7 +58,9 @@ def _element_totals(int_f, ext_f, ws, row, ne):
     """ws[row:row+3, :ne] = PyElastica ``_node_to_element_mass_or_force`` of int_f + ext_f."""
     for i in range(3):
         for k in range(ne):
-            ws[row + i, k] = 0.5 * ((int_f[i, k] + ext_f[i, k]) + (int_f[i, k + 1] + ext_f[i, k + 1]))
+            ws[row + i, k] = 0.5 * (
+                (int_f[i, k] + ext_f[i, k]) + (int_f[i, k + 1] + ext_f[i, k + 1])
+            )
         ws[row + i, 0] += 0.5 * (int_f[i, 0] + ext_f[i, 0])
         ws[row + i, ne - 1] += 0.5 * (int_f[i, ne] + ext_f[i, ne])
 
@@ -122,6 +125,10 @@ def plane_contact(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, plane, contac
         ev1 = (m1 * v[1, k + 1] + m0 * v[1, k]) / msum
         ev2 = (m1 * v[2, k + 1] + m0 * v[2, k]) / msum
         vn = nx * ev0 + ny * ev1 + nz * ev2
+        # this element's totals are read: FB now keeps its velocity for friction
+        ws[W_C_FB + 0, k] = ev0
+        ws[W_C_FB + 1, k] = ev1
+        ws[W_C_FB + 2, k] = ev2
         if gap > surf_tol:
             ws[W_C_OFF, k] = 1.0
             ws[W_C_NMAG, k] = 0.0
@@ -150,7 +157,7 @@ def _plane_friction(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, nx, ny, nz,
     st_f = contact[C_ST_F]
     st_b = contact[C_ST_B]
     st_s = contact[C_ST_S]
-    # ---- kinetic friction: axial force -> FA, rolling force -> FB ----------
+    # ---- kinetic friction: axial force -> FA, rolling force -> FD ----------
     for k in range(ne):
         t0 = ws[W_TAN + 0, k]
         t1 = ws[W_TAN + 1, k]
@@ -166,12 +173,9 @@ def _plane_friction(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, nx, ny, nz,
         ws[W_C_AXIAL + 0, k] = a0
         ws[W_C_AXIAL + 1, k] = a1
         ws[W_C_AXIAL + 2, k] = a2
-        m0 = prm[P_MASS, k]
-        m1 = prm[P_MASS, k + 1]
-        msum = m1 + m0
-        ev0 = (m1 * v[0, k + 1] + m0 * v[0, k]) / msum
-        ev1 = (m1 * v[1, k + 1] + m0 * v[1, k]) / msum
-        ev2 = (m1 * v[2, k + 1] + m0 * v[2, k]) / msum
+        ev0 = ws[W_C_FB + 0, k]
+        ev1 = ws[W_C_FB + 1, k]
+        ev2 = ws[W_C_FB + 2, k]
         va = ev0 * a0 + ev1 * a1 + ev2 * a2
         vax0 = va * a0
         vax1 = va * a1
@@ -225,23 +229,36 @@ def _plane_friction(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, nx, ny, nz,
         if ws[W_C_OFF, k] != 0.0:
             for i in range(3):
                 ws[W_C_FA + i, k] = 0.0
-                ws[W_C_FB + i, k] = 0.0
+                ws[W_C_FD + i, k] = 0.0
         else:
             sa = (((1.0 - slip_ax) * kin_mu) * nmag) * (u0 * a0 + u1 * a1 + u2 * a2)
             ws[W_C_FA + 0, k] = -(sa * a0)
             ws[W_C_FA + 1, k] = -(sa * a1)
             ws[W_C_FA + 2, k] = -(sa * a2)
             sr = (((1.0 - slip_roll) * kin_s) * nmag) * (u0 * rd0 + u1 * rd1 + u2 * rd2)
-            ws[W_C_FB + 0, k] = -(sr * rd0)
-            ws[W_C_FB + 1, k] = -(sr * rd1)
-            ws[W_C_FB + 2, k] = -(sr * rd2)
+            ws[W_C_FD + 0, k] = -(sr * rd0)
+            ws[W_C_FD + 1, k] = -(sr * rd1)
+            ws[W_C_FD + 2, k] = -(sr * rd2)
     _elements_to_nodes(ws, W_C_FA, ext_f, ne)
-    _elements_to_nodes(ws, W_C_FB, ext_f, ne)
-    _add_arm_torques(Q, ws, ext_t, nx, ny, nz, ne)
+    _elements_to_nodes(ws, W_C_FD, ext_f, ne)
     # ---- static friction: axial -> FA, rolling -> FB ----------------------
     # element totals go to FB first; each element reads its own before writing
     _element_totals(int_f, ext_f, ws, W_C_FB, ne)
     for k in range(ne):
+        # kinetic rolling torque of this element first (it is what PyElastica's
+        # static rolling friction reads), then the element totals for statics
+        rad = ws[W_RAD, k]
+        arm0 = -nx * rad
+        arm1 = -ny * rad
+        arm2 = -nz * rad
+        fd0 = ws[W_C_FD + 0, k]
+        fd1 = ws[W_C_FD + 1, k]
+        fd2 = ws[W_C_FD + 2, k]
+        c0 = arm1 * fd2 - arm2 * fd1
+        c1 = arm2 * fd0 - arm0 * fd2
+        c2 = arm0 * fd1 - arm1 * fd0
+        for i in range(3):
+            ext_t[i, k] += Q[i, 0, k] * c0 + Q[i, 1, k] * c1 + Q[i, 2, k] * c2
         f0 = ws[W_C_FB + 0, k]
         f1 = ws[W_C_FB + 1, k]
         f2 = ws[W_C_FB + 2, k]
@@ -350,7 +367,9 @@ def _segment_distance(x1, e1, x2, e2):
                 t = pt
                 best = d
             ps = _clip((x1e2 - x2e2) / e2e2, 0.0, 1.0)
-            d = _norm3(x2[0] + ps * e2[0] - x1[0], x2[1] + ps * e2[1] - x1[1], x2[2] + ps * e2[2] - x1[2])
+            d = _norm3(
+                x2[0] + ps * e2[0] - x1[0], x2[1] + ps * e2[1] - x1[1], x2[2] + ps * e2[2] - x1[2]
+            )
             if d < best:
                 s = ps
                 t = 0.0
@@ -429,8 +448,12 @@ def rod_rod_contact(x1, v1, int_f1, ext_f1, ws1, x2, v2, int_f2, ext_f2, ws2, k_
             normal_force = 0.0
             closing = 0.0
             for c in range(3):
-                f_one = 0.5 * (((ext_f1[c, i] + ext_f1[c, i + 1]) + int_f1[c, i]) + int_f1[c, i + 1])
-                f_two = 0.5 * (((ext_f2[c, j] + ext_f2[c, j + 1]) + int_f2[c, j]) + int_f2[c, j + 1])
+                f_one = 0.5 * (
+                    ((ext_f1[c, i] + ext_f1[c, i + 1]) + int_f1[c, i]) + int_f1[c, i + 1]
+                )
+                f_two = 0.5 * (
+                    ((ext_f2[c, j] + ext_f2[c, j + 1]) + int_f2[c, j]) + int_f2[c, j + 1]
+                )
                 dc = d0 if c == 0 else (d1 if c == 1 else d2)
                 normal_force += (-f_one + f_two) * dc
                 iv = 0.5 * ((v1[c, i] + v1[c, i + 1]) - (v2[c, j] + v2[c, j + 1]))

@@ -60,10 +60,10 @@ from sim._rod_layout import (
     P_BEND,
     P_DAMP_V,
     P_DAMP_W,
-    P_J,
-    P_JINV,
     P_INV_REST_LEN,
     P_INV_REST_VOR,
+    P_J,
+    P_JINV,
     P_MASS,
     P_REST_KAPPA,
     P_REST_LEN,
@@ -74,7 +74,6 @@ from sim._rod_layout import (
     W_COUPLE,
     W_CSTRESS,
     W_DIL,
-    W_DILRATE,
     W_INV_DIL,
     W_KAPPA,
     W_LEN,
@@ -83,8 +82,8 @@ from sim._rod_layout import (
     W_SIGMA,
     W_STRESS,
     W_TAN,
-    W_TWIST2D,
     W_TMP,
+    W_TWIST2D,
     W_TWIST3D,
     W_VDIL,
 )
@@ -243,15 +242,22 @@ def _update_geometry(x, Q, prm, ws, fast):
     # rotation vector of Q_{k+1} Q_kᵀ (PyElastica _inv_rotate), then / D̂; the
     # libm calls sit in their own loop so that the two around it vectorise
     for k in range(nv):
-        a00 = Q[0, 0, k + 1] * Q[0, 0, k] + Q[0, 1, k + 1] * Q[0, 1, k] + Q[0, 2, k + 1] * Q[0, 2, k]
-        a11 = Q[1, 0, k + 1] * Q[1, 0, k] + Q[1, 1, k + 1] * Q[1, 1, k] + Q[1, 2, k + 1] * Q[1, 2, k]
-        a22 = Q[2, 0, k + 1] * Q[2, 0, k] + Q[2, 1, k + 1] * Q[2, 1, k] + Q[2, 2, k + 1] * Q[2, 2, k]
-        a21 = Q[2, 0, k + 1] * Q[1, 0, k] + Q[2, 1, k + 1] * Q[1, 1, k] + Q[2, 2, k + 1] * Q[1, 2, k]
-        a12 = Q[1, 0, k + 1] * Q[2, 0, k] + Q[1, 1, k + 1] * Q[2, 1, k] + Q[1, 2, k + 1] * Q[2, 2, k]
-        a02 = Q[0, 0, k + 1] * Q[2, 0, k] + Q[0, 1, k + 1] * Q[2, 1, k] + Q[0, 2, k + 1] * Q[2, 2, k]
-        a20 = Q[2, 0, k + 1] * Q[0, 0, k] + Q[2, 1, k + 1] * Q[0, 1, k] + Q[2, 2, k + 1] * Q[0, 2, k]
-        a10 = Q[1, 0, k + 1] * Q[0, 0, k] + Q[1, 1, k + 1] * Q[0, 1, k] + Q[1, 2, k + 1] * Q[0, 2, k]
-        a01 = Q[0, 0, k + 1] * Q[1, 0, k] + Q[0, 1, k + 1] * Q[1, 1, k] + Q[0, 2, k + 1] * Q[1, 2, k]
+        # rows of Q_k (p..) and Q_{k+1} (q..)
+        p00, p01, p02 = Q[0, 0, k], Q[0, 1, k], Q[0, 2, k]
+        p10, p11, p12 = Q[1, 0, k], Q[1, 1, k], Q[1, 2, k]
+        p20, p21, p22 = Q[2, 0, k], Q[2, 1, k], Q[2, 2, k]
+        q00, q01, q02 = Q[0, 0, k + 1], Q[0, 1, k + 1], Q[0, 2, k + 1]
+        q10, q11, q12 = Q[1, 0, k + 1], Q[1, 1, k + 1], Q[1, 2, k + 1]
+        q20, q21, q22 = Q[2, 0, k + 1], Q[2, 1, k + 1], Q[2, 2, k + 1]
+        a00 = q00 * p00 + q01 * p01 + q02 * p02
+        a11 = q10 * p10 + q11 * p11 + q12 * p12
+        a22 = q20 * p20 + q21 * p21 + q22 * p22
+        a21 = q20 * p10 + q21 * p11 + q22 * p12
+        a12 = q10 * p20 + q11 * p21 + q12 * p22
+        a02 = q00 * p20 + q01 * p21 + q02 * p22
+        a20 = q20 * p00 + q21 * p01 + q22 * p02
+        a10 = q10 * p00 + q11 * p01 + q12 * p02
+        a01 = q00 * p10 + q01 * p11 + q02 * p12
         ws[W_KAPPA + 0, k] = a21 - a12
         ws[W_KAPPA + 1, k] = a02 - a20
         ws[W_KAPPA + 2, k] = a10 - a01

@@ -63,7 +63,8 @@ W_C_FA = 48  # 3 rows (n): element force A [N]
 W_C_FB = 51  # 3 rows (n): element force B [N]
 W_TMP = 54  # (n) per-element scratch of a single kernel
 W_INV_DIL = 55  # (n) 1 / e, written by the fast-mode geometry only
-N_WS = 56
+W_C_FD = 56  # 3 rows (n): element force D (kinetic rolling friction) [N]
+N_WS = 59
 
 # ---- packed small vectors ---------------------------------------------------
 # plane: (6,) = origin (3) [m], unit normal (3)

@@ -35,23 +35,37 @@ def _parse_waypoints(text: str) -> np.ndarray:
         pts = [tuple(float(c) for c in p.split(",")) for p in text.split(";") if p.strip()]
         arr = np.array(pts, dtype=np.float64)
     except ValueError as err:
-        raise ValueError(f"waypoints must look like '0.2,0;0.2,0.2' (metres), got {text!r}") from err
+        raise ValueError(
+            f"waypoints must look like '0.2,0;0.2,0.2' (metres), got {text!r}"
+        ) from err
     if arr.ndim != 2 or arr.shape[1] != 2:
         raise ValueError(f"waypoints must look like '0.2,0;0.2,0.2' (metres), got {text!r}")
     return arr
 
 
 def simulate_command(
-    control: Annotated[Path | None, typer.Argument(help="control JSON (216 numbers in [-1, 1])")] = None,
-    direction: Annotated[float, typer.Option(help="commanded direction phi [deg] (u_phi is simulated)")] = 0.0,
+    control: Annotated[
+        Path | None, typer.Argument(help="control JSON (216 numbers in [-1, 1])")
+    ] = None,
+    direction: Annotated[
+        float, typer.Option(help="commanded direction phi [deg] (u_phi is simulated)")
+    ] = 0.0,
     preset: Annotated[str, typer.Option(help="simulator fidelity: fast or paper")] = "fast",
     cycles: Annotated[int, typer.Option(min=1, help="locomotion cycles, state carried over")] = 1,
-    reference_gait: Annotated[bool, typer.Option("--reference-gait", help="use the built-in hand-made gait")] = False,
-    waypoints: Annotated[str | None, typer.Option(help="track waypoints 'x1,y1;x2,y2' [m] instead")] = None,
+    reference_gait: Annotated[
+        bool, typer.Option("--reference-gait", help="use the built-in hand-made gait")
+    ] = False,
+    waypoints: Annotated[
+        str | None, typer.Option(help="track waypoints 'x1,y1;x2,y2' [m] instead")
+    ] = None,
     render: Annotated[Path | None, typer.Option(help="write a GIF animation here")] = None,
     png: Annotated[Path | None, typer.Option(help="write a top-view PNG here")] = None,
-    objective: Annotated[bool, typer.Option("--objective", help="also compute f(u) (two more simulations)")] = False,
-    json_out: Annotated[Path | None, typer.Option("--json", help="write the metrics as JSON here")] = None,
+    objective: Annotated[
+        bool, typer.Option("--objective", help="also compute f(u) (two more simulations)")
+    ] = False,
+    json_out: Annotated[
+        Path | None, typer.Option("--json", help="write the metrics as JSON here")
+    ] = None,
 ) -> None:
     """Simulate a control (or the reference gait) and print dx, dy, dPhi and the J terms."""
     from sim.objective import CrawlObjective, j_ang, j_rad, j_rot
@@ -77,7 +91,9 @@ def simulate_command(
         res = track_waypoints(u, wp, preset, max_cycles=max(cycles, 20), record=record)
         frames = res.frames
         metrics.update(
-            status=res.status, cycles=res.cycles, reached=res.reached.tolist(),
+            status=res.status,
+            cycles=res.cycles,
+            reached=res.reached.tolist(),
             final_position_m=res.path_m[-1].tolist(),
         )
     else:
@@ -86,8 +102,15 @@ def simulate_command(
         frames = res.frames
         dx, dy, dphi = float(res.dx_m[0]), float(res.dy_m[0]), float(res.dphi_rad[0])
         metrics.update(
-            status=res.status[0], reason=res.reasons[0], cycles=cycles, dx_m=dx, dy_m=dy, dphi_rad=dphi,
-            j_rad_m=float(j_rad(dx, dy, phi)), j_ang_rad=float(j_ang(dx, dy, phi)), j_rot_rad=float(j_rot(dphi)),
+            status=res.status[0],
+            reason=res.reasons[0],
+            cycles=cycles,
+            dx_m=dx,
+            dy_m=dy,
+            dphi_rad=dphi,
+            j_rad_m=float(j_rad(dx, dy, phi)),
+            j_ang_rad=float(j_ang(dx, dy, phi)),
+            j_rot_rad=float(j_rot(dphi)),
             wall_s=res.wall_s,
         )
     if objective:

@@ -92,7 +92,9 @@ def to_control(activation: np.ndarray) -> np.ndarray:
     return 2.0 * np.asarray(activation, dtype=np.float64) - 1.0
 
 
-def pulse_parameters(u: np.ndarray, cycle_time_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def pulse_parameters(
+    u: np.ndarray, cycle_time_s: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Map controls to pulse parameters.
 
     Args:
@@ -108,12 +110,16 @@ def pulse_parameters(u: np.ndarray, cycle_time_s: float) -> tuple[np.ndarray, np
     s = to_structured(np.atleast_2d(u))
     unit = 0.5 * (np.clip(s, -1.0, 1.0) + 1.0)
     amp = unit[..., 0]
-    width = (WIDTH_MIN_FRACTION + unit[..., 1] * (WIDTH_MAX_FRACTION - WIDTH_MIN_FRACTION)) * cycle_time_s
+    width = (
+        WIDTH_MIN_FRACTION + unit[..., 1] * (WIDTH_MAX_FRACTION - WIDTH_MIN_FRACTION)
+    ) * cycle_time_s
     peak = np.mod(unit[..., 2], 1.0) * cycle_time_s
     return np.ascontiguousarray(amp), np.ascontiguousarray(width), np.ascontiguousarray(peak)
 
 
-def activation(t_s: float | np.ndarray, amplitude, width_s, peak_s, cycle_time_s: float) -> np.ndarray:
+def activation(
+    t_s: float | np.ndarray, amplitude, width_s, peak_s, cycle_time_s: float
+) -> np.ndarray:
     """Periodic Gaussian activation nu(t) = a exp(-(dt / w)^2 / 2), dt wrapped into [-T/2, T/2).
 
     Broadcasts over its arguments; ``t_s`` [s] is time since the start of the
@@ -159,7 +165,9 @@ def constraint_preset(name: str, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     elif name == "arms_1357_off":
         mask, scale = _amp_mask((1, 3, 5, 7), ELEMENTS), 0.0
     else:
-        raise ValueError(f"unknown constraint preset {name!r}; expected one of {CONSTRAINT_PRESETS}")
+        raise ValueError(
+            f"unknown constraint preset {name!r}; expected one of {CONSTRAINT_PRESETS}"
+        )
     values = arr.copy()
     values[:, mask] = scale * (arr[:, mask] + 1.0) - 1.0
     return mask, values

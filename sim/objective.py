@@ -56,7 +56,9 @@ def boundary_control(u: np.ndarray) -> np.ndarray:
 
 def f_value(dx, dy, dphi, dx_b, dy_b, dphi_b, lam: float = LAMBDA):
     """``f(u)`` from the canonical (``dx, dy, dphi``) and boundary (``*_b``) simulations."""
-    return crawl_objective(dx, dy, dphi, 0.0, lam) + crawl_objective(dx_b, dy_b, dphi_b, BOUNDARY_RAD, lam)
+    return crawl_objective(dx, dy, dphi, 0.0, lam) + crawl_objective(
+        dx_b, dy_b, dphi_b, BOUNDARY_RAD, lam
+    )
 
 
 class CrawlObjective(BatchObjective):
@@ -124,4 +126,6 @@ class CrawlObjective(BatchObjective):
         return EvaluationBatch(values=values, status=status, reasons=tuple(reasons), info=info)
 
     def __repr__(self) -> str:
-        return f"CrawlObjective(preset={self.preset!r}, modifiers={self.modifiers!r}, lam={self.lam})"
+        return (
+            f"CrawlObjective(preset={self.preset!r}, modifiers={self.modifiers!r}, lam={self.lam})"
+        )

@@ -33,7 +33,9 @@ def _mpl():
 def _check(frames: dict) -> None:
     arms = frames.get("arms")
     if arms is None or arms.ndim != 4 or arms.shape[1] != 8 or arms.shape[2] != 3:
-        raise ValueError("frames must hold one robot: arms (F, 8, 3, n+1); use frames_of(frames, b)")
+        raise ValueError(
+            "frames must hold one robot: arms (F, 8, 3, n+1); use frames_of(frames, b)"
+        )
     if len(frames["t_s"]) != arms.shape[0] or arms.shape[0] < 2:
         raise ValueError("frames need at least two time points")
 
@@ -72,10 +74,17 @@ def plot_top_view(
         c = cmap(j / max(len(idx) - 1, 1))
         for m in range(8):
             ax.plot(
-                arms[f, m, 0], arms[f, m, 1], color=c, lw=1.6, alpha=0.85, solid_capstyle="round",
+                arms[f, m, 0],
+                arms[f, m, 1],
+                color=c,
+                lw=1.6,
+                alpha=0.85,
+                solid_capstyle="round",
                 label=f"pose at t = {t[f]:.2f} s" if m == 0 else None,
             )
-        ax.add_patch(Circle((body[f, 0], body[f, 1]), p.body_radius_m, fc=c, ec="k", lw=0.6, alpha=0.5))
+        ax.add_patch(
+            Circle((body[f, 0], body[f, 1]), p.body_radius_m, fc=c, ec="k", lw=0.6, alpha=0.5)
+        )
     ax.plot(body[:, 0], body[:, 1], "r-", lw=2.0, label="body path")
     if wp is not None:
         ax.plot(wp[:, 0], wp[:, 1], "k--", lw=1.0, marker="x", label="waypoints")
@@ -119,7 +128,8 @@ def animate(
     sel = np.unique(np.linspace(0, len(t) - 1, min(max_frames, len(t))).round().astype(int))
     nn = arms.shape[-1]
     groups = [
-        np.arange(int(round(a * (nn - 1))), int(round(b * (nn - 1))) + 1) for a, b in (p.sp_range, p.sm_range)
+        np.arange(int(round(a * (nn - 1))), int(round(b * (nn - 1))) + 1)
+        for a, b in (p.sp_range, p.sm_range)
     ]
     cmap = plt.get_cmap("plasma")
     fig, ax = plt.subplots(figsize=(5.6, 5.6), dpi=90)

@@ -19,6 +19,7 @@ this order: user loads, gravity, joints, rod–rod contacts, plane contact)::
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numba
@@ -48,7 +49,6 @@ from sim._rod_layout import (
     S_MASS,
 )
 from sim.rods import RodBatchState, RodParams, damping_factors, new_workspace, pack_params
-
 
 MODES = ("exact", "fast")
 """exact: PyElastica's operations bit for bit; fast: small-angle series instead of
@@ -146,7 +146,7 @@ class RunResult:
     status: np.ndarray
     steps: np.ndarray
     wall_s: float = 0.0
-    diverged: np.ndarray = field(default=None)  # (B,) bool
+    diverged: np.ndarray = field(init=False)  # (B,) bool
 
     def __post_init__(self) -> None:
         self.diverged = np.any(self.status != DIV_OK, axis=1)
@@ -207,7 +207,8 @@ class RodSystem:
                 cv, cw = damping_factors(
                     rod, self.dt_s, damping.uniform_per_s, damping.translational, damping.rotational
                 )
-                self.damp_mode = DAMP_UNIFORM if damping.uniform_per_s is not None else DAMP_PHYSICAL
+                uniform = damping.uniform_per_s is not None
+                self.damp_mode = DAMP_UNIFORM if uniform else DAMP_PHYSICAL
             prms.append(pack_params(rod, cv, cw))
         self.prm = np.ascontiguousarray(np.stack(prms))
 
@@ -286,7 +287,8 @@ class RodSystem:
     def initial_state(self, batch: int) -> SystemState:
         """Rest pose for every candidate; the sphere at its centre, at rest."""
         rods = RodBatchState.at_rest(self.rods, batch)
-        c = np.zeros(3) if self.sphere_spec is None else np.asarray(self.sphere_spec.center_m, float)
+        spec = self.sphere_spec
+        c = np.zeros(3) if spec is None else np.asarray(spec.center_m, float)
         return SystemState(
             rods=rods,
             sphere_x=np.tile(c, (batch, 1)),
@@ -309,8 +311,6 @@ class RodSystem:
         (B, R, 3, n) material-frame element torques [N m], applied every step.
         threads: numba threads (default: all). Returns a RunResult.
         """
-        import time
-
         state.rods.check()
         b, r = state.rods.x.shape[:2]
         n = self.n

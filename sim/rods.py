@@ -164,7 +164,8 @@ def make_rod(
     mass[1:] += 0.5 * density * volume
     rest_voronoi = 0.5 * (rest_lengths[1:] + rest_lengths[:-1])
     sigma0 = np.zeros((3, n)) if rest_sigma is None else np.asarray(rest_sigma, dtype=np.float64)
-    kappa0 = np.zeros((3, n - 1)) if rest_kappa is None else np.asarray(rest_kappa, dtype=np.float64)
+    kappa0 = (np.zeros((3, n - 1)) if rest_kappa is None
+              else np.asarray(rest_kappa, dtype=np.float64))
     if sigma0.shape != (3, n):
         raise ValueError(f"rest_sigma must have shape (3, {n}), got {sigma0.shape}")
     if kappa0.shape != (3, n - 1):

@@ -13,7 +13,9 @@ from api.errors import NotReady
 from api.routers._responses import problems
 
 router = APIRouter(
-    prefix="/v1/evaluations", tags=["evaluate"], dependencies=[Depends(require_api_key)],
+    prefix="/v1/evaluations",
+    tags=["evaluate"],
+    dependencies=[Depends(require_api_key)],
     responses=problems(400, 401, 404, 422, 503),
 )
 
@@ -31,7 +33,10 @@ def _jobs(services: ServicesDep):
     response_model=schemas.Job,
     status_code=202,
     summary="Evaluate controls on the simulator",
-    responses={200: {"model": schemas.Job, "description": "finished within wait_s"}, **problems(429)},
+    responses={
+        200: {"model": schemas.Job, "description": "finished within wait_s"},
+        **problems(429),
+    },
 )
 def create_evaluation(
     req: schemas.EvaluateRequest, settings: SettingsDep, services: ServicesDep, response: Response
@@ -45,7 +50,9 @@ def create_evaluation(
     if model is None and services.models.all():
         model = services.models.get(None)
     preset = req.sim_preset or (model.sim_preset() if model else None) or "fast"
-    job = jobs.submit(np.asarray(req.controls, dtype=np.float64), preset, req.modifiers or schemas.Modifiers())
+    job = jobs.submit(
+        np.asarray(req.controls, dtype=np.float64), preset, req.modifiers or schemas.Modifiers()
+    )
     wait_s = min(req.wait_s, settings.max_wait_s)
     if wait_s > 0:
         job = jobs.get(job.id, wait_s)
@@ -60,6 +67,8 @@ def get_evaluation(
     job_id: JobId,
     services: ServicesDep,
     settings: SettingsDep,
-    wait_s: Annotated[float, Query(ge=0.0, le=600.0, description="wait up to this long for it to finish")] = 0.0,
+    wait_s: Annotated[
+        float, Query(ge=0.0, le=600.0, description="wait up to this long for it to finish")
+    ] = 0.0,
 ) -> schemas.Job:
     return _jobs(services).get(job_id, min(wait_s, settings.max_wait_s))

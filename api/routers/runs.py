@@ -12,7 +12,9 @@ from api.errors import NotReady
 from api.routers._responses import problems
 
 router = APIRouter(
-    prefix="/v1/runs", tags=["runs"], dependencies=[Depends(require_api_key)],
+    prefix="/v1/runs",
+    tags=["runs"],
+    dependencies=[Depends(require_api_key)],
     responses=problems(401, 404, 503),
 )
 

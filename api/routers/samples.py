@@ -9,7 +9,9 @@ from api.deps import ServicesDep, SettingsDep, require_api_key
 from api.routers._responses import problems
 
 router = APIRouter(
-    prefix="/v1/samples", tags=["sample"], dependencies=[Depends(require_api_key)],
+    prefix="/v1/samples",
+    tags=["sample"],
+    dependencies=[Depends(require_api_key)],
     responses=problems(400, 401, 404, 422, 503),
 )
 

@@ -9,7 +9,8 @@ in PyElastica's Position-Verlet order. One step of one candidate::
         1. gravity (arms, body)
         2. suckers (adhesion + tangential damping)
         3. arm-body joints
-        4. arm-arm contact (distal parts, AABB-pruned pairs)
+        4. arm-arm contact (distal parts; pairs pruned by bounding boxes, then
+           each arm cut to the elements that reach into the other's box)
         5. floor contact + anisotropic friction of the arms
         6. floor contact of the body
     kick, damping, second half drift, zero the external loads
@@ -62,9 +63,14 @@ K_BODY_DAMP_W = 14
 N_CST = 15
 
 
+#: pulses are cut where they fall below 1e-4 of their amplitude, |d| > 4.29 w
+#: (ours): the muscle and sucker kernels then skip the element entirely
+PULSE_CUT_Z2 = 2.0 * np.log(1.0e4)
+
+
 @njit(cache=True)
 def _activations(amp, width, peak, t, cycle, act):
-    """act[m, e] = amp exp(-(d/w)²/2), d = t - peak wrapped into [-T/2, T/2)."""
+    """act[m, e] = amp exp(-(d/w)²/2), d = t - peak wrapped into [-T/2, T/2); 0 beyond the cut."""
     for m in range(amp.shape[0]):
         for e in range(amp.shape[1]):
             a = amp[m, e]
@@ -72,8 +78,8 @@ def _activations(amp, width, peak, t, cycle, act):
                 act[m, e] = 0.0
                 continue
             d = (t - peak[m, e] + 0.5 * cycle) % cycle - 0.5 * cycle
-            z = d / width[m, e]
-            act[m, e] = a * np.exp(-0.5 * z * z)
+            z2 = (d / width[m, e]) ** 2
+            act[m, e] = a * np.exp(-0.5 * z2) if z2 < PULSE_CUT_Z2 else 0.0
 
 
 @njit(cache=True)
@@ -104,6 +110,28 @@ def _boxes_overlap(a, b):
         if a[2 * i + 1] < b[2 * i] or b[2 * i + 1] < a[2 * i]:
             return False
     return True
+
+
+@njit(cache=True)
+def _elements_in_box(x, ws, k0, box):
+    """First and last element (>= k0) whose grown segment box meets ``box``; (-1, -1) if none."""
+    ne = x.shape[1] - 1
+    first = -1
+    last = -1
+    for k in range(k0, ne):
+        g = ws[W_RAD, k] + ws[W_LEN, k]
+        inside = True
+        for i in range(3):
+            lo = min(x[i, k], x[i, k + 1]) - g
+            hi = max(x[i, k], x[i, k + 1]) + g
+            if hi < box[2 * i] or lo > box[2 * i + 1]:
+                inside = False
+                break
+        if inside:
+            if first < 0:
+                first = k
+            last = k
+    return first, last
 
 
 @njit(cache=True)
@@ -138,13 +166,51 @@ def _check(x, v, w, sx, sv, bound):
 
 @njit(cache=True, parallel=True)
 def run_batch(
-    x, v, Q, w, sx, sv, sQ, sw,
-    prm, ws, int_f, ext_f, int_t, ext_t, extra_n, extra_tau, sf, st,
-    amp, width, peak, act,
-    geom, fibre_element, tm_fmax, sucker_len,
-    attach, rest_rot, joint, zero_joint, sprm, plane, contact, gravity,
-    cst, contact_k0, n_steps, rec_every,
-    tr_x, tr_act, tr_body, status, fail_step, fail_arm, boxes,
+    x,
+    v,
+    Q,
+    w,
+    sx,
+    sv,
+    sQ,
+    sw,
+    prm,
+    ws,
+    int_f,
+    ext_f,
+    int_t,
+    ext_t,
+    extra_n,
+    extra_tau,
+    sf,
+    st,
+    amp,
+    width,
+    peak,
+    act,
+    geom,
+    fibre_element,
+    tm_fmax,
+    sucker_len,
+    attach,
+    rest_rot,
+    joint,
+    zero_joint,
+    sprm,
+    plane,
+    contact,
+    gravity,
+    cst,
+    contact_k0,
+    n_steps,
+    rec_every,
+    tr_x,
+    tr_act,
+    tr_body,
+    status,
+    fail_step,
+    fail_arm,
+    boxes,
 ):
     """Advance B candidates by ``n_steps`` steps, in place.
 
@@ -176,16 +242,34 @@ def run_batch(
             t_mid = t0 + (step + 0.5) * dt
             _activations(amp[b], width[b], peak[b], t_mid, cycle, act[b])
             if n_frames > 0 and step % rec_every == 0 and step // rec_every < n_frames:
-                _record(step // rec_every, x[b], act[b], sx[b], sQ[b], tr_x[b], tr_act[b], tr_body[b])
+                _record(
+                    step // rec_every, x[b], act[b], sx[b], sQ[b], tr_x[b], tr_act[b], tr_body[b]
+                )
             for m in range(na):
                 half_drift(x[b, m], v[b, m], Q[b, m], w[b, m], half, ws[b, m], step == 0)
             sphere_half_drift(sx[b], sv[b], sQ[b], sw[b], half)
             for m in range(na):
                 update_geometry(x[b, m], Q[b, m], prm, ws[b, m])
-                muscle_loads(ws[b, m], geom, fibre_element, tm_fmax, act[b, m], extra_n[b, m], extra_tau[b, m])
+                muscle_loads(
+                    ws[b, m],
+                    geom,
+                    fibre_element,
+                    tm_fmax,
+                    act[b, m],
+                    extra_n[b, m],
+                    extra_tau[b, m],
+                )
                 internal_loads(
-                    x[b, m], v[b, m], Q[b, m], w[b, m], prm, ws[b, m],
-                    extra_n[b, m], extra_tau[b, m], int_f[b, m], int_t[b, m],
+                    x[b, m],
+                    v[b, m],
+                    Q[b, m],
+                    w[b, m],
+                    prm,
+                    ws[b, m],
+                    extra_n[b, m],
+                    extra_tau[b, m],
+                    int_f[b, m],
+                    int_t[b, m],
                 )
             # 1. gravity
             sphere_gravity(sprm, gravity, sf[b])
@@ -194,41 +278,107 @@ def run_batch(
             # 2. suckers, 3. joints
             for m in range(na):
                 sucker_loads(
-                    x[b, m], v[b, m], Q[b, m], prm, ws[b, m], sucker_len, act[b, m, 7], act[b, m, 8],
-                    cst[K_CAPTURE], cst[K_ADHESION], cst[K_SUCKER_DAMP], dt, ext_f[b, m],
+                    x[b, m],
+                    v[b, m],
+                    Q[b, m],
+                    prm,
+                    ws[b, m],
+                    sucker_len,
+                    act[b, m, 7],
+                    act[b, m, 8],
+                    cst[K_CAPTURE],
+                    cst[K_ADHESION],
+                    cst[K_SUCKER_DAMP],
+                    dt,
+                    ext_f[b, m],
                 )
                 arm_body_joint(
-                    sx[b], sv[b], sQ[b], sw[b], sf[b], st[b], attach[m],
-                    x[b, m], v[b, m], Q[b, m], w[b, m], ext_f[b, m], ext_t[b, m],
-                    joint, zero_joint, rest_rot[m],
+                    sx[b],
+                    sv[b],
+                    sQ[b],
+                    sw[b],
+                    sf[b],
+                    st[b],
+                    attach[m],
+                    x[b, m],
+                    v[b, m],
+                    Q[b, m],
+                    w[b, m],
+                    ext_f[b, m],
+                    ext_t[b, m],
+                    joint,
+                    zero_joint,
+                    rest_rot[m],
                 )
             # 4. arm-arm contact between the distal parts
             for m in range(na):
                 _aabb(x[b, m], ws[b, m], contact_k0, boxes[b, m])
             for m1 in range(na - 1):
                 for m2 in range(m1 + 1, na):
-                    if _boxes_overlap(boxes[b, m1], boxes[b, m2]):
-                        rod_rod_contact(
-                            x[b, m1][:, contact_k0:], v[b, m1][:, contact_k0:],
-                            int_f[b, m1][:, contact_k0:], ext_f[b, m1][:, contact_k0:],
-                            ws[b, m1][:, contact_k0:],
-                            x[b, m2][:, contact_k0:], v[b, m2][:, contact_k0:],
-                            int_f[b, m2][:, contact_k0:], ext_f[b, m2][:, contact_k0:],
-                            ws[b, m2][:, contact_k0:],
-                            cst[K_ARM_K], cst[K_ARM_NU],
-                        )
+                    if not _boxes_overlap(boxes[b, m1], boxes[b, m2]):
+                        continue
+                    # only the elements of each arm that reach into the other's box
+                    i0, i1 = _elements_in_box(x[b, m1], ws[b, m1], contact_k0, boxes[b, m2])
+                    if i0 < 0:
+                        continue
+                    j0, j1 = _elements_in_box(x[b, m2], ws[b, m2], contact_k0, boxes[b, m1])
+                    if j0 < 0:
+                        continue
+                    rod_rod_contact(
+                        x[b, m1][:, i0 : i1 + 2],
+                        v[b, m1][:, i0 : i1 + 2],
+                        int_f[b, m1][:, i0 : i1 + 2],
+                        ext_f[b, m1][:, i0 : i1 + 2],
+                        ws[b, m1][:, i0 : i1 + 2],
+                        x[b, m2][:, j0 : j1 + 2],
+                        v[b, m2][:, j0 : j1 + 2],
+                        int_f[b, m2][:, j0 : j1 + 2],
+                        ext_f[b, m2][:, j0 : j1 + 2],
+                        ws[b, m2][:, j0 : j1 + 2],
+                        cst[K_ARM_K],
+                        cst[K_ARM_NU],
+                    )
             # 5. floor under the arms, 6. floor under the body
             for m in range(na):
                 plane_contact(
-                    x[b, m], v[b, m], Q[b, m], w[b, m], prm, ws[b, m],
-                    int_f[b, m], int_t[b, m], ext_f[b, m], ext_t[b, m], plane, contact, True,
+                    x[b, m],
+                    v[b, m],
+                    Q[b, m],
+                    w[b, m],
+                    prm,
+                    ws[b, m],
+                    int_f[b, m],
+                    int_t[b, m],
+                    ext_f[b, m],
+                    ext_t[b, m],
+                    plane,
+                    contact,
+                    True,
                 )
             body_floor_contact(
-                sx[b], sv[b], sQ[b], sw[b], sf[b], st[b],
-                cst[K_BODY_R], cst[K_BODY_K], cst[K_BODY_NU], cst[K_BODY_MU],
+                sx[b],
+                sv[b],
+                sQ[b],
+                sw[b],
+                sf[b],
+                st[b],
+                cst[K_BODY_R],
+                cst[K_BODY_K],
+                cst[K_BODY_NU],
+                cst[K_BODY_MU],
             )
             for m in range(na):
-                kick(v[b, m], w[b, m], int_f[b, m], ext_f[b, m], int_t[b, m], ext_t[b, m], prm, ws[b, m], dt)
+                kick(
+                    v[b, m],
+                    w[b, m],
+                    int_f[b, m],
+                    ext_f[b, m],
+                    int_t[b, m],
+                    ext_t[b, m],
+                    prm,
+                    ws[b, m],
+                    dt,
+                )
                 damp(v[b, m], w[b, m], prm, ws[b, m], DAMP_UNIFORM)
                 half_drift(x[b, m], v[b, m], Q[b, m], w[b, m], half, ws[b, m], True)
                 zero_loads(ext_f[b, m], ext_t[b, m])

@@ -65,7 +65,9 @@ def body_floor_contact(sx, sv, sQ, sw, sf, st, radius_m, k_n_m, nu_ns_m, mu):
 
 
 @njit(cache=True)
-def arm_body_joint(sx, sv, sQ, sw, sf, st, attach, x, v, Q, w, ext_f, ext_t, joint, zero_joint, rest_rot):
+def arm_body_joint(
+    sx, sv, sQ, sw, sf, st, attach, x, v, Q, w, ext_f, ext_t, joint, zero_joint, rest_rot
+):
     """Couple one arm's base to the body.
 
     sx, sv, sQ, sw, sf, st: body position (3,) [m], velocity (3,) [m/s],
@@ -96,7 +98,18 @@ def arm_body_joint(sx, sv, sQ, sw, sf, st, attach, x, v, Q, w, ext_f, ext_t, joi
     ext_f[2, 0] -= f2
     _add_lab_torque(sQ, st, r1 * f2 - r2 * f1, r2 * f0 - r0 * f2, r0 * f1 - r1 * f0)
     fixed_joint(
-        sx, sv, sQ, sw, sf, st,
-        x[:, 0], v[:, 0], Q[:, :, 0], w[:, 0], ext_f[:, 0], ext_t[:, 0],
-        zero_joint, rest_rot,
+        sx,
+        sv,
+        sQ,
+        sw,
+        sf,
+        st,
+        x[:, 0],
+        v[:, 0],
+        Q[:, :, 0],
+        w[:, 0],
+        ext_f[:, 0],
+        ext_t[:, 0],
+        zero_joint,
+        rest_rot,
     )

@@ -103,7 +103,9 @@ def _arm(preset: OctopusPreset, phi: float, body_z: float) -> tuple[RodParams, n
 
 
 @lru_cache(maxsize=16)
-def build_model(preset: OctopusPreset, friction: tuple[float, float, float] | None = None) -> OctopusModel:
+def build_model(
+    preset: OctopusPreset, friction: tuple[float, float, float] | None = None
+) -> OctopusModel:
     """The plant for ``preset``; ``friction`` replaces the kinetic floor coefficients
     (static ones scaled by the same factor per direction)."""
     p = preset
@@ -149,7 +151,11 @@ def build_model(preset: OctopusPreset, friction: tuple[float, float, float] | No
     cst[L.K_BODY_R] = p.body_radius_m
     cst[L.K_BODY_K] = p.body_floor_k_n_m
     cst[L.K_BODY_NU] = p.body_floor_nu_ns_m
-    body_mu = p.body_friction if friction is None else p.body_friction * float(np.mean(kin) / np.mean(p.floor_kinetic))
+    body_mu = (
+        p.body_friction
+        if friction is None
+        else p.body_friction * float(np.mean(kin) / np.mean(p.floor_kinetic))
+    )
     cst[L.K_BODY_MU] = body_mu
     cst[L.K_CAPTURE] = p.sucker_capture_m
     cst[L.K_ADHESION] = p.sucker_adhesion_n_m

@@ -33,12 +33,16 @@ class PlantModifiers:
                 raise ValueError(f"{name} must be in [0, 10], got {val}")
         arms = tuple(int(a) for a in self.disabled_arms)
         if any(not 1 <= a <= N_ARMS for a in arms) or len(set(arms)) != len(arms):
-            raise ValueError(f"disabled_arms must be distinct arms in 1..{N_ARMS}, got {self.disabled_arms}")
+            raise ValueError(
+                f"disabled_arms must be distinct arms in 1..{N_ARMS}, got {self.disabled_arms}"
+            )
         object.__setattr__(self, "disabled_arms", tuple(sorted(arms)))
         if self.friction is not None:
             fr = tuple(float(c) for c in self.friction)
             if len(fr) != 3 or any(not (np.isfinite(c) and 0.0 <= c <= 5.0) for c in fr):
-                raise ValueError(f"friction must be three coefficients in [0, 5], got {self.friction}")
+                raise ValueError(
+                    f"friction must be three coefficients in [0, 5], got {self.friction}"
+                )
             object.__setattr__(self, "friction", fr)
 
     def arm_gain(self) -> np.ndarray:

@@ -91,12 +91,28 @@ def muscle_geometry(preset: OctopusPreset, rest_radius_m: np.ndarray):
     specs = []  # (element, ratio, theta(s), dtheta/ds, fmax)
     for j, el in enumerate(LM_ELEMENTS):
         th = np.full(n, 0.5 * np.pi * j)
-        specs.append((el, preset.lm_offset_ratio, th, np.zeros(n), preset.lm_max_stress_pa * preset.lm_area_ratio))
+        specs.append(
+            (
+                el,
+                preset.lm_offset_ratio,
+                th,
+                np.zeros(n),
+                preset.lm_max_stress_pa * preset.lm_area_ratio,
+            )
+        )
     wave = 2.0 * np.pi * preset.om_turns / L
     for el, sense in ((OMP_ELEMENT, 1.0), (OMM_ELEMENT, -1.0)):
         for start in (0.0, np.pi):
             th = start + sense * wave * s
-            specs.append((el, preset.om_offset_ratio, th, np.full(n, sense * wave), preset.om_max_stress_pa * preset.om_area_ratio))
+            specs.append(
+                (
+                    el,
+                    preset.om_offset_ratio,
+                    th,
+                    np.full(n, sense * wave),
+                    preset.om_max_stress_pa * preset.om_area_ratio,
+                )
+            )
     geom = np.zeros((len(specs), G_ROWS, n))
     elem = np.zeros(len(specs), dtype=np.int64)
     for f, (el, ratio, th, dth, stress_area) in enumerate(specs):
@@ -146,7 +162,7 @@ def muscle_loads(ws, geom, fibre_element, tm_fmax, act, extra_n, extra_tau):
         sx = ws[W_SIGMA + 0, k]
         sy = ws[W_SIGMA + 1, k]
         sz = ws[W_SIGMA + 2, k] + 1.0
-        e = ws[W_DIL, k]
+        inv_e = 1.0 / ws[W_DIL, k]
         rad = ws[W_RAD, k]
         n0 = 0.0
         n1 = 0.0
@@ -165,10 +181,14 @@ def muscle_loads(ws, geom, fibre_element, tm_fmax, act, extra_n, extra_tau):
             ey = sy + kz * ox + geom[f, G_DY, k]
             ez = sz + kx * oy - ky * ox
             lam = np.sqrt(ex * ex + ey * ey + ez * ez)
-            force = a * geom[f, G_FMAX, k] / e * hill_force_length(lam / geom[f, G_LAM0, k])
-            fx = force * ex / lam
-            fy = force * ey / lam
-            fz = force * ez / lam
+            h = hill_force_length(lam / geom[f, G_LAM0, k])
+            if h <= 0.0:
+                continue
+            # force along the unit tangent e / lam
+            fl = a * geom[f, G_FMAX, k] * inv_e * h / lam
+            fx = fl * ex
+            fy = fl * ey
+            fz = fl * ez
             n0 += fx
             n1 += fy
             n2 += fz
@@ -178,11 +198,11 @@ def muscle_loads(ws, geom, fibre_element, tm_fmax, act, extra_n, extra_tau):
             c2 += ox * fy - oy * fx
         a_tm = act[4]
         if a_tm > 0.0:
-            lam = np.sqrt(sx * sx + sy * sy + sz * sz)
-            force = a_tm * tm_fmax[k] / e * hill_force_length(1.0 / np.sqrt(e))
-            n0 -= force * sx / lam
-            n1 -= force * sy / lam
-            n2 -= force * sz / lam
+            fl = a_tm * tm_fmax[k] * inv_e * hill_force_length(np.sqrt(inv_e))
+            fl /= np.sqrt(sx * sx + sy * sy + sz * sz)
+            n0 -= fl * sx
+            n1 -= fl * sy
+            n2 -= fl * sz
         extra_n[0, k] = n0
         extra_n[1, k] = n1
         extra_n[2, k] = n2

@@ -22,8 +22,8 @@ import numpy as np
 from sim._rod_layout import DIV_NONFINITE, DIV_OK, N_WS
 from sim.control import DIM, N_ARMS, N_ELEMENTS, pulse_parameters
 from sim.octopus import _loop as L
-from sim.octopus.modifiers import PlantModifiers
 from sim.octopus.model import OctopusModel, model_for
+from sim.octopus.modifiers import PlantModifiers
 from sim.octopus.presets import OctopusPreset, get_preset
 
 STATUS_OK = "ok"
@@ -125,9 +125,13 @@ def settled_state(model: OctopusModel) -> State:
     if key not in _SETTLED:
         state = _rest_state(model)
         zeros = np.zeros((1, N_ARMS, N_ELEMENTS))
-        status = _advance(model, state, zeros, zeros + 1.0, zeros, model.preset.settle_steps, t0=0.0)
+        status = _advance(
+            model, state, zeros, zeros + 1.0, zeros, model.preset.settle_steps, t0=0.0
+        )
         if status[0] != DIV_OK:
-            raise RuntimeError(f"the rest pose of preset {model.preset.name!r} diverged while settling")
+            raise RuntimeError(
+                f"the rest pose of preset {model.preset.name!r} diverged while settling"
+            )
         state.t_s[:] = 0.0
         _SETTLED[key] = (model, state)
     return _SETTLED[key][1].repeat(1)
@@ -152,15 +156,51 @@ def _advance(model, state, amp, width, peak, n_steps, t0, frames=None, rec_every
     else:
         tr_x, tr_act, tr_body = frames
     L.run_batch(
-        state.x, state.v, state.Q, state.w, state.sx, state.sv, state.sQ, state.sw,
-        model.prm, ws, f_nodes, f_nodes.copy(), f_elems, f_elems.copy(), f_elems.copy(),
-        np.zeros((b, N_ARMS, 3, n - 1)), np.zeros((b, 3)), np.zeros((b, 3)),
-        amp, width, peak, np.zeros((b, N_ARMS, N_ELEMENTS)),
-        model.geom, model.fibre_element, model.tm_fmax, model.sucker_len,
-        model.attach, model.rest_rot, model.joint, model.zero_joint, model.sprm,
-        model.plane, model.contact, model.gravity,
-        cst, model.contact_k0, int(n_steps), int(max(rec_every, 1)),
-        tr_x, tr_act, tr_body, status, fail_step, fail_arm, np.zeros((b, N_ARMS, 6)),
+        state.x,
+        state.v,
+        state.Q,
+        state.w,
+        state.sx,
+        state.sv,
+        state.sQ,
+        state.sw,
+        model.prm,
+        ws,
+        f_nodes,
+        f_nodes.copy(),
+        f_elems,
+        f_elems.copy(),
+        f_elems.copy(),
+        np.zeros((b, N_ARMS, 3, n - 1)),
+        np.zeros((b, 3)),
+        np.zeros((b, 3)),
+        amp,
+        width,
+        peak,
+        np.zeros((b, N_ARMS, N_ELEMENTS)),
+        model.geom,
+        model.fibre_element,
+        model.tm_fmax,
+        model.sucker_len,
+        model.attach,
+        model.rest_rot,
+        model.joint,
+        model.zero_joint,
+        model.sprm,
+        model.plane,
+        model.contact,
+        model.gravity,
+        cst,
+        model.contact_k0,
+        int(n_steps),
+        int(max(rec_every, 1)),
+        tr_x,
+        tr_act,
+        tr_body,
+        status,
+        fail_step,
+        fail_arm,
+        np.zeros((b, N_ARMS, 6)),
     )
     return status, fail_step, fail_arm
 
@@ -253,7 +293,8 @@ def run_cycles(
     dphi = np.arctan2(np.sin(dyaw), np.cos(dyaw))
     nan = np.full(b, np.nan)
     reasons = tuple(
-        "" if ok[i] else _reason(int(status[i]), int(fail_step[i]), int(fail_arm[i]), p.dt_s, t0) for i in range(b)
+        "" if ok[i] else _reason(int(status[i]), int(fail_step[i]), int(fail_arm[i]), p.dt_s, t0)
+        for i in range(b)
     )
     out = CycleResult(
         dx_m=np.where(ok, state.sx[:, 0] - x0, nan),
@@ -277,13 +318,15 @@ def run_cycles(
     return out
 
 
-def initial_state(batch: int, preset: str | OctopusPreset = "fast", modifiers: PlantModifiers | None = None) -> State:
+def initial_state(
+    batch: int, preset: str | OctopusPreset = "fast", modifiers: PlantModifiers | None = None
+) -> State:
     """``batch`` robots in the settled rest pose, ready for their first cycle."""
     if batch < 0:
         raise ValueError(f"batch must be >= 0, got {batch}")
-    p = get_preset(preset)
     mods = modifiers if modifiers is not None else PlantModifiers()
-    return settled_state(model_for(p, mods)).repeat(batch) if batch else settled_state(model_for(p, mods)).take(slice(0, 0))
+    settled = settled_state(model_for(get_preset(preset), mods))
+    return settled.repeat(batch) if batch else settled.take(slice(0, 0))
 
 
 def evaluate_batch(

@@ -47,7 +47,9 @@ def sucker_lengths(preset: OctopusPreset) -> np.ndarray:
 
 
 @njit(cache=True)
-def sucker_loads(x, v, Q, prm, ws, lengths, a_p, a_m, capture_m, adhesion_n_m, damping_ns_m2, dt, ext_f):
+def sucker_loads(
+    x, v, Q, prm, ws, lengths, a_p, a_m, capture_m, adhesion_n_m, damping_ns_m2, dt, ext_f
+):
     """Add the suckers' adhesion and tangential damping of one arm to ext_f.
 
     x, v: (3, n+1) [m], [m/s]; Q: (3, 3, n); prm, ws: packed rod arrays (ws

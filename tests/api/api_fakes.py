@@ -33,8 +33,20 @@ class FakeModel:
         u = np.asarray(u)
         return u.mean(axis=1), u.std(axis=1)
 
-    def edit(self, controls, mask, values=None, lower=None, upper=None, target_y=None, noise_level=None,
-             resample_steps=4, jump=4, seed=None, guidance_scale=None):
+    def edit(
+        self,
+        controls,
+        mask,
+        values=None,
+        lower=None,
+        upper=None,
+        target_y=None,
+        noise_level=None,
+        resample_steps=4,
+        jump=4,
+        seed=None,
+        guidance_scale=None,
+    ):
         assert values is None and lower.shape == controls.shape and mask.shape == (DIM,)
         rng = np.random.default_rng(seed)
         out = np.clip(controls + 0.1 * rng.standard_normal(controls.shape), -1, 1)
@@ -47,10 +59,28 @@ class FakeCatalog(RunCatalog):
 
     def list_runs(self):
         t = datetime(2026, 1, 1, tzinfo=UTC)
-        return [schemas.RunSummary(
-            run="r1", name="demo", status="COMPLETE", objective="octopus-fast", method="duo", dim=DIM,
-            iterations_done=2, iterations_planned=2, evaluations_done=16, evaluations_planned=16, failed=0,
-            pending=0, best=0.1, created_at=t, updated_at=t, error=None)]
+        return [
+            schemas.RunSummary(
+                run="r1",
+                name="demo",
+                status="COMPLETE",
+                objective="octopus-fast",
+                method="duo",
+                dim=DIM,
+                iterations_done=2,
+                iterations_planned=2,
+                current_iteration=2,
+                current_phase="COMPLETE",
+                evaluations_done=16,
+                evaluations_planned=16,
+                failed=0,
+                pending=0,
+                best=0.1,
+                created_at=t,
+                updated_at=t,
+                error=None,
+            )
+        ]
 
     def run(self, name):
         from api.errors import NotFound
@@ -75,6 +105,16 @@ def fake_evaluate(controls, sim_preset, modifiers):
 
 
 def fake_services(settings: ApiSettings, evaluate=fake_evaluate) -> Services:
-    model = ServedModel(run="r1", iteration=2, objective="octopus-fast", preset="test", observations=16,
-                        diffusion_steps=64, guidance_scale=2.0, model=FakeModel())
-    return Services(models=ModelRegistry([model]), catalog=FakeCatalog(), jobs=JobManager(evaluate, settings))
+    model = ServedModel(
+        run="r1",
+        iteration=2,
+        objective="octopus-fast",
+        preset="test",
+        observations=16,
+        diffusion_steps=64,
+        guidance_scale=2.0,
+        model=FakeModel(),
+    )
+    return Services(
+        models=ModelRegistry([model]), catalog=FakeCatalog(), jobs=JobManager(evaluate, settings)
+    )

@@ -52,16 +52,18 @@ def real_run(tmp_path_factory):
                 yield result
 
     root = tmp_path_factory.mktemp("api-runs")
-    config = validate({
-        "name": "api-e2e",
-        "run_dir": str(root),
-        "seed": 3,
-        "torch_threads": 1,
-        "objective": {"kind": "octopus", "preset": "fast"},
-        "optimizer": {"method": "duo", "preset": "test"},
-        "budget": {"iterations": 1, "evals_per_iteration": 4, "initial_evals": 8},
-        "dispatch": {"backend": "inprocess"},
-    })
+    config = validate(
+        {
+            "name": "api-e2e",
+            "run_dir": str(root),
+            "seed": 3,
+            "torch_threads": 1,
+            "objective": {"kind": "octopus", "preset": "fast"},
+            "optimizer": {"method": "duo", "preset": "test"},
+            "budget": {"iterations": 1, "evals_per_iteration": 4, "initial_evals": 8},
+            "dispatch": {"backend": "inprocess"},
+        }
+    )
     with KeepTorchThreads(config.objective) as evaluator:
         result = start_run(config, evaluator=evaluator)
     return root, result.run_id
@@ -71,8 +73,13 @@ def real_run(tmp_path_factory):
 def real_settings(real_run):
     root, run_id = real_run
     return ApiSettings(
-        api_keys=(KEY,), runs_dir=root, serve_runs=(run_id,), torch_threads=1, max_samples=64,
-        max_eval_controls=4, max_pending_jobs=2,
+        api_keys=(KEY,),
+        runs_dir=root,
+        serve_runs=(run_id,),
+        torch_threads=1,
+        max_samples=64,
+        max_eval_controls=4,
+        max_pending_jobs=2,
     )
 
 

@@ -15,7 +15,12 @@ def _u(b=3, seed=0):
 
 def test_select_by_index_name_pattern():
     m = select_channels([0, "arm2.TM.width", "arm8.S?.amp"])
-    want = {0, channel_index(2, "TM", "width"), channel_index(8, "Sp", "amp"), channel_index(8, "Sm", "amp")}
+    want = {
+        0,
+        channel_index(2, "TM", "width"),
+        channel_index(8, "Sp", "amp"),
+        channel_index(8, "Sm", "amp"),
+    }
     assert set(np.flatnonzero(m)) == want
     assert select_channels(["arm*.OM+.phase"]).sum() == 8
     with pytest.raises(InvalidRequest):

@@ -39,9 +39,9 @@ def _a_delta_p_gamma(u: np.ndarray, phi_deg: float) -> np.ndarray:
     gamma, delta = k % 8, phi_deg - k * DPHI_DEG
     blocks = u.reshape(-1, 8, ARM)
     # P maps [u1..u8] to [u8, u1, ..., u7]: arm m gets arm m-1's block
-    p_gamma = np.concatenate([blocks[:, 8 - gamma:], blocks[:, : 8 - gamma]], axis=1)
+    p_gamma = np.concatenate([blocks[:, 8 - gamma :], blocks[:, : 8 - gamma]], axis=1)
     shift = 1 if delta > 0 else 7  # P^{sgn delta}; P^{-1} = P^7
-    p_next = np.concatenate([p_gamma[:, 8 - shift:], p_gamma[:, : 8 - shift]], axis=1)
+    p_next = np.concatenate([p_gamma[:, 8 - shift :], p_gamma[:, : 8 - shift]], axis=1)
     w = abs(delta) / DPHI_DEG
     return ((1 - w) * p_gamma + w * p_next).reshape(-1, DIM)
 
@@ -73,7 +73,9 @@ def test_auth_over_http(real_server):
 def test_samples_are_duos_samples(http, real_run):
     model, _ = _restored(real_run)
     y_min, y_max = model.y_range
-    r = http.post("/v1/samples", json={"n": 6, "seed": 11, "target_fraction": 0.75, "guidance_scale": 1.5})
+    r = http.post(
+        "/v1/samples", json={"n": 6, "seed": 11, "target_fraction": 0.75, "guidance_scale": 1.5}
+    )
     assert r.status_code == 200, r.text
     body = r.json()
     assert body["target"] == pytest.approx(y_min + 0.75 * (y_max - y_min))
@@ -96,22 +98,30 @@ def test_sampled_direction_controls_are_a_delta_p_gamma(http, phi_deg):
     # equal up to the rounding of the blend weight |delta|/dphi (degrees here, radians in the API)
     np.testing.assert_allclose(u_phi, _a_delta_p_gamma(canonical, phi_deg), rtol=0, atol=1e-12)
     assert abs(r["delta_deg"]) <= DPHI_DEG / 2
-    assert math.remainder(r["gamma"] * DPHI_DEG + r["delta_deg"] - phi_deg, 360.0) == pytest.approx(0, abs=1e-9)
+    assert math.remainder(r["gamma"] * DPHI_DEG + r["delta_deg"] - phi_deg, 360.0) == pytest.approx(
+        0, abs=1e-9
+    )
     s0 = r["samples"][0]
     assert s0["structured"]["arm3"]["OM+"]["width"] == s0["control_phi"][2 * ARM + 5 * 3 + 1]
 
 
 @pytest.mark.parametrize("preset", ["muscles_x0.75", "suction_x0.25", "arms_1357_off"])
 def test_edits_satisfy_presets_exactly(http, preset):
-    originals = [s["control"] for s in http.post("/v1/samples", json={"n": 3, "seed": 2}).json()["samples"]]
-    r = http.post("/v1/edits", json={"controls": originals, "preset": preset, "seed": 4, "resample_steps": 2})
+    originals = [
+        s["control"] for s in http.post("/v1/samples", json={"n": 3, "seed": 2}).json()["samples"]
+    ]
+    r = http.post(
+        "/v1/edits", json={"controls": originals, "preset": preset, "seed": 4, "resample_steps": 2}
+    )
     assert r.status_code == 200, r.text
     body = r.json()
     u = np.array(originals)
     mask, values = constraint_preset(preset, u)
     edited = np.array([c["edited"] for c in body["controls"]])
     np.testing.assert_array_equal(edited[:, mask], values[:, mask])  # exact, not approximately
-    np.testing.assert_array_equal(np.array([c["constrained"] for c in body["controls"]])[:, mask], values[:, mask])
+    np.testing.assert_array_equal(
+        np.array([c["constrained"] for c in body["controls"]])[:, mask], values[:, mask]
+    )
     assert np.all(np.abs(edited) <= 1.0)
     assert not np.array_equal(edited[:, ~mask], u[:, ~mask])  # the free channels were re-generated
     assert all(c["max_violation"] == 0.0 for c in body["controls"])
@@ -119,15 +129,23 @@ def test_edits_satisfy_presets_exactly(http, preset):
 
 
 def test_edit_with_channel_bounds_and_values(http):
-    originals = [s["control"] for s in http.post("/v1/samples", json={"n": 2, "seed": 8}).json()["samples"]]
-    r = http.post("/v1/edits", json={
-        "controls": originals, "seed": 1, "noise_level": 0.25, "resample_steps": 1,
-        "constraints": [
-            {"channels": ["arm3.*.amp"], "value": -1.0},
-            {"channels": ["arm*.LM?.phase"], "lower": -0.25, "upper": 0.25},
-            {"channels": [0, 1], "upper": -0.5},
-        ],
-    })
+    originals = [
+        s["control"] for s in http.post("/v1/samples", json={"n": 2, "seed": 8}).json()["samples"]
+    ]
+    r = http.post(
+        "/v1/edits",
+        json={
+            "controls": originals,
+            "seed": 1,
+            "noise_level": 0.25,
+            "resample_steps": 1,
+            "constraints": [
+                {"channels": ["arm3.*.amp"], "value": -1.0},
+                {"channels": ["arm*.LM?.phase"], "lower": -0.25, "upper": 0.25},
+                {"channels": [0, 1], "upper": -0.5},
+            ],
+        },
+    )
     assert r.status_code == 200, r.text
     edited = np.array([c["edited"] for c in r.json()["controls"]])
     amp3 = [2 * ARM + 3 * e for e in range(9)]
@@ -141,17 +159,25 @@ def test_evaluate_job_matches_the_simulator(http):
     from sim.objective import CrawlObjective
     from sim.octopus import PlantModifiers
 
-    u = [s["control_phi"] for s in http.post("/v1/samples", json={"n": 2, "seed": 9}).json()["samples"]]
+    u = [
+        s["control_phi"]
+        for s in http.post("/v1/samples", json={"n": 2, "seed": 9}).json()["samples"]
+    ]
     mods = {"suction_scale": 0.25, "disabled_arms": [3]}
     r = http.post("/v1/evaluations", json={"controls": u, "modifiers": mods})
     assert r.status_code == 202 and r.json()["status"] in ("queued", "running")
     location = r.headers["location"]
     deadline = time.monotonic() + 120
-    while (job := http.get(location, params={"wait_s": 5}).json())["status"] not in ("done", "failed"):
+    while (job := http.get(location, params={"wait_s": 5}).json())["status"] not in (
+        "done",
+        "failed",
+    ):
         assert time.monotonic() < deadline
     assert job["status"] == "done", job
     assert job["sim_preset"] == "fast" and job["modifiers"]["disabled_arms"] == [3]
-    direct = CrawlObjective("fast", PlantModifiers(suction_scale=0.25, disabled_arms=(3,))).evaluate(np.array(u))
+    direct = CrawlObjective(
+        "fast", PlantModifiers(suction_scale=0.25, disabled_arms=(3,))
+    ).evaluate(np.array(u))
     got = [res["value"] for res in job["results"]]
     np.testing.assert_array_equal(got, direct.values)  # same simulator, deterministic
     assert job["results"][0]["info"]["dx_m"] == direct.info["dx_m"][0]

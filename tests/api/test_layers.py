@@ -68,22 +68,55 @@ def test_dev_key_is_refused_when_keys_are_configured(fake_client):
         ("/v1/samples", {"n": 2, "run": "nope"}, "not served"),
         ("/v1/edits", {"controls": [_u(n=215)], "preset": "muscles_x0.75"}, "at least 216"),
         ("/v1/edits", {"controls": [_u(n=217)], "preset": "muscles_x0.75"}, "at most 216"),
-        ("/v1/edits", {"controls": [_u(1.5)], "preset": "muscles_x0.75"}, "less than or equal to 1"),
+        (
+            "/v1/edits",
+            {"controls": [_u(1.5)], "preset": "muscles_x0.75"},
+            "less than or equal to 1",
+        ),
         ("/v1/edits", {"controls": [_u()], "preset": "muscles_x0.5"}, "preset"),
         ("/v1/edits", {"controls": [_u()]}, "give a preset"),
         ("/v1/edits", {"controls": [], "preset": "muscles_x0.75"}, "controls"),
-        ("/v1/edits", {"controls": [_u()], "preset": "suction_x0.25", "resample_steps": 50}, "limit of 20"),
-        ("/v1/edits", {"controls": [_u()], "constraints": [{"channels": ["arm9.LM1.amp"], "value": 0}]}, "arm"),
-        ("/v1/edits", {"controls": [_u()], "constraints": [{"channels": ["arm1.*.width"], "scale": 0.5}]},
-         "amplitude channels only"),
-        ("/v1/edits", {"controls": [_u()], "constraints": [{"channels": ["zz*"], "value": 0}]}, "matches no"),
-        ("/v1/edits", {"controls": [_u()], "constraints": [{"channels": [216], "value": 0}]}, "outside"),
-        ("/v1/edits", {"controls": [_u()], "constraints": [{"channels": [1], "value": 0, "upper": 0.5}]},
-         "exactly one"),
-        ("/v1/edits", {"controls": [_u()], "constraints": [{"channels": [1], "lower": 0.5, "upper": 0}]},
-         "above upper"),
+        (
+            "/v1/edits",
+            {"controls": [_u()], "preset": "suction_x0.25", "resample_steps": 50},
+            "limit of 20",
+        ),
+        (
+            "/v1/edits",
+            {"controls": [_u()], "constraints": [{"channels": ["arm9.LM1.amp"], "value": 0}]},
+            "arm",
+        ),
+        (
+            "/v1/edits",
+            {"controls": [_u()], "constraints": [{"channels": ["arm1.*.width"], "scale": 0.5}]},
+            "amplitude channels only",
+        ),
+        (
+            "/v1/edits",
+            {"controls": [_u()], "constraints": [{"channels": ["zz*"], "value": 0}]},
+            "matches no",
+        ),
+        (
+            "/v1/edits",
+            {"controls": [_u()], "constraints": [{"channels": [216], "value": 0}]},
+            "outside",
+        ),
+        (
+            "/v1/edits",
+            {"controls": [_u()], "constraints": [{"channels": [1], "value": 0, "upper": 0.5}]},
+            "exactly one",
+        ),
+        (
+            "/v1/edits",
+            {"controls": [_u()], "constraints": [{"channels": [1], "lower": 0.5, "upper": 0}]},
+            "above upper",
+        ),
         ("/v1/evaluations", {"controls": [_u()] * 9}, "limit of 8"),
-        ("/v1/evaluations", {"controls": [_u()], "modifiers": {"disabled_arms": [0]}}, "disabled_arms"),
+        (
+            "/v1/evaluations",
+            {"controls": [_u()], "modifiers": {"disabled_arms": [0]}},
+            "disabled_arms",
+        ),
         ("/v1/evaluations", {"controls": [_u()], "sim_preset": "ultra"}, "sim_preset"),
     ],
 )
@@ -98,13 +131,17 @@ def test_bad_input_is_a_422_problem(fake_client, path, body, fragment):
 
 @pytest.mark.parametrize("token", ["NaN", "Infinity", "-Infinity"])
 def test_non_finite_controls_are_refused(fake_client, token):
-    body = '{"controls": [[' + ",".join([token] + ["0"] * (DIM - 1)) + ']], "preset": "muscles_x0.75"}'
+    body = (
+        '{"controls": [[' + ",".join([token] + ["0"] * (DIM - 1)) + ']], "preset": "muscles_x0.75"}'
+    )
     r = fake_client.post("/v1/edits", content=body, headers={"content-type": "application/json"})
     assert r.status_code == 422 and r.headers["content-type"] == PROBLEM
 
 
 def test_malformed_json_and_unknown_routes(fake_client):
-    r = fake_client.post("/v1/samples", content="{not json", headers={"content-type": "application/json"})
+    r = fake_client.post(
+        "/v1/samples", content="{not json", headers={"content-type": "application/json"}
+    )
     assert r.status_code == 422 and r.headers["content-type"] == PROBLEM
     r = fake_client.get("/v1/nothing")
     assert r.status_code == 404 and r.headers["content-type"] == PROBLEM
@@ -113,7 +150,9 @@ def test_malformed_json_and_unknown_routes(fake_client):
 
 
 def test_sample_response_shape(fake_client):
-    r = fake_client.post("/v1/samples", json={"n": 3, "direction_deg": 45, "seed": 1, "target_fraction": 0.5})
+    r = fake_client.post(
+        "/v1/samples", json={"n": 3, "direction_deg": 45, "seed": 1, "target_fraction": 0.5}
+    )
     assert r.status_code == 200, r.text
     body = r.json()
     assert body["target"] == pytest.approx(0.5) and body["gamma"] == 1 and body["delta_deg"] == 0
@@ -123,7 +162,9 @@ def test_sample_response_shape(fake_client):
     assert s["control_phi"][27:54] == s["control"][0:27]
     assert s["structured"]["arm2"]["LM1"]["amp"] == s["control_phi"][27]
     assert set(s["prediction"]) == {"mean", "std"}
-    again = fake_client.post("/v1/samples", json={"n": 3, "direction_deg": 45, "seed": 1, "target_fraction": 0.5})
+    again = fake_client.post(
+        "/v1/samples", json={"n": 3, "direction_deg": 45, "seed": 1, "target_fraction": 0.5}
+    )
     assert again.json() == body
 
 
@@ -131,8 +172,12 @@ def test_edit_with_constraints_is_exact(fake_client):
     u = [0.3] * DIM
     r = fake_client.post(
         "/v1/edits",
-        json={"controls": [u], "preset": "arms_1357_off",
-              "constraints": [{"channels": ["arm2.*.phase"], "lower": -0.2, "upper": 0.2}], "seed": 3},
+        json={
+            "controls": [u],
+            "preset": "arms_1357_off",
+            "constraints": [{"channels": ["arm2.*.phase"], "lower": -0.2, "upper": 0.2}],
+            "seed": 3,
+        },
     )
     assert r.status_code == 200, r.text
     c = r.json()["controls"][0]
@@ -150,7 +195,9 @@ def test_evaluation_job_lifecycle(fake_client):
     assert job["status"] == "done" and r.headers["location"] == f"/v1/evaluations/{job['id']}"
     ok, failed = job["results"]
     assert ok["status"] == "ok" and ok["value"] == pytest.approx(0.5 * DIM)
-    assert failed["status"] == "failed" and failed["value"] is None and failed["reason"] == "diverged"
+    assert (
+        failed["status"] == "failed" and failed["value"] is None and failed["reason"] == "diverged"
+    )
     again = fake_client.get(r.headers["location"]).json()
     assert again["results"] == job["results"]
 
@@ -158,10 +205,10 @@ def test_evaluation_job_lifecycle(fake_client):
 def test_slow_job_answers_202_then_polls(settings):
     import threading
 
+    from api_fakes import KEY, fake_evaluate, fake_services
     from fastapi.testclient import TestClient
 
     from api.app import create_app
-    from api_fakes import KEY, fake_evaluate, fake_services
 
     gate = threading.Event()
 
@@ -173,7 +220,9 @@ def test_slow_job_answers_202_then_polls(settings):
 
     services = fake_services(settings, slow)
     with TestClient(create_app(settings, services), headers={"X-API-Key": KEY}) as client:
-        r = client.post("/v1/evaluations", json={"controls": [_u()], "modifiers": {"friction": 2.0}})
+        r = client.post(
+            "/v1/evaluations", json={"controls": [_u()], "modifiers": {"friction": 2.0}}
+        )
         assert r.status_code == 202 and r.json()["status"] in ("queued", "running")
         for _ in range(3):
             assert client.post("/v1/evaluations", json={"controls": [_u()]}).status_code == 202
@@ -197,3 +246,19 @@ def test_openapi_page(fake_client):
     assert {"/v1/samples", "/v1/edits", "/v1/evaluations", "/v1/runs"} <= set(spec["paths"])
     assert spec["components"]["securitySchemes"]["APIKeyHeader"]["name"] == "X-API-Key"
     assert "swagger-ui" in fake_client.get("/docs").text
+
+
+def test_a_bug_of_ours_is_a_500_not_a_422(settings):
+    from api_fakes import KEY, fake_services
+    from fastapi.testclient import TestClient
+
+    from api import schemas
+    from api.app import create_app
+
+    services = fake_services(settings)
+    services.catalog.list_runs = lambda: [schemas.RunSummary.model_validate({"run": "r"})]
+    with TestClient(create_app(settings, services), headers={"X-API-Key": KEY}) as client:
+        r = client.get("/v1/runs")
+    assert r.status_code == 500 and r.headers["content-type"] == PROBLEM
+    assert "ValidationError" in r.json()["detail"]
+    services.jobs.shutdown()

@@ -35,8 +35,16 @@ def fuzz_server(real_run):
     # Small limits keep generated requests cheap: a generated evaluation runs
     # the real simulator, and only one may be pending at a time.
     s = ApiSettings(
-        api_keys=(KEY,), runs_dir=root, serve_runs=(run_id,), torch_threads=1, max_samples=16,
-        max_edit_controls=4, max_resample_steps=4, max_eval_controls=1, max_pending_jobs=1, max_wait_s=0.0,
+        api_keys=(KEY,),
+        runs_dir=root,
+        serve_runs=(run_id,),
+        torch_threads=1,
+        max_samples=16,
+        max_edit_controls=4,
+        max_resample_steps=4,
+        max_eval_controls=1,
+        max_pending_jobs=1,
+        max_wait_s=0.0,
     )
     services = build_services(s)
     with serve_in_thread(create_app(s, services)) as url:
@@ -52,8 +60,9 @@ def test_no_server_error_with_key(case, fuzz_server):
     # accepted": the schema cannot express the cross-field rules (a preset or a
     # constraint; target or target_fraction) or this server's lower limits, which
     # answer a documented 422.
-    case.call_and_validate(base_url=fuzz_server, headers={"X-API-Key": KEY},
-                           excluded_checks=[positive_data_acceptance])
+    case.call_and_validate(
+        base_url=fuzz_server, headers={"X-API-Key": KEY}, excluded_checks=[positive_data_acceptance]
+    )
 
 
 @schema.parametrize()

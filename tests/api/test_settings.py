@@ -39,7 +39,11 @@ def test_settings_file(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize(
     "keys,match",
-    [((), "at least one API key"), ((DEV_API_KEY,), "development API key"), (("short",), "at least 16")],
+    [
+        ((), "at least one API key"),
+        ((DEV_API_KEY,), "development API key"),
+        (("short",), "at least 16"),
+    ],
 )
 def test_production_refuses_unsafe_keys(keys, match):
     with pytest.raises(ValidationError, match=match):

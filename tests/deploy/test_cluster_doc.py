@@ -55,6 +55,7 @@ def rehearsal_blocks(text: str) -> list[str]:
 
 
 def _marked_pids(marker: str) -> list[int]:
+    """Live (not zombie) processes whose environment holds ``marker`` (``NAME=value``)."""
     wanted = marker.encode()
     found = []
     for entry in Path("/proc").iterdir():
@@ -62,30 +63,38 @@ def _marked_pids(marker: str) -> list[int]:
             continue
         try:
             environ = (entry / "environ").read_bytes()
-        except OSError:
-            continue  # gone, or not ours to read
-        if wanted in environ.split(b"\0"):
+            state = (entry / "stat").read_text().rpartition(")")[2].split()[0]
+        except (OSError, IndexError):
+            continue  # gone meanwhile, or not ours to read
+        if state != "Z" and wanted in environ.split(b"\0"):
             found.append(int(entry.name))
     return found
 
 
-def _end_marked(marker: str, grace_s: float = 15.0) -> list[int]:
-    """SIGTERM, then SIGKILL, every process carrying ``marker``; return the PIDs."""
-    pids = _marked_pids(marker)
+def _signal_all(pids: list[int], signum: int) -> None:
     for pid in pids:
         try:
-            os.kill(pid, signal.SIGTERM)
+            os.kill(pid, signum)
         except ProcessLookupError:
             pass
+
+
+def _end_marked(marker: str, grace_s: float = 15.0, kill_s: float = 15.0) -> list[int]:
+    """SIGTERM every process carrying ``marker``, then SIGKILL what is left.
+
+    SIGKILL is repeated until none is left (or ``kill_s`` passes): a dying
+    raylet may still have spawned a worker between two scans. Returns the
+    PIDs that remain (normally none).
+    """
+    _signal_all(_marked_pids(marker), signal.SIGTERM)
     deadline = time.monotonic() + grace_s
     while time.monotonic() < deadline and _marked_pids(marker):
         time.sleep(0.3)
-    for pid in _marked_pids(marker):
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-    return pids
+    deadline = time.monotonic() + kill_s
+    while (left := _marked_pids(marker)) and time.monotonic() < deadline:
+        _signal_all(left, signal.SIGKILL)
+        time.sleep(0.3)
+    return left
 
 
 def test_doc_has_a_rehearsal_that_stays_in_its_lane():
@@ -141,7 +150,7 @@ def test_rehearsal_runs_as_written():
         done = subprocess.run(["bash", "-c", script], env=env, cwd=base, capture_output=True,
                               text=True, timeout=240)
         output = done.stdout + done.stderr
-        assert done.returncode == 0, output[-6000:]
+        assert done.returncode == 0, f"stdout:\n{done.stdout[-3000:]}\nstderr:\n{done.stderr[-5000:]}"
         assert _active_nodes(env) == 2
         assert "COMPLETE" in output and "evaluations 24/24 (0 failed, 0 pending)" in output
         (runs,) = base.glob("tmp.*/runs")
@@ -153,7 +162,6 @@ def test_rehearsal_runs_as_written():
         assert len(workers) == 2, workers
         assert run.config.dispatch.address == "127.0.0.1:6400"
     finally:
-        _end_marked(marker)
-        leftover = _marked_pids(marker)
+        leftover = _end_marked(marker)
         shutil.rmtree(base, ignore_errors=True)
     assert not leftover, f"processes of the rehearsal still alive: {leftover}"

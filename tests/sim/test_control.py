@@ -25,7 +25,14 @@ def test_names_roundtrip_and_order():
 
 
 @pytest.mark.parametrize(
-    "args", [(0, "LM1", "amp"), (9, "LM1", "amp"), (1, "LM5", "amp"), (1, "TM", "freq"), (1.5, "TM", "amp")]
+    "args",
+    [
+        (0, "LM1", "amp"),
+        (9, "LM1", "amp"),
+        (1, "LM5", "amp"),
+        (1, "TM", "freq"),
+        (1.5, "TM", "amp"),
+    ],
 )
 def test_bad_channel_raises(args):
     with pytest.raises(ValueError):

@@ -11,9 +11,9 @@ def test_j_functions():
     assert j_rad(0.03, 0.04, np.pi / 2) == pytest.approx(0.04)
     assert j_ang(1.0, 1.0, 0.0) == pytest.approx(np.pi / 4)
     # wrapped: bearing 179 deg vs direction -179 deg is 2 deg apart
-    assert j_ang(np.cos(np.deg2rad(179)), np.sin(np.deg2rad(179)), np.deg2rad(-179)) == pytest.approx(
-        np.deg2rad(2)
-    )
+    assert j_ang(
+        np.cos(np.deg2rad(179)), np.sin(np.deg2rad(179)), np.deg2rad(-179)
+    ) == pytest.approx(np.deg2rad(2))
     assert j_rot(-0.2) == pytest.approx(0.2)
 
 

@@ -59,7 +59,9 @@ def arm1():
     return out
 
 
-@pytest.mark.parametrize("lm, side_deg", [("LM1", 0.0), ("LM2", 90.0), ("LM3", 180.0), ("LM4", -90.0)])
+@pytest.mark.parametrize(
+    "lm, side_deg", [("LM1", 0.0), ("LM2", 90.0), ("LM3", 180.0), ("LM4", -90.0)]
+)
 def test_lm_bends_toward_its_side(arm1, lm, side_deg):
     bend = arm1[(lm,)]["bend"]
     assert np.linalg.norm(bend) > MIN_BEND_1_M

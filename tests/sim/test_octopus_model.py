@@ -25,8 +25,14 @@ def test_modifiers_validate():
     m = PlantModifiers(disabled_arms=(7, 1, 3, 5))
     assert m.disabled_arms == (1, 3, 5, 7)
     np.testing.assert_array_equal(m.arm_gain(), [0, 1, 0, 1, 0, 1, 0, 1])
-    for bad in (dict(muscle_scale=-1), dict(suction_scale=np.nan), dict(disabled_arms=(0,)),
-                dict(disabled_arms=(2, 2)), dict(friction=(0.1, 0.2)), dict(friction=(0.1, -1, 0.1))):
+    for bad in (
+        dict(muscle_scale=-1),
+        dict(suction_scale=np.nan),
+        dict(disabled_arms=(0,)),
+        dict(disabled_arms=(2, 2)),
+        dict(friction=(0.1, 0.2)),
+        dict(friction=(0.1, -1, 0.1)),
+    ):
         with pytest.raises(ValueError):
             PlantModifiers(**bad)
 
@@ -45,14 +51,23 @@ def test_rest_pose_arms_radial_on_the_floor():
     assert np.allclose(ARM_ANGLES_RAD, np.deg2rad(22.5 + 45 * np.arange(8)))
     for m, rod in enumerate(model.rods):
         tip = rod.position[:, -1] - rod.position[:, 0]
-        assert np.arctan2(tip[1], tip[0]) == pytest.approx(np.arctan2(np.sin(ARM_ANGLES_RAD[m]), np.cos(ARM_ANGLES_RAD[m])))
+        assert np.arctan2(tip[1], tip[0]) == pytest.approx(
+            np.arctan2(np.sin(ARM_ANGLES_RAD[m]), np.cos(ARM_ANGLES_RAD[m]))
+        )
         mid_z = 0.5 * (rod.position[2, 1:] + rod.position[2, :-1])
         np.testing.assert_allclose(mid_z, rod.radius, atol=1e-12)  # every element touches z = 0
         assert rod.directors[0, 2, 0] < -0.99  # d1 ventral
         # d2 points counter-clockwise
-        assert np.cross([np.cos(ARM_ANGLES_RAD[m]), np.sin(ARM_ANGLES_RAD[m]), 0], rod.directors[1, :, 0])[2] > 0.99
+        assert (
+            np.cross(
+                [np.cos(ARM_ANGLES_RAD[m]), np.sin(ARM_ANGLES_RAD[m]), 0], rod.directors[1, :, 0]
+            )[2]
+            > 0.99
+        )
         # base on the mantle's surface
-        assert np.linalg.norm(rod.position[:, 0] - model.body_rest) == pytest.approx(p.body_radius_m)
+        assert np.linalg.norm(rod.position[:, 0] - model.body_rest) == pytest.approx(
+            p.body_radius_m
+        )
 
 
 def test_muscle_geometry_coomm_ratios():
@@ -65,7 +80,9 @@ def test_muscle_geometry_coomm_ratios():
     om_off = np.hypot(geom[4:, G_OX], geom[4:, G_OY])
     np.testing.assert_allclose(om_off, 11.25 / 12)
     # LM2 on the d2 side, LM3 dorsal
-    assert geom[1, G_OY, 0] == pytest.approx(7.5 / 12) and geom[2, G_OX, 0] == pytest.approx(-7.5 / 12)
+    assert geom[1, G_OY, 0] == pytest.approx(7.5 / 12) and geom[2, G_OX, 0] == pytest.approx(
+        -7.5 / 12
+    )
     # OM+ winds 6 turns one way, OM- the other
     ang_p = np.unwrap(np.arctan2(geom[4, G_OY], geom[4, G_OX]))
     ang_m = np.unwrap(np.arctan2(geom[6, G_OY], geom[6, G_OX]))

@@ -91,7 +91,9 @@ def test_crawl_objective_contract(base_results):
         assert res.info[key].shape == (2,)
     # canonical run equals the plain simulation of u
     np.testing.assert_array_equal(res.info["dx_m"], r.dx_m[:2])
-    expected = f_value(*(res.info[k] for k in ("dx_m", "dy_m", "dphi_rad", "dx_b_m", "dy_b_m", "dphi_b_rad")))
+    expected = f_value(
+        *(res.info[k] for k in ("dx_m", "dy_m", "dphi_rad", "dx_b_m", "dy_b_m", "dphi_b_rad"))
+    )
     np.testing.assert_allclose(res.values, expected)
     # the reference gait's boundary run crawls toward +22.5 deg
     bearing = np.degrees(np.arctan2(res.info["dy_b_m"][1], res.info["dx_b_m"][1]))
@@ -115,3 +117,23 @@ def test_disabled_arms_weaken_the_gait(base_results):
     u, r = base_results
     weak = evaluate_batch(u[1:2], "fast", PlantModifiers(disabled_arms=(1, 3, 5, 7)))
     assert weak.dx_m[0] < 0.8 * r.dx_m[1]
+
+
+@pytest.mark.slow
+def test_reference_gait_crawls_forward_at_paper_resolution():
+    # measured: 5.10 cm at paper, 5.23 cm at fast (same control)
+    r = evaluate_batch(np.stack([reference_gait(), ZERO]), "paper")
+    assert r.status == ("ok", "ok")
+    assert r.dx_m[0] > REFERENCE_MIN_DX_FAST_M
+    assert abs(r.dy_m[0]) < 0.05 * r.dx_m[0] and abs(r.dphi_rad[0]) < 0.02
+    assert np.hypot(r.dx_m[1], r.dy_m[1]) < ZERO_CONTROL_MAX_MOVE_M
+
+
+@pytest.mark.slow
+def test_random_controls_do_not_diverge_at_fast():
+    rng = np.random.default_rng(5)
+    u = rng.uniform(-1, 1, (64, DIM))
+    u[:16] = np.sign(u[:16])  # corners of the box
+    u[16:24, 0::3] = 1.0  # every amplitude at full activation
+    r = evaluate_batch(u, "fast")
+    assert all(s == "ok" for s in r.status), [x for x in r.reasons if x]

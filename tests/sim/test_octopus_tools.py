@@ -60,8 +60,19 @@ def test_cli_simulate(tmp_path):
 
     runner = CliRunner()
     out = tmp_path / "m.json"
-    res = runner.invoke(app, ["simulate", "--reference-gait", "--direction", "45", "--json", str(out),
-                              "--png", str(tmp_path / "c.png")])
+    res = runner.invoke(
+        app,
+        [
+            "simulate",
+            "--reference-gait",
+            "--direction",
+            "45",
+            "--json",
+            str(out),
+            "--png",
+            str(tmp_path / "c.png"),
+        ],
+    )
     assert res.exit_code == 0, res.output
     m = json.loads(out.read_text())
     assert m["status"] == "ok" and m["j_rad_m"] > 0.03

@@ -159,3 +159,32 @@ def test_bad_shapes_raise():
         from sim.rod_system import JointSpec
 
         RodSystem([rod], 1e-4, joints=(JointSpec(rod=0, k=1.0, nu=0.0, kt=0.0),))
+
+
+def test_force_input_acts_like_the_load_it_replaces():
+    """Per-node user forces equal to m g give gravity's trajectory, bit for bit."""
+    n = 12
+    rod = make_tapered_rod(n, 0.2, 0.012, 0.0012, 1050.0, 1e4)
+    g = np.array([0.0, 0.0, -9.80665])
+    with_gravity = RodSystem([rod], 1e-4, gravity_m_s2=g)
+    with_input = RodSystem([rod], 1e-4, gravity_m_s2=None)
+    a = with_gravity.initial_state(2)
+    b = with_input.initial_state(2)
+    a.rods.w[:] = b.rods.w[:] = 0.3
+    force = np.broadcast_to(g[:, None] * rod.mass[None, :], (2, 1, 3, n + 1)).copy()
+    with_gravity.run(a, 500)
+    with_input.run(b, 500, force=force)
+    np.testing.assert_array_equal(a.rods.x, b.rods.x)
+
+
+def test_torque_input_spins_the_rod_about_its_axis():
+    n = 12
+    rod = make_tapered_rod(n, 0.2, 0.01, 0.01, 1050.0, 1e4)
+    system = RodSystem([rod], 1e-5, gravity_m_s2=None)
+    state = system.initial_state(1)
+    torque = np.zeros((1, 1, 3, n))
+    torque[..., 2, :] = 1e-6  # about d3 (material frame) [N m]
+    system.run(state, 1, torque=torque)
+    expected = 1e-5 * 1e-6 / rod.inertia[2]
+    np.testing.assert_allclose(state.rods.w[0, 0, 2], expected, rtol=1e-9)
+    assert np.all(state.rods.w[0, 0, :2] == 0.0)

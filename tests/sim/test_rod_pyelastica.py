@@ -5,7 +5,6 @@ see docs/engine.md for the two cases that agree to ~1e-13 instead and why."""
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from sim.rod_system import ContactPair, DampingSpec, JointSpec, PlaneSpec, SphereSpec
 
@@ -124,10 +123,10 @@ def test_rod_joined_to_sphere(rng, rodref):
     assert np.linalg.norm(gap) < 0.05
 
 
-@pytest.mark.parametrize("reuse", [True])
-def test_batch_candidates_are_independent(rng, rodref, reuse):
+def test_batch_candidates_are_independent(rng, rodref):
     """Every candidate of a batch gets exactly the single-candidate trajectory."""
-    case = rodref.Case(rods=[rodref.random_rod(rng, N, start=(0.0, 0.0, 0.0108))], steps=300, plane=FRICTION)
+    case = rodref.Case(rods=[rodref.random_rod(rng, N, start=(0.0, 0.0, 0.0108))], steps=300,
+                       plane=FRICTION)
     system, single = rodref.build_ours(case)
     batch = system.initial_state(5)
     for b in range(5):

@@ -56,4 +56,6 @@ def test_split_direction(phi_deg):
 def test_direction_control_at_symmetry_directions(u):
     for g in range(8):
         np.testing.assert_allclose(direction_control(u, g * DPHI_RAD), permute(u, g))
-    np.testing.assert_allclose(direction_control(u, 30 * np.pi / 180), blend(permute(u, 1), -15 * np.pi / 180))
+    np.testing.assert_allclose(
+        direction_control(u, 30 * np.pi / 180), blend(permute(u, 1), -15 * np.pi / 180)
+    )

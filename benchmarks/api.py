@@ -1,0 +1,185 @@
+"""Latency and throughput of ``POST /v1/samples`` over loopback HTTP.
+
+Each request samples 64 controls at K = 64 diffusion steps on the CPU (the
+real app, real uvicorn, a real DUO at the ``local`` preset's network size),
+from 1, 8 and 32 concurrent clients. The reference, measured in the same
+run, is the same work called in-process without HTTP or JSON
+(``DUO.sample`` + ``DUO.predict`` + the direction rotation); the ratio says
+what the service layer costs on top of the model.
+
+    python -m benchmarks.api [--quick] [--json PATH] [--torch-threads N]
+
+The model is trained for a few steps only on Ackley values of random controls:
+sampling cost does not depend on how well it is trained, only on its size.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import httpx
+import numpy as np
+
+from benchmarks._common import emit, parser
+
+N_SAMPLES = 64
+KEY = "benchmark-key-0123456789"
+
+
+def _model(torch_threads: int | None):
+    import torch
+
+    from duo import DUO, DUOConfig, make_benchmark
+    from sim.control import DIM
+
+    if torch_threads is not None:
+        torch.set_num_threads(torch_threads)
+    cfg = DUOConfig.preset(
+        "local", dim=DIM, diffusion_steps=64, denoiser_steps=20, surrogate_steps=20, seed=0
+    )
+    duo = DUO(cfg)
+    u = np.random.default_rng(0).uniform(-1, 1, (256, DIM))
+    duo.tell(u, make_benchmark("ackley", DIM).evaluate(u).values)
+    duo.fit()
+    return duo
+
+
+def _percentiles(lat_s: list[float]) -> dict[str, float]:
+    a = np.asarray(lat_s) * 1e3
+    return {
+        "p50_ms": float(np.percentile(a, 50)),
+        "p99_ms": float(np.percentile(a, 99)),
+        "n": len(a),
+    }
+
+
+def _load(url: str, clients: int, per_client: int) -> dict[str, float]:
+    """``clients`` threads, each with its own connection, ``per_client`` requests each."""
+    lat: list[float] = []
+    errors: list[str] = []
+    lock = threading.Lock()
+    barrier = threading.Barrier(clients + 1)
+
+    def client(i: int) -> None:
+        with httpx.Client(base_url=url, headers={"X-API-Key": KEY}, timeout=600.0) as c:
+            c.get("/v1/health")  # connect before the clock starts
+            barrier.wait()
+            for j in range(per_client):
+                t0 = time.perf_counter()
+                r = c.post(
+                    "/v1/samples",
+                    json={"n": N_SAMPLES, "seed": 1000 * i + j, "direction_deg": 30.0},
+                )
+                dt = time.perf_counter() - t0
+                with lock:
+                    (lat.append(dt) if r.status_code == 200 else errors.append(r.text[:200]))
+
+    threads = [threading.Thread(target=client, args=(i,)) for i in range(clients)]
+    for t in threads:
+        t.start()
+    barrier.wait()
+    t0 = time.perf_counter()
+    for t in threads:
+        t.join()
+    wall = time.perf_counter() - t0
+    if errors:
+        raise RuntimeError(f"{len(errors)} failed requests, first: {errors[0]}")
+    return {
+        "clients": clients,
+        **_percentiles(lat),
+        "throughput_req_s": len(lat) / wall,
+        "throughput_controls_s": N_SAMPLES * len(lat) / wall,
+    }
+
+
+def main() -> None:
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument(
+        "--torch-threads",
+        type=int,
+        default=None,
+        help="torch threads of the server (default torch's)",
+    )
+    args = p.parse_args()
+    import torch
+
+    from api.app import create_app
+    from api.deps import Services
+    from api.server import serve_in_thread
+    from api.service import ModelRegistry, ServedModel
+    from api.settings import ApiSettings
+    from sim.symmetry import direction_control
+
+    duo = _model(args.torch_threads)
+    served = ServedModel(
+        run="bench",
+        iteration=1,
+        objective="ackley-216d",
+        preset="local",
+        observations=256,
+        diffusion_steps=64,
+        guidance_scale=duo.config.guidance_scale,
+        model=duo,
+    )
+    settings = ApiSettings(api_keys=(KEY,), max_samples=N_SAMPLES)
+    app = create_app(settings, Services(models=ModelRegistry([served]), catalog=None, jobs=None))
+
+    reps = 5 if args.quick else 20
+    y = duo.y_range[1]
+    duo.sample(N_SAMPLES, y, seed=0)  # warm-up
+    ref = []
+    for i in range(reps):
+        t0 = time.perf_counter()
+        u = duo.sample(N_SAMPLES, y, seed=i)
+        duo.predict(u)
+        direction_control(u, math.radians(30.0))
+        ref.append(time.perf_counter() - t0)
+    reference = _percentiles(ref)
+    print(
+        f"DUO local preset (width {duo.config.denoiser_width}, E = {duo.config.n_denoisers}, "
+        f"K = {duo.config.diffusion_steps}), torch threads {torch.get_num_threads()}"
+    )
+    print(
+        f"reference, in-process sample({N_SAMPLES}) + predict + rotate: "
+        f"p50 {reference['p50_ms']:.1f} ms, p99 {reference['p99_ms']:.1f} ms"
+    )
+
+    per_client = {1: reps, 8: 2 if args.quick else 4, 32: 1 if args.quick else 2}
+    rows = []
+    with serve_in_thread(app) as url:
+        with httpx.Client(base_url=url, headers={"X-API-Key": KEY}, timeout=600.0) as c:
+            size = len(c.post("/v1/samples", json={"n": N_SAMPLES, "seed": 0}).content)
+        for clients, n in per_client.items():
+            row = _load(url, clients, n)
+            row["p50_vs_reference"] = row["p50_ms"] / reference["p50_ms"]
+            rows.append(row)
+            print(
+                f"{clients:>3} clients x {n:>2} requests: "
+                f"p50 {row['p50_ms']:8.1f} ms  p99 {row['p99_ms']:8.1f} ms  "
+                f"{row['throughput_req_s']:6.2f} req/s "
+                f"({row['throughput_controls_s']:7.1f} controls/s)  "
+                f"p50/reference {row['p50_vs_reference']:.2f}"
+            )
+    print(
+        f"response size: {size / 1e6:.2f} MB for {N_SAMPLES} controls "
+        "(flat, rotated, per arm, predictions)"
+    )
+    emit(
+        {
+            "benchmark": "api",
+            "quick": args.quick,
+            "n_samples": N_SAMPLES,
+            "diffusion_steps": 64,
+            "torch_threads": torch.get_num_threads(),
+            "reference": reference,
+            "response_bytes": size,
+            "concurrency": rows,
+        },
+        args.json,
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,89 @@
+"""``duo serve`` as a user runs it: a uvicorn subprocess on a loopback port."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import httpx
+import pytest
+from api_fakes import KEY
+
+pytestmark = pytest.mark.timeout(180)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _duo(*args: str) -> list[str]:
+    return [sys.executable, "-m", "coordinator.cli", *args]
+
+
+def test_serve_subprocess(real_run):
+    root, run_id = real_run
+    port = _free_port()
+    env = {**os.environ, "DUO_API_API_KEYS": KEY, "DUO_API_TORCH_THREADS": "1"}
+    proc = subprocess.Popen(
+        _duo(
+            "serve",
+            "--run",
+            "api-e2e",
+            "--runs-dir",
+            str(root),
+            "--port",
+            str(port),
+            "--log-level",
+            "warning",
+        ),
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        url = f"http://127.0.0.1:{port}"
+        deadline = time.monotonic() + 120
+        while True:
+            assert proc.poll() is None, proc.stdout.read()
+            try:
+                if httpx.get(f"{url}/v1/ready", timeout=2).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            assert time.monotonic() < deadline, "duo serve did not become ready"
+            time.sleep(0.25)
+        models = httpx.get(f"{url}/v1/models").json()["models"]
+        assert [m["run"] for m in models] == [run_id]  # served by name, answers with the id
+        r = httpx.post(
+            f"{url}/v1/samples",
+            json={"n": 2, "run": "api-e2e"},
+            headers={"X-API-Key": KEY},
+            timeout=60,
+        )
+        assert r.status_code == 200 and r.json()["run"] == run_id
+        assert "DUO CyberOctopus API" in httpx.get(f"{url}/docs").text
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+
+
+def test_serve_refuses_production_without_keys(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from coordinator.cli import app
+
+    for name in [k for k in os.environ if k.startswith("DUO_API_")]:
+        monkeypatch.delenv(name)
+    monkeypatch.setenv("DUO_API_MODE", "production")
+    args = ["serve", "--run", "x", "--runs-dir", str(tmp_path)]
+    out = CliRunner().invoke(app, args)
+    assert out.exit_code == 2 and "at least one API key" in out.output
+    monkeypatch.setenv("DUO_API_API_KEYS", "duo-dev-key")
+    out = CliRunner().invoke(app, args)
+    assert out.exit_code == 2 and "refuses the development API key" in out.output
