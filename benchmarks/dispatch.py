@@ -60,13 +60,18 @@ def throughput(n_controls: int, batch_size: int) -> dict[str, float]:
 
 
 def breakdown(quick: bool) -> dict[str, object]:
-    budget = (
-        ["budget.iterations=1", "budget.evals_per_iteration=8", "budget.initial_evals=8"]
-        if quick
-        else ["budget.iterations=2"]
-    )
+    """A short run of the ``local`` preset; --quick also shortens DUO's training."""
+    if quick:
+        settings = [
+            "budget.iterations=1",
+            "budget.evals_per_iteration=8",
+            "budget.initial_evals=8",
+            "optimizer.options={denoiser_steps = 200, surrogate_steps = 100}",
+        ]
+    else:
+        settings = ["budget.iterations=2"]
     with tempfile.TemporaryDirectory(prefix="duo-dispatch-") as tmp:
-        cfg = load_config(preset_name="local", overrides=[f"run_dir={tmp!r}", *budget])
+        cfg = load_config(preset_name="local", overrides=[f"run_dir={tmp!r}", *settings])
         t0 = time.perf_counter()
         result = start_run(cfg, progress=RunProgress(cfg.budget.total_evals, quiet=True))
         wall = time.perf_counter() - t0
@@ -83,12 +88,11 @@ def breakdown(quick: bool) -> dict[str, object]:
         }
         for it in its
     ]
-    return {
-        "local_run_wall_s": wall,
-        "local_iterations": rows,
-        "local_budget": f"{cfg.budget.n_initial} initial + {cfg.budget.iterations} x "
-        f"{cfg.budget.evals_per_iteration}",
-    }
+    label = (
+        f"{cfg.budget.n_initial} initial + {cfg.budget.iterations} x "
+        f"{cfg.budget.evals_per_iteration}, settings {settings}"
+    )
+    return {"local_run_wall_s": wall, "local_iterations": rows, "local_budget": label}
 
 
 def main() -> None:

@@ -11,8 +11,9 @@ Prints, in one run:
     of the limit, at the default size (paper: E = 8, width 512, batch 256,
     d = 216) — goal >= 60 %;
   * batched ensemble vs E separate models (a Python loop of one-member
-    models, each with its own Adam) at the default and a small size — goal:
-    never slower, >= 3x at the small size;
+    models, each with its own Adam) at the default, the ``local`` (width
+    128) and a small size (width 32, batch 64) — goal: never slower, >= 3x
+    at the small size;
   * bf16 autocast vs fp32 training step;
   * sampling throughput: controls/s at K = 64 with classifier-free guidance;
   * one ``local``-preset iteration at d = 216 (fit + propose 200 of 600).
@@ -76,14 +77,18 @@ class _Trainer:
     def step(self) -> None:
         for net, opt in zip(self.nets, self.opts, strict=True):
             with autocast(torch.device("cpu"), self.bf16):
-                loss = denoiser_loss(net, self.sched, self.u, self.y, self.batch, 0.15, self.gen).sum()
+                loss = denoiser_loss(
+                    net, self.sched, self.u, self.y, self.batch, 0.15, self.gen
+                ).sum()
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
 
 
 def _denoiser(e: int, width: int, blocks: int) -> EnsembleDenoiser:
-    return EnsembleDenoiser(e, DIM, width, blocks, 64, 64, generator=torch.Generator().manual_seed(1))
+    return EnsembleDenoiser(
+        e, DIM, width, blocks, 64, 64, generator=torch.Generator().manual_seed(1)
+    )
 
 
 def training_figures(e: int, width: int, blocks: int, batch: int, repeats: int) -> dict[str, float]:
@@ -109,7 +114,9 @@ def bf16_figures(e: int, width: int, blocks: int, batch: int, repeats: int) -> d
     return {"fp32_step_ms": 1e3 * t32, "bf16_step_ms": 1e3 * t16, "bf16_speedup": t32 / t16}
 
 
-def sampling_figures(e: int, width: int, blocks: int, per_member: int, repeats: int) -> dict[str, float]:
+def sampling_figures(
+    e: int, width: int, blocks: int, per_member: int, repeats: int
+) -> dict[str, float]:
     net = _denoiser(e, width, blocks).eval()
     sched = DDPMScheduler(64)
     gen = torch.Generator().manual_seed(2)
@@ -130,8 +137,13 @@ def local_iteration(batch: int, quick: bool) -> dict[str, float]:
     t0 = time.perf_counter()
     opt.propose(batch)
     t_prop = time.perf_counter() - t0
-    return {"denoiser_steps": opt.config.denoiser_steps, "surrogate_steps": opt.config.surrogate_steps,
-            "fit_s": t_fit, "propose_s": t_prop, "pool": opt.last_proposal["pool_size"]}
+    return {
+        "denoiser_steps": opt.config.denoiser_steps,
+        "surrogate_steps": opt.config.surrogate_steps,
+        "fit_s": t_fit,
+        "propose_s": t_prop,
+        "pool": opt.last_proposal["pool_size"],
+    }
 
 
 def main() -> None:
@@ -142,37 +154,59 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     rep = 3 if args.quick else 10
     e = 8
-    default = {"width": 512, "blocks": 2, "batch": 256}
-    small = {"width": 64, "blocks": 2, "batch": 64}
+    default = {"width": 512, "blocks": 2, "batch": 256}  # the paper preset
+    sizes = {
+        "default": default,
+        "local": {"width": 128, "blocks": 2, "batch": 128},  # the local preset
+        "small": {"width": 32, "blocks": 2, "batch": 64},  # near the test preset
+    }
     print(f"DUO ensemble training, E = {e}, d = {DIM}, torch threads = {torch.get_num_threads()}")
     figs: dict[str, object] = {"threads": torch.get_num_threads(), "E": e, "d": DIM}
-    for label, s in (("default", default), ("small", small)):
+    for label, s in sizes.items():
         limit = matmul_gflops(e, s["batch"], s["width"], rep)
         tr = training_figures(e, s["width"], s["blocks"], s["batch"], rep)
         tr["matmul_limit_gflops"] = limit
         tr["fraction_of_limit"] = tr["train_gflops"] / limit
         figs[label] = {**s, **tr}
-        print(f"[{label}] width {s['width']}, {s['blocks']} blocks, batch {s['batch']}/member, "
-              f"{tr['params_per_member']:,} params/member")
-        print(f"  reference: dense bmm ({e},{s['batch']},{s['width']})@({e},{s['width']},{s['width']}) "
-              f"= {limit:.1f} GFLOP/s")
-        print(f"  batched train step {tr['step_ms']:.2f} ms = {tr['train_gflops']:.1f} GFLOP/s "
-              f"= {100 * tr['fraction_of_limit']:.0f} % of the limit")
-        print(f"  {e} separate models {tr['separate_step_ms']:.2f} ms -> batched is "
-              f"{tr['batched_speedup']:.2f}x faster")
+        print(
+            f"[{label}] width {s['width']}, {s['blocks']} blocks, batch {s['batch']}/member, "
+            f"{tr['params_per_member']:,} params/member"
+        )
+        print(
+            f"  reference: dense bmm ({e},{s['batch']},{s['width']})"
+            f"@({e},{s['width']},{s['width']}) = {limit:.1f} GFLOP/s"
+        )
+        print(
+            f"  batched train step {tr['step_ms']:.2f} ms = {tr['train_gflops']:.1f} GFLOP/s "
+            f"= {100 * tr['fraction_of_limit']:.0f} % of the limit"
+        )
+        print(
+            f"  {e} separate models {tr['separate_step_ms']:.2f} ms -> batched is "
+            f"{tr['batched_speedup']:.2f}x faster"
+        )
     bf = bf16_figures(e, default["width"], default["blocks"], default["batch"], rep)
     figs["bf16"] = bf
-    print(f"[bf16] default size: fp32 {bf['fp32_step_ms']:.1f} ms, bf16 autocast {bf['bf16_step_ms']:.1f} ms "
-          f"-> {bf['bf16_speedup']:.2f}x (CPU capability {torch.backends.cpu.get_cpu_capability()})")
+    print(
+        f"[bf16] default size: fp32 {bf['fp32_step_ms']:.1f} ms, "
+        f"bf16 autocast {bf['bf16_step_ms']:.1f} ms -> {bf['bf16_speedup']:.2f}x "
+        f"(CPU capability {torch.backends.cpu.get_cpu_capability()})"
+    )
     for label, s in (("default", default), ("local", {"width": 128, "blocks": 2})):
-        sm = sampling_figures(e, s["width"], s["blocks"], 32 if args.quick else 64, 1 if args.quick else 3)
+        sm = sampling_figures(
+            e, s["width"], s["blocks"], 32 if args.quick else 64, 1 if args.quick else 3
+        )
         figs[f"sampling_{label}"] = {**s, **sm}
-        print(f"[sampling] width {s['width']}: {sm['controls']} controls, K = 64, guidance w = 2: "
-              f"{sm['sample_s']:.2f} s = {sm['controls_per_s']:.0f} controls/s")
+        print(
+            f"[sampling] width {s['width']}: {sm['controls']} controls, K = 64, guidance w = 2: "
+            f"{sm['sample_s']:.2f} s = {sm['controls_per_s']:.0f} controls/s"
+        )
     it = local_iteration(200, args.quick)
     figs["local_iteration"] = it
-    print(f"[local preset] d = {DIM}, I = 200: fit ({it['denoiser_steps']} + {it['surrogate_steps']} steps) "
-          f"{it['fit_s']:.1f} s, propose (pool {it['pool']}) {it['propose_s']:.2f} s")
+    print(
+        f"[local preset] d = {DIM}, I = 200: fit "
+        f"({it['denoiser_steps']} + {it['surrogate_steps']} steps) {it['fit_s']:.1f} s, "
+        f"propose (pool {it['pool']}) {it['propose_s']:.2f} s"
+    )
     emit(figs, args.json)
 
 

@@ -76,10 +76,13 @@ def _pyelastica(m: int, steps: int):
     t = np.float64(0.0)
     t = stepper.step(sim, t, DT)  # warm-up (numba compilation of PyElastica kernels)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     for _ in range(steps - 1):
         t = stepper.step(sim, t, DT)
     wall = time.perf_counter() - t0
-    return wall * steps / (steps - 1), np.stack([r.position_collection for r in rods])
+    cpu = time.process_time() - c0
+    scale = steps / (steps - 1)
+    return wall * scale, cpu * scale, np.stack([r.position_collection for r in rods])
 
 
 def _ours(m: int, batch: int, steps: int, threads: int, repeat: int = 2, mode: str = "exact"):
@@ -91,16 +94,19 @@ def _ours(m: int, batch: int, steps: int, threads: int, repeat: int = 2, mode: s
     system = RodSystem(rods, DT, damping=DAMPING, plane=PLANE, mode=mode)
     v0, w0 = _initial(m)
     best = np.inf
+    best_cpu = np.inf
     state = None
     for _ in range(repeat):
         state = system.initial_state(batch)
         state.rods.v[:] = v0
         state.rods.w[:] = w0
+        c0 = time.process_time()
         res = system.run(state, steps, threads=threads)
+        best_cpu = min(best_cpu, time.process_time() - c0)
         if res.diverged.any():
             raise RuntimeError("benchmark case diverged")
         best = min(best, res.wall_s)
-    return best, state.rods.x
+    return best, best_cpu, state.rods.x
 
 
 def main() -> None:
@@ -110,8 +116,10 @@ def main() -> None:
         pe_steps = {1: 400, 8: 150}
         our_steps = {(1, 1): 2000, (8, 1): 1000, (8, 64): 100}
     else:
+        # the arm's thin tip grows unstable after ~0.65 s at dt 1e-4 (as in
+        # PyElastica, bit for bit), so no run goes beyond 2,000 steps
         pe_steps = {1: 2000, 8: 1000}
-        our_steps = {(1, 1): 10000, (8, 1): 4000, (8, 64): 500}
+        our_steps = {(1, 1): 2000, (8, 1): 2000, (8, 64): 500}
     print(f"rod engine benchmark: {N}-element tapered arm on a frictional plane, dt {DT:g} s")
     # compile once outside the timings
     _ours(1, 1, 2, 1, repeat=1)
@@ -122,12 +130,14 @@ def main() -> None:
     # agreement in the same run: 1 and 8 rods, same steps
     for m in (1, 8):
         steps = pe_steps[m]
-        wall, x_ref = _pyelastica(m, steps)
+        wall, cpu, x_ref = _pyelastica(m, steps)
         eps = m * N * steps / wall
         figures["pyelastica"][f"{m}_rods"] = eps
-        print(f"PyElastica  {m} rod(s)        : {eps:10.3e} element-steps/s (1 thread)")
+        figures["pyelastica"][f"{m}_rods_cpu_time"] = m * N * steps / cpu
+        print(f"PyElastica  {m} rod(s)        : {eps:10.3e} element-steps/s (1 thread; "
+              f"{m * N * steps / cpu:.3e} per CPU second)")
         for mode in ("exact", "fast"):
-            _, x_ours = _ours(m, 1, steps, 1, repeat=1, mode=mode)
+            _, _, x_ours = _ours(m, 1, steps, 1, repeat=1, mode=mode)
             err = float(np.max(np.abs(x_ours[0] - x_ref)) / np.max(np.abs(x_ref)))
             figures[f"agreement_rel_{mode}_{m}_rods_{steps}_steps"] = err
             print(f"  agreement, {mode} mode, after {steps} steps: max rel. position "
@@ -137,15 +147,23 @@ def main() -> None:
     for (m, batch), steps in our_steps.items():
         for mode in ("exact", "fast") if batch > 1 else ("exact",):
             for threads in sorted({1, cores}):
-                wall, _ = _ours(m, batch, steps, threads, mode=mode)
+                wall, cpu, _ = _ours(m, batch, steps, threads, mode=mode)
                 eps = batch * m * N * steps / wall
                 key = f"{mode}_{batch}x{m}_rods_{threads}_threads"
                 figures["ours"][key] = eps
                 ref = figures["pyelastica"]["1_rods"] if m == 1 else pe_ref
                 per_core = eps / threads / ref
                 figures["ratio_per_core"][key] = per_core
-                print(f"ours {mode:5s} {batch:3d} x {m} rods, {threads} thread(s): {eps:10.3e} "
-                      f"element-steps/s = {per_core:5.1f}x PyElastica per core")
+                line = (f"ours {mode:5s} {batch:3d} x {m} rods, {threads} thread(s): {eps:10.3e} "
+                        f"element-steps/s = {per_core:5.1f}x PyElastica per core")
+                if threads == 1:
+                    # CPU time is less sensitive to other load on a shared machine
+                    ref_cpu = figures["pyelastica"][
+                        "1_rods_cpu_time" if m == 1 else "8_rods_cpu_time"]
+                    cpu_ratio = batch * m * N * steps / cpu / ref_cpu
+                    figures["ratio_per_core"][key + "_cpu_time"] = cpu_ratio
+                    line += f" ({cpu_ratio:.1f}x by CPU time)"
+                print(line)
     emit(figures, args.json)
 
 

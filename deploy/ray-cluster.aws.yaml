@@ -84,6 +84,11 @@ head_node_type: head
 # file_mounts: {"/home/ray/duo-src": "."} and a setup command
 # `pip install --no-deps /home/ray/duo-src`.)
 file_mounts: {}
+# On the host, before Docker starts: create the run directory as the login
+# user (uid 1000 on Ubuntu images, the image's `ray` user too); left to
+# Docker's -v it would be created root-owned and unwritable in the container.
+initialization_commands:
+  - mkdir -p /home/ubuntu/duo-runs
 setup_commands: []
 head_setup_commands: []
 worker_setup_commands: []

@@ -12,9 +12,10 @@ first one's hours of evaluations unused. This wrapper first looks in the
 store the command writes to: if it holds a run that is not COMPLETE and whose
 stored configuration is the one this command would start (all settings but
 ``dispatch.*``, which a resume may change), it runs
-``duo run --resume RUN`` with the command's ``--address``/``--workers``
-instead. Otherwise it runs the command unchanged. The latest such run wins
-when there are several.
+``duo run --resume RUN`` with the rest of the command's options
+(``--address``, ``--workers``, ``--run-dir``, ``--quiet``, ...) instead.
+Otherwise it runs the command unchanged. The latest such run wins when there
+are several.
 
 It decides and then ``exec``s, so the job's exit status and logs are
 ``duo run``'s own. An unreadable store is an error (exit 1), never a reason
@@ -29,20 +30,34 @@ import os
 import sys
 from pathlib import Path
 
+#: Options of `duo run` (coordinator/cli_commands.py) that define a *new*
+#: run's configuration; each takes a value. A resume must not repeat them.
+CONFIG_OPTIONS = ("--config", "-c", "--preset", "-p", "--set", "-s")
+
 
 def _duo_run_parser() -> argparse.ArgumentParser:
-    # The options of `duo run` (coordinator/cli_commands.py) that decide which
-    # run a command line means; the rest of the line is passed through.
-    parser = argparse.ArgumentParser(add_help=False)
+    # What decides which run a command line means; everything else on the
+    # line (--address, --workers, --quiet, --report, ...) is passed on as is.
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
     parser.add_argument("--config", "-c", type=Path)
     parser.add_argument("--preset", "-p")
     parser.add_argument("--set", "-s", dest="overrides", action="append", default=[])
     parser.add_argument("--run-dir", type=Path)
-    parser.add_argument("--address")
-    parser.add_argument("--workers", "-w")
     parser.add_argument("--resume")
-    parser.add_argument("--quiet", "-q", action="store_true")
     return parser
+
+
+def _without_config_options(args: list[str]) -> list[str]:
+    """``args`` less the CONFIG_OPTIONS and their values (``--opt v`` or ``--opt=v``)."""
+    kept, skip = [], False
+    for token in args:
+        if skip:
+            skip = False
+        elif token in CONFIG_OPTIONS:
+            skip = True
+        elif not token.startswith("--") or token.partition("=")[0] not in CONFIG_OPTIONS:
+            kept.append(token)
+    return kept
 
 
 def plan(command: list[str]) -> tuple[list[str], str]:
@@ -84,13 +99,10 @@ def plan(command: list[str]) -> tuple[list[str], str]:
     if not unfinished:
         return command, f"no unfinished run with this configuration in {root}: starting a new run"
     run = unfinished[-1]
-    resume = ["duo", "run", "--resume", run.id, "--run-dir", str(root)]
-    if args.address is not None:
-        resume += ["--address", args.address]
-    if args.workers is not None:
-        resume += ["--workers", args.workers]
-    if args.quiet:
-        resume.append("--quiet")
+    rest = _without_config_options(command[2:])
+    if args.run_dir is None:
+        rest += ["--run-dir", str(root)]
+    resume = ["duo", "run", "--resume", run.id, *rest]
     return resume, f"resuming run {run.id} ({run.status}, same configuration) in {root}"
 
 

@@ -34,7 +34,9 @@ def target_range(y_max: float, low_fraction: float = 0.6) -> tuple[float, float]
     return y_max - NONPOSITIVE_SPAN * abs(y_max), y_max
 
 
-def target_grid(y_min: float, y_max: float, n: int, low_fraction: float = 0.6, ymax_only: bool = False) -> np.ndarray:
+def target_grid(
+    y_min: float, y_max: float, n: int, low_fraction: float = 0.6, ymax_only: bool = False
+) -> np.ndarray:
     """(G,) target values: n evenly spaced points of the target range, or [y_max]."""
     if n < 1:
         raise ValueError(f"target_grid: n must be >= 1, got {n}")
@@ -64,7 +66,11 @@ def target_score(y: np.ndarray, y_min: float, y_max: float, delta_epi: np.ndarra
     0.6 y_max); y_max = y_min (one distinct value) gives ȳ = 1.
     """
     span = y_max - y_min
-    ybar = (np.asarray(y, dtype=np.float64) - y_min) / span if span > 0 else np.ones_like(y, dtype=np.float64)
+    ybar = (
+        (np.asarray(y, dtype=np.float64) - y_min) / span
+        if span > 0
+        else np.ones_like(y, dtype=np.float64)
+    )
     return np.log(np.maximum(ybar, LOG_FLOOR)) - np.log(np.maximum(delta_epi, LOG_FLOOR))
 
 

@@ -95,9 +95,17 @@ class DUOConfig:
 
     def __post_init__(self) -> None:
         positive_ints = (
-            "dim", "diffusion_steps", "n_denoisers", "denoiser_width", "denoiser_blocks",
-            "step_embedding_dim", "n_surrogates", "surrogate_width", "surrogate_blocks",
-            "batch_size", "n_targets",
+            "dim",
+            "diffusion_steps",
+            "n_denoisers",
+            "denoiser_width",
+            "denoiser_blocks",
+            "step_embedding_dim",
+            "n_surrogates",
+            "surrogate_width",
+            "surrogate_blocks",
+            "batch_size",
+            "n_targets",
         )
         for name in positive_ints:
             v = getattr(self, name)
@@ -108,9 +116,13 @@ class DUOConfig:
             if not isinstance(v, int) or v < 0:
                 raise ValueError(f"DUOConfig.{name} must be an integer >= 0, got {v!r}")
         if self.step_embedding_dim % 2:
-            raise ValueError(f"DUOConfig.step_embedding_dim must be even, got {self.step_embedding_dim}")
+            raise ValueError(
+                f"DUOConfig.step_embedding_dim must be even, got {self.step_embedding_dim}"
+            )
         if self.n_denoisers < 2:
-            raise ValueError("DUOConfig.n_denoisers must be >= 2 (Δ_epi is a variance over members)")
+            raise ValueError(
+                "DUOConfig.n_denoisers must be >= 2 (Δ_epi is a variance over members)"
+            )
         if self.n_surrogates < 2:
             raise ValueError("DUOConfig.n_surrogates must be >= 2 (σ is a spread over members)")
         if not 0.0 <= self.cond_dropout < 1.0:
@@ -125,11 +137,17 @@ class DUOConfig:
         if not 0.0 <= self.target_low <= 1.0:
             raise ValueError(f"DUOConfig.target_low must be in [0, 1], got {self.target_low}")
         if self.ablation not in ABLATIONS:
-            raise ValueError(f"DUOConfig.ablation must be one of {ABLATIONS}, got {self.ablation!r}")
+            raise ValueError(
+                f"DUOConfig.ablation must be one of {ABLATIONS}, got {self.ablation!r}"
+            )
         if self.failed_rule not in FAILED_RULES:
-            raise ValueError(f"DUOConfig.failed_rule must be one of {FAILED_RULES}, got {self.failed_rule!r}")
+            raise ValueError(
+                f"DUOConfig.failed_rule must be one of {FAILED_RULES}, got {self.failed_rule!r}"
+            )
         if self.threads is not None and (not isinstance(self.threads, int) or self.threads < 1):
-            raise ValueError(f"DUOConfig.threads must be None or an integer >= 1, got {self.threads!r}")
+            raise ValueError(
+                f"DUOConfig.threads must be None or an integer >= 1, got {self.threads!r}"
+            )
         if not isinstance(self.device, str) or not _DEVICE.fullmatch(self.device):
             raise ValueError(f"DUOConfig.device must be one of {DEVICES}, got {self.device!r}")
 
@@ -141,14 +159,26 @@ class DUOConfig:
         sized: dict[str, dict[str, Any]] = {
             "paper": {},
             "local": {
-                "denoiser_width": 128, "surrogate_width": 128, "denoiser_blocks": 2,
-                "surrogate_blocks": 2, "denoiser_steps": 1000, "surrogate_steps": 500,
-                "batch_size": 128, "warm_start": True,
+                "denoiser_width": 128,
+                "surrogate_width": 128,
+                "denoiser_blocks": 2,
+                "surrogate_blocks": 2,
+                "denoiser_steps": 1000,
+                "surrogate_steps": 500,
+                "batch_size": 128,
+                "warm_start": True,
             },
             "test": {
-                "denoiser_width": 32, "surrogate_width": 32, "denoiser_blocks": 1,
-                "surrogate_blocks": 1, "denoiser_steps": 300, "surrogate_steps": 200,
-                "batch_size": 64, "step_embedding_dim": 16, "n_targets": 4, "warm_start": True,
+                "denoiser_width": 32,
+                "surrogate_width": 32,
+                "denoiser_blocks": 1,
+                "surrogate_blocks": 1,
+                "denoiser_steps": 300,
+                "surrogate_steps": 200,
+                "batch_size": 64,
+                "step_embedding_dim": 16,
+                "n_targets": 4,
+                "warm_start": True,
             },
         }
         if name not in sized:

@@ -37,7 +37,9 @@ class BatchedLinear(nn.Module):
     initialised like ``torch.nn.Linear`` (uniform ±1/√n_in) per member.
     """
 
-    def __init__(self, n_members: int, n_in: int, n_out: int, generator: torch.Generator | None = None) -> None:
+    def __init__(
+        self, n_members: int, n_in: int, n_out: int, generator: torch.Generator | None = None
+    ) -> None:
         super().__init__()
         bound = 1.0 / math.sqrt(n_in)
         w = torch.empty(n_members, n_in, n_out).uniform_(-bound, bound, generator=generator)
@@ -61,7 +63,9 @@ def sinusoidal_features(k: torch.Tensor, dim: int) -> torch.Tensor:
     ω_i = 10000^(-i/(dim/2)).
     """
     half = dim // 2
-    freqs = torch.exp(-math.log(10000.0) * torch.arange(half, dtype=torch.float32, device=k.device) / half)
+    freqs = torch.exp(
+        -math.log(10000.0) * torch.arange(half, dtype=torch.float32, device=k.device) / half
+    )
     ang = k.to(torch.float32).unsqueeze(-1) * freqs
     return torch.cat([torch.sin(ang), torch.cos(ang)], dim=-1)
 
@@ -69,10 +73,16 @@ def sinusoidal_features(k: torch.Tensor, dim: int) -> torch.Tensor:
 class _Trunk(nn.Module):
     """Residual blocks h <- h + L2(silu(L1(silu(h)) + c)), c optional (E, B, W)."""
 
-    def __init__(self, n_members: int, width: int, n_blocks: int, generator: torch.Generator | None) -> None:
+    def __init__(
+        self, n_members: int, width: int, n_blocks: int, generator: torch.Generator | None
+    ) -> None:
         super().__init__()
-        self.inner = nn.ModuleList(BatchedLinear(n_members, width, width, generator) for _ in range(n_blocks))
-        self.outer = nn.ModuleList(BatchedLinear(n_members, width, width, generator) for _ in range(n_blocks))
+        self.inner = nn.ModuleList(
+            BatchedLinear(n_members, width, width, generator) for _ in range(n_blocks)
+        )
+        self.outer = nn.ModuleList(
+            BatchedLinear(n_members, width, width, generator) for _ in range(n_blocks)
+        )
 
     def forward(self, h: torch.Tensor, c: torch.Tensor | None) -> torch.Tensor:
         for l1, l2 in zip(self.inner, self.outer, strict=True):
@@ -117,9 +127,15 @@ class EnsembleDenoiser(nn.Module):
         self.null = nn.Parameter(torch.empty(n_members, 1, width).normal_(0.0, 1.0, generator=g))
         self.trunk = _Trunk(n_members, width, n_blocks, g)
         self.out = BatchedLinear(n_members, width, dim, g)
-        self.register_buffer("k_features", sinusoidal_features(torch.arange(num_steps + 1), emb_dim), persistent=False)
+        self.register_buffer(
+            "k_features",
+            sinusoidal_features(torch.arange(num_steps + 1), emb_dim),
+            persistent=False,
+        )
 
-    def forward(self, u: torch.Tensor, y: torch.Tensor, k: torch.Tensor, drop: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, u: torch.Tensor, y: torch.Tensor, k: torch.Tensor, drop: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """Predicted noise.
 
         Args:
@@ -142,7 +158,9 @@ class EnsembleDenoiser(nn.Module):
         h = self.trunk(self.inp(u) + c, c)
         return self.out(F.silu(h))
 
-    def guided(self, u: torch.Tensor, y: torch.Tensor, k: torch.Tensor, scale: float) -> torch.Tensor:
+    def guided(
+        self, u: torch.Tensor, y: torch.Tensor, k: torch.Tensor, scale: float
+    ) -> torch.Tensor:
         """Classifier-free guided noise ε̃ = (1+w) ε(u,y,k) - w ε(u,∅,k).
 
         One forward pass over the concatenated conditional and null batch
@@ -160,7 +178,9 @@ class EnsembleDenoiser(nn.Module):
         """Forward matmul FLOPs of one call with ``batch`` rows per member."""
         per_row = [self.inp, self.y_in, self.y_out, self.out, *self.trunk.inner, *self.trunk.outer]
         table = [self.k_in, self.k_out]
-        return sum(m.matmul_flops(batch) for m in per_row) + sum(m.matmul_flops(self.num_steps + 1) for m in table)
+        return sum(m.matmul_flops(batch) for m in per_row) + sum(
+            m.matmul_flops(self.num_steps + 1) for m in table
+        )
 
 
 class EnsembleSurrogate(nn.Module):
@@ -170,7 +190,14 @@ class EnsembleSurrogate(nn.Module):
     trained on; the optimizer standardises y).
     """
 
-    def __init__(self, n_members: int, dim: int, width: int, n_blocks: int, generator: torch.Generator | None = None) -> None:
+    def __init__(
+        self,
+        n_members: int,
+        dim: int,
+        width: int,
+        n_blocks: int,
+        generator: torch.Generator | None = None,
+    ) -> None:
         super().__init__()
         self.n_members, self.dim, self.width = n_members, dim, width
         self.inp = BatchedLinear(n_members, dim, width, generator)

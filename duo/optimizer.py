@@ -83,7 +83,9 @@ class DUO(Optimizer):
             self.device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
         else:
             if config.device.startswith("cuda") and not torch.cuda.is_available():
-                raise ValueError(f"DUOConfig.device is {config.device!r} but no CUDA device is available")
+                raise ValueError(
+                    f"DUOConfig.device is {config.device!r} but no CUDA device is available"
+                )
             self.device = torch.device(config.device)
         self.scheduler = DDPMScheduler(config.diffusion_steps, config.beta_start, config.beta_end)
         self._rng = np.random.default_rng(config.seed)
@@ -123,6 +125,11 @@ class DUO(Optimizer):
         return self._u[i].copy(), float(self._y[i])
 
     @property
+    def has_model(self) -> bool:
+        """True once the ensembles were trained (on some data: see ``is_fitted``)."""
+        return self._denoiser is not None and self._stats is not None
+
+    @property
     def is_fitted(self) -> bool:
         """True when the ensembles were trained on exactly the current data."""
         return self._fitted_rows == len(self._y)
@@ -150,8 +157,13 @@ class DUO(Optimizer):
     def _new_models(self) -> None:
         c = self.config
         self._denoiser = EnsembleDenoiser(
-            c.n_denoisers, c.dim, c.denoiser_width, c.denoiser_blocks, c.diffusion_steps,
-            c.step_embedding_dim, generator=self._init_gen,
+            c.n_denoisers,
+            c.dim,
+            c.denoiser_width,
+            c.denoiser_blocks,
+            c.diffusion_steps,
+            c.step_embedding_dim,
+            generator=self._init_gen,
         ).to(self.device)
         self._surrogate = EnsembleSurrogate(
             c.n_surrogates, c.dim, c.surrogate_width, c.surrogate_blocks, generator=self._init_gen
@@ -164,7 +176,7 @@ class DUO(Optimizer):
         return 1.0 + (np.asarray(y, dtype=np.float64) - s["y_max"]) / (span if span > 0 else 1.0)
 
     def _require_fitted_stats(self) -> dict[str, float]:
-        if self._stats is None or self._denoiser is None:
+        if not self.has_model:
             raise ValueError("DUO has no trained models yet: tell data and call fit() (or ask)")
         return self._stats
 
@@ -181,24 +193,47 @@ class DUO(Optimizer):
         ok = np.isfinite(self._y)
         y_min, y_max = float(self._y[ok].min()), float(self._y[ok].max())
         mean, std = float(y_np.mean()), float(y_np.std())
-        self._stats = {"y_min": y_min, "y_max": y_max, "y_mean": mean, "y_std": std if std > 0 else 1.0}
+        self._stats = {
+            "y_min": y_min,
+            "y_max": y_max,
+            "y_mean": mean,
+            "y_std": std if std > 0 else 1.0,
+        }
         if self._denoiser is None or not c.warm_start:
             self._new_models()
         t0 = time.perf_counter()
         u_t = torch.as_tensor(u_np, dtype=torch.float32, device=self.device)
         yn = torch.as_tensor(self._normalise(y_np), dtype=torch.float32, device=self.device)
-        ys = torch.as_tensor((y_np - mean) / self._stats["y_std"], dtype=torch.float32, device=self.device)
+        ys = torch.as_tensor(
+            (y_np - mean) / self._stats["y_std"], dtype=torch.float32, device=self.device
+        )
         d_loss = train_denoisers(
-            self._denoiser, self.scheduler, u_t, yn, steps=c.denoiser_steps, batch_size=c.batch_size,
-            lr=c.lr, cond_dropout=c.cond_dropout, generator=self._gen, bf16=c.bf16,
+            self._denoiser,
+            self.scheduler,
+            u_t,
+            yn,
+            steps=c.denoiser_steps,
+            batch_size=c.batch_size,
+            lr=c.lr,
+            cond_dropout=c.cond_dropout,
+            generator=self._gen,
+            bf16=c.bf16,
         )
         s_loss = train_surrogates(
-            self._surrogate, u_t, ys, steps=c.surrogate_steps, batch_size=c.batch_size, lr=c.lr,
-            generator=self._gen, bf16=c.bf16,
+            self._surrogate,
+            u_t,
+            ys,
+            steps=c.surrogate_steps,
+            batch_size=c.batch_size,
+            lr=c.lr,
+            generator=self._gen,
+            bf16=c.bf16,
         )
         self._fitted_rows = len(self._y)
         self.last_fit = {
-            "denoiser_loss": d_loss, "surrogate_loss": s_loss, "rows": len(y_np),
+            "denoiser_loss": d_loss,
+            "surrogate_loss": s_loss,
+            "rows": len(y_np),
             "wall_s": time.perf_counter() - t0,
         }
         return self.last_fit
@@ -217,7 +252,9 @@ class DUO(Optimizer):
             raise ValueError(f"predict: controls must have shape (B, {self.dim}), got {u.shape}")
         outs = []
         for lo in range(0, len(u), _PREDICT_CHUNK):
-            chunk = torch.as_tensor(u[lo : lo + _PREDICT_CHUNK], dtype=torch.float32, device=self.device)
+            chunk = torch.as_tensor(
+                u[lo : lo + _PREDICT_CHUNK], dtype=torch.float32, device=self.device
+            )
             with autocast(self.device, self.config.bf16):
                 pred = self._surrogate(chunk.unsqueeze(0).expand(self.config.n_surrogates, -1, -1))
             outs.append(pred.float().cpu().numpy().astype(np.float64))
@@ -256,9 +293,19 @@ class DUO(Optimizer):
         m = math.ceil(pool / (g * e))
         grid = acq.target_grid(s["y_min"], s["y_max"], g, c.target_low, ymax_only)
         y_rows = np.repeat(self._normalise(grid), m)  # (G*m,) target of each row
-        y_t = torch.as_tensor(y_rows, dtype=torch.float32, device=self.device).expand(e, -1).contiguous()
-        u = sample(self._denoiser, self.scheduler, y_t, guidance_scale=c.guidance_scale,
-                   generator=self._gen, bf16=c.bf16)
+        y_t = (
+            torch.as_tensor(y_rows, dtype=torch.float32, device=self.device)
+            .expand(e, -1)
+            .contiguous()
+        )
+        u = sample(
+            self._denoiser,
+            self.scheduler,
+            y_t,
+            guidance_scale=c.guidance_scale,
+            generator=self._gen,
+            bf16=c.bf16,
+        )
         u = u.cpu().numpy().astype(np.float64).reshape(e, g, m, self.dim).transpose(1, 0, 2, 3)
         norms = np.linalg.norm(u, axis=-1) / math.sqrt(self.dim)  # (G, E, m)
         delta = acq.epistemic_uncertainty(norms)
@@ -272,9 +319,17 @@ class DUO(Optimizer):
         score = acq.combined_score(a_control, a_target, c.eta, c.ablation)
         top = acq.top_indices(score, n, self._rng)
         self.last_proposal = {
-            "pool_size": len(cand), "grid": grid, "delta_epi": delta, "alpha_target_grid": a_target_grid,
-            "target": grid[target_idx[top]], "member": member[top], "alpha": score[top],
-            "alpha_control": a_control[top], "alpha_target": a_target[top], "mu": mu[top], "sigma": sigma[top],
+            "pool_size": len(cand),
+            "grid": grid,
+            "delta_epi": delta,
+            "alpha_target_grid": a_target_grid,
+            "target": grid[target_idx[top]],
+            "member": member[top],
+            "alpha": score[top],
+            "alpha_control": a_control[top],
+            "alpha_target": a_target[top],
+            "mu": mu[top],
+            "sigma": sigma[top],
         }
         return np.clip(cand[top], -1.0, 1.0)
 
@@ -285,7 +340,11 @@ class DUO(Optimizer):
 
     def _route(self, n: int, gen: torch.Generator) -> tuple[np.ndarray, np.ndarray, int]:
         """Draw a member per sample uniformly; returns (member (n,), slot (n,), rows per member)."""
-        member = torch.randint(0, self.config.n_denoisers, (n,), generator=gen, device=self.device).cpu().numpy()
+        member = (
+            torch.randint(0, self.config.n_denoisers, (n,), generator=gen, device=self.device)
+            .cpu()
+            .numpy()
+        )
         slot = np.zeros(n, dtype=np.int64)
         counts = np.zeros(self.config.n_denoisers, dtype=np.int64)
         for i, mem in enumerate(member):
@@ -295,14 +354,21 @@ class DUO(Optimizer):
 
     def _targets(self, y_target: float | np.ndarray | None, n: int) -> np.ndarray:
         s = self._require_fitted_stats()
-        y = np.full(n, s["y_max"]) if y_target is None else np.broadcast_to(np.asarray(y_target, dtype=np.float64), (n,))
+        y = (
+            np.full(n, s["y_max"])
+            if y_target is None
+            else np.broadcast_to(np.asarray(y_target, dtype=np.float64), (n,))
+        )
         if not np.all(np.isfinite(y)):
             raise ValueError("target y must be finite")
         return self._normalise(y)
 
     @_computes
     def sample(
-        self, n: int, y_target: float | np.ndarray | None = None, guidance_scale: float | None = None,
+        self,
+        n: int,
+        y_target: float | np.ndarray | None = None,
+        guidance_scale: float | None = None,
         seed: int | None = None,
     ) -> np.ndarray:
         """n controls u ~ p_θe(·|y), e uniform per sample (Alg. 1, last line).
@@ -321,8 +387,14 @@ class DUO(Optimizer):
         member, slot, rows = self._route(n, gen)
         y_pad = torch.ones(self.config.n_denoisers, rows, dtype=torch.float32)
         y_pad[member, slot] = torch.as_tensor(yn, dtype=torch.float32)
-        out = sample(self._denoiser, self.scheduler, y_pad.to(self.device), guidance_scale=w,
-                     generator=gen, bf16=self.config.bf16)
+        out = sample(
+            self._denoiser,
+            self.scheduler,
+            y_pad.to(self.device),
+            guidance_scale=w,
+            generator=gen,
+            bf16=self.config.bf16,
+        )
         return np.clip(out.cpu().numpy()[member, slot].astype(np.float64), -1.0, 1.0)
 
     # --------------------------------------------------------------- editing
@@ -364,7 +436,9 @@ class DUO(Optimizer):
         b = len(u0)
         k0 = self.config.diffusion_steps // 2 if noise_level is None else int(noise_level)
         if not 1 <= k0 <= self.config.diffusion_steps:
-            raise ValueError(f"edit: noise_level must be in 1..{self.config.diffusion_steps}, got {k0}")
+            raise ValueError(
+                f"edit: noise_level must be in 1..{self.config.diffusion_steps}, got {k0}"
+            )
         w = self.config.guidance_scale if guidance_scale is None else float(guidance_scale)
         yn = self._targets(target_y, b)
         gen = self._generator(seed)
@@ -378,10 +452,19 @@ class DUO(Optimizer):
 
         f32 = np.float32
         out = inpaint(
-            self._denoiser, self.scheduler, pad(u0.astype(f32), 0.0), pad(mask_b, False),
-            pad(lo.astype(f32), -1.0), pad(hi.astype(f32), 1.0), pad(yn.astype(f32), 1.0),
-            noise_level=k0, resample=int(resample_steps), jump=int(jump), guidance_scale=w,
-            generator=gen, bf16=self.config.bf16,
+            self._denoiser,
+            self.scheduler,
+            pad(u0.astype(f32), 0.0),
+            pad(mask_b, False),
+            pad(lo.astype(f32), -1.0),
+            pad(hi.astype(f32), 1.0),
+            pad(yn.astype(f32), 1.0),
+            noise_level=k0,
+            resample=int(resample_steps),
+            jump=int(jump),
+            guidance_scale=w,
+            generator=gen,
+            bf16=self.config.bf16,
         )
         edited = out.cpu().numpy()[member, slot].astype(np.float64)
         # exact projection in float64: masked channels land exactly on the constraint
@@ -401,14 +484,18 @@ class DUO(Optimizer):
         try:
             m = np.broadcast_to(m, u.shape)
         except ValueError:
-            raise ValueError(f"edit: mask must have shape ({self.dim},) or {u.shape}, got {m.shape}") from None
+            raise ValueError(
+                f"edit: mask must have shape ({self.dim},) or {u.shape}, got {m.shape}"
+            ) from None
 
         def full(x, name):
             a = np.asarray(x, dtype=np.float64)
             try:
                 a = np.broadcast_to(a, u.shape)
             except ValueError:
-                raise ValueError(f"edit: {name} must have shape ({self.dim},) or {u.shape}, got {a.shape}") from None
+                raise ValueError(
+                    f"edit: {name} must have shape ({self.dim},) or {u.shape}, got {a.shape}"
+                ) from None
             if np.any(np.isnan(a[m])):
                 raise ValueError(f"edit: {name} is NaN on a masked channel")
             return a
@@ -427,7 +514,9 @@ class DUO(Optimizer):
             if upper is not None:
                 hi[m] = np.minimum(full(upper, "upper")[m], 1.0)
             if np.any(lo > hi):
-                raise ValueError("edit: lower bound above upper bound (within [-1, 1]) on some channel")
+                raise ValueError(
+                    "edit: lower bound above upper bound (within [-1, 1]) on some channel"
+                )
         else:
             raise ValueError("edit: give values or lower/upper bounds for the masked channels")
         return lo, hi, np.ascontiguousarray(m), u
@@ -437,7 +526,11 @@ class DUO(Optimizer):
         """Everything to continue exactly: config, data, weights, all RNG streams."""
 
         def weights(net):
-            return None if net is None else {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
+            return (
+                None
+                if net is None
+                else {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
+            )
 
         return {
             "version": STATE_VERSION,

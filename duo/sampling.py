@@ -13,7 +13,9 @@ from duo.schedule import DDPMScheduler
 from duo.training import autocast
 
 
-def _eps(net: EnsembleDenoiser, u: torch.Tensor, y: torch.Tensor, k: int, scale: float, bf16: bool) -> torch.Tensor:
+def _eps(
+    net: EnsembleDenoiser, u: torch.Tensor, y: torch.Tensor, k: int, scale: float, bf16: bool
+) -> torch.Tensor:
     kk = torch.full(y.shape, k, dtype=torch.long, device=u.device)
     with autocast(u.device, bf16):
         return net.guided(u, y, kk, scale).float()
@@ -62,7 +64,9 @@ def repaint_schedule(noise_level: int, resample: int, jump: int) -> list[tuple[i
     a jump.
     """
     if noise_level < 1 or resample < 1 or jump < 1:
-        raise ValueError(f"need noise_level, resample, jump >= 1, got {noise_level}, {resample}, {jump}")
+        raise ValueError(
+            f"need noise_level, resample, jump >= 1, got {noise_level}, {resample}, {jump}"
+        )
     left = {k: resample - 1 for k in range(0, noise_level - jump + 1, jump)}
     out: list[tuple[int, int]] = []
     k = noise_level
@@ -114,6 +118,7 @@ def inpaint(
         (E, B, d) float32 edited controls (masked channels within float32 of
         the constraint, before the caller's float64 projection).
     """
+
     def project(x: torch.Tensor) -> torch.Tensor:
         return torch.maximum(torch.minimum(x, upper), lower)
 
@@ -132,6 +137,8 @@ def inpaint(
         u = sched.step(eps, k_from, u, noise)
         known = project(u0_hat)
         if k_to > 0:
-            known = sched.add_noise(known, torch.randn(shape, generator=generator, device=dev), k_to)
+            known = sched.add_noise(
+                known, torch.randn(shape, generator=generator, device=dev), k_to
+            )
         u = torch.where(mask, known, u)
     return project(u)

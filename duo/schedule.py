@@ -42,9 +42,7 @@ class DDPMScheduler:
         beta_start = 1e-4 * scale if beta_start is None else float(beta_start)
         beta_end = 0.02 * scale if beta_end is None else float(beta_end)
         if not 0.0 < beta_start <= beta_end < 1.0:
-            raise ValueError(
-                f"need 0 < beta_start <= beta_end < 1, got {beta_start}, {beta_end}"
-            )
+            raise ValueError(f"need 0 < beta_start <= beta_end < 1, got {beta_start}, {beta_end}")
         if clip <= 0:
             raise ValueError(f"clip must be > 0, got {clip}")
         self.num_steps = int(num_steps)
@@ -57,7 +55,9 @@ class DDPMScheduler:
         #: (K+1,) float64, ᾱ_k = Π_{s<=k} (1 - β_s), ᾱ_0 = 1
         self.alpha_bar = torch.cumprod(1.0 - self.betas, dim=0)
 
-    def _table(self, values: torch.Tensor, k: torch.Tensor | int, like: torch.Tensor) -> torch.Tensor:
+    def _table(
+        self, values: torch.Tensor, k: torch.Tensor | int, like: torch.Tensor
+    ) -> torch.Tensor:
         """values[k] cast to ``like``'s dtype/device, broadcastable against it."""
         v = values.to(device=like.device)[torch.as_tensor(k, device=like.device)]
         v = v.to(like.dtype)
@@ -65,7 +65,9 @@ class DDPMScheduler:
             v = v.unsqueeze(-1)
         return v
 
-    def add_noise(self, u0: torch.Tensor, noise: torch.Tensor, k: torch.Tensor | int) -> torch.Tensor:
+    def add_noise(
+        self, u0: torch.Tensor, noise: torch.Tensor, k: torch.Tensor | int
+    ) -> torch.Tensor:
         """Forward process u_k = clip(√ᾱ_k u_0 + √(1-ᾱ_k) ε) (paper, sec. DUO).
 
         Args:
@@ -76,7 +78,9 @@ class DDPMScheduler:
         ab = self._table(self.alpha_bar, k, u0)
         return (ab.sqrt() * u0 + (1.0 - ab).sqrt() * noise).clamp(-self.clip, self.clip)
 
-    def step(self, eps: torch.Tensor, k: int, u_k: torch.Tensor, noise: torch.Tensor | None) -> torch.Tensor:
+    def step(
+        self, eps: torch.Tensor, k: int, u_k: torch.Tensor, noise: torch.Tensor | None
+    ) -> torch.Tensor:
         """One reverse step k -> k-1 (Ho et al. 2020, Algorithm 2; paper, sec. DUO).
 
         ū = √(ᾱ_{k-1}/ᾱ_k) [u_k - β_k/√(1-ᾱ_k) ε_θ],
@@ -108,6 +112,8 @@ class DDPMScheduler:
         over k_to - k_from steps).
         """
         if not 0 <= k_from < k_to <= self.num_steps:
-            raise ValueError(f"jump: need 0 <= k_from < k_to <= {self.num_steps}, got {k_from}, {k_to}")
+            raise ValueError(
+                f"jump: need 0 <= k_from < k_to <= {self.num_steps}, got {k_from}, {k_to}"
+            )
         ratio = float(self.alpha_bar[k_to] / self.alpha_bar[k_from])
         return (ratio**0.5 * u + (1.0 - ratio) ** 0.5 * noise).clamp(-self.clip, self.clip)

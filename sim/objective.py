@@ -68,6 +68,9 @@ class CrawlObjective(BatchObjective):
         preset: simulator fidelity, ``"fast"`` or ``"paper"`` (:mod:`sim.octopus.presets`).
         modifiers: a :class:`sim.octopus.PlantModifiers` (None = nominal plant).
         lam: angular penalty weight lambda [m/rad].
+        threads: numba threads for the simulations (None = numba's current
+            setting, by default all cores); a Ray worker given one CPU should
+            pass 1 so that workers do not oversubscribe the machine.
 
     ``info`` carries, per control: ``dx_m, dy_m, dphi_rad`` (canonical run),
     ``dx_b_m, dy_b_m, dphi_b_rad`` (boundary run), ``j_rad_m, j_rad_b_m``,
@@ -77,7 +80,9 @@ class CrawlObjective(BatchObjective):
 
     dim = DIM
 
-    def __init__(self, preset: str = "fast", modifiers=None, lam: float = LAMBDA) -> None:
+    def __init__(
+        self, preset: str = "fast", modifiers=None, lam: float = LAMBDA, threads: int | None = None
+    ) -> None:
         from sim.octopus import PlantModifiers, get_preset
 
         self.preset = get_preset(preset).name
@@ -87,6 +92,9 @@ class CrawlObjective(BatchObjective):
         if not (np.isfinite(lam) and lam >= 0):
             raise ValueError(f"lam must be a finite non-negative number, got {lam}")
         self.lam = float(lam)
+        if threads is not None and (not isinstance(threads, int) or threads < 1):
+            raise ValueError(f"threads must be a positive integer or None, got {threads!r}")
+        self.threads = threads
         self.name = f"octopus-{self.preset}"
 
     def evaluate(self, controls: np.ndarray) -> EvaluationBatch:
@@ -96,7 +104,17 @@ class CrawlObjective(BatchObjective):
         b = u.shape[0]
         t0 = time.perf_counter()
         both = np.concatenate([u, boundary_control(u)], axis=0) if b else u
-        res = evaluate_batch(both, self.preset, self.modifiers)
+        if self.threads is None:
+            res = evaluate_batch(both, self.preset, self.modifiers)
+        else:
+            import numba
+
+            before = numba.get_num_threads()
+            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+            try:
+                res = evaluate_batch(both, self.preset, self.modifiers)
+            finally:
+                numba.set_num_threads(before)
         wall = time.perf_counter() - t0
         dx, dy, dphi = res.dx_m[:b], res.dy_m[:b], res.dphi_rad[:b]
         dxb, dyb, dphib = res.dx_m[b:], res.dy_m[b:], res.dphi_rad[b:]

@@ -182,6 +182,7 @@ def run_batch(
     ext_t,
     extra_n,
     extra_tau,
+    mscratch,
     sf,
     st,
     amp,
@@ -218,7 +219,8 @@ def run_batch(
     3, 3, n); w (B, M, 3, n) [rad/s]; body sx, sv, sw (B, 3), sQ (B, 3, 3).
     Scratch of the same leading shape: ws (B, M, N_WS, n+1), int_f/ext_f (B,
     M, 3, n+1), int_t/ext_t (B, M, 3, n), extra_n (B, M, 3, n), extra_tau (B,
-    M, 3, n-1), sf/st (B, 3), act (B, M, 9), boxes (B, M, 6).
+    M, 3, n-1), mscratch (B, M, MS_ROWS, n), sf/st (B, 3), act (B, M, 9),
+    boxes (B, M, 6).
     Controls: amp, width [s], peak [s] (B, M, 9). Shared: prm (N_PRM, n+1);
     geom, fibre_element, tm_fmax (muscles); sucker_len (2, n); attach (M, 3)
     [m, body frame]; rest_rot (M, 3, 3); joint, zero_joint (4,); sprm (7,);
@@ -256,6 +258,7 @@ def run_batch(
                     fibre_element,
                     tm_fmax,
                     act[b, m],
+                    mscratch[b, m],
                     extra_n[b, m],
                     extra_tau[b, m],
                 )

@@ -58,10 +58,10 @@ G_ROWS = 6
 @njit(cache=True)
 def hill_force_length(lam):
     """COOMM force–length weight h(lambda) at full activation [-]."""
-    if lam > 2.0:
-        return 0.0
     h = ((3.06 * lam - 13.64) * lam + 18.01) * lam - 6.44
-    return h if h > 0.0 else 0.0
+    # branch-free form (selects), so the element loops that call it vectorise
+    h = max(h, 0.0)
+    return h if lam <= 2.0 else 0.0
 
 
 def muscle_geometry(preset: OctopusPreset, rest_radius_m: np.ndarray):
@@ -128,88 +128,78 @@ def muscle_geometry(preset: OctopusPreset, rest_radius_m: np.ndarray):
     return geom, elem, tm_fmax
 
 
+#: rows of the per-arm muscle scratch (MS_ROWS, n)
+MS_KAPPA = 0  # 3 rows: curvature at the elements [1/m]
+MS_COUPLE = 3  # 3 rows: muscle couple at the elements [N m]
+MS_ROWS = 6
+
+
 @njit(cache=True)
-def muscle_loads(ws, geom, fibre_element, tm_fmax, act, extra_n, extra_tau):
+def muscle_loads(ws, geom, fibre_element, tm_fmax, act, scratch, extra_n, extra_tau):
     """Muscle resultants of one arm, written (not added) into the extra buffers.
 
     ws: (N_WS, n+1) rod workspace after ``update_geometry`` (sigma, kappa,
     radius, dilatation of this step); geom (NF, G_ROWS, n), fibre_element
     (NF,) int, tm_fmax (n,) [N]: from :func:`muscle_geometry`; act: (9,)
     activations of the arm's elements [0, 1] (entries 7, 8 are the suckers,
-    unused here; the plant's muscle scale is folded in by the caller).
-    Outputs: extra_n (3, n)
-    [N] and extra_tau (3, n-1) [N m], both in the material frame.
+    unused here; the plant's muscle scale is folded in by the caller);
+    scratch: (MS_ROWS, n). Outputs: extra_n (3, n) [N] and extra_tau (3, n-1)
+    [N m], both in the material frame.
+
+    Loops run fibre by fibre over all elements (the inner loop over elements
+    has no indirection, so it vectorises).
     """
     n = extra_n.shape[1]
-    nf = geom.shape[0]
-    pc0 = 0.0
-    pc1 = 0.0
-    pc2 = 0.0
-    for k in range(n):
+    for i in range(3):
         # curvature at the element: mean of the neighbouring Voronoi points
-        if k == 0:
-            kx = ws[W_KAPPA + 0, 0]
-            ky = ws[W_KAPPA + 1, 0]
-            kz = ws[W_KAPPA + 2, 0]
-        elif k == n - 1:
-            kx = ws[W_KAPPA + 0, n - 2]
-            ky = ws[W_KAPPA + 1, n - 2]
-            kz = ws[W_KAPPA + 2, n - 2]
-        else:
-            kx = 0.5 * (ws[W_KAPPA + 0, k - 1] + ws[W_KAPPA + 0, k])
-            ky = 0.5 * (ws[W_KAPPA + 1, k - 1] + ws[W_KAPPA + 1, k])
-            kz = 0.5 * (ws[W_KAPPA + 2, k - 1] + ws[W_KAPPA + 2, k])
-        sx = ws[W_SIGMA + 0, k]
-        sy = ws[W_SIGMA + 1, k]
-        sz = ws[W_SIGMA + 2, k] + 1.0
-        inv_e = 1.0 / ws[W_DIL, k]
-        rad = ws[W_RAD, k]
-        n0 = 0.0
-        n1 = 0.0
-        n2 = 0.0
-        c0 = 0.0
-        c1 = 0.0
-        c2 = 0.0
-        for f in range(nf):
-            a = act[fibre_element[f]]
-            if a <= 0.0:
-                continue
+        scratch[MS_KAPPA + i, 0] = ws[W_KAPPA + i, 0]
+        for k in range(1, n - 1):
+            scratch[MS_KAPPA + i, k] = 0.5 * (ws[W_KAPPA + i, k - 1] + ws[W_KAPPA + i, k])
+        scratch[MS_KAPPA + i, n - 1] = ws[W_KAPPA + i, n - 2]
+        for k in range(n):
+            extra_n[i, k] = 0.0
+            scratch[MS_COUPLE + i, k] = 0.0
+    for f in range(geom.shape[0]):
+        a = act[fibre_element[f]]
+        if a <= 0.0:
+            continue
+        for k in range(n):
+            kx = scratch[MS_KAPPA + 0, k]
+            ky = scratch[MS_KAPPA + 1, k]
+            kz = scratch[MS_KAPPA + 2, k]
+            rad = ws[W_RAD, k]
             ox = rad * geom[f, G_OX, k]
             oy = rad * geom[f, G_OY, k]
             # (sigma + d3) + kappa × (ox, oy, 0) + dx/ds
-            ex = sx - kz * oy + geom[f, G_DX, k]
-            ey = sy + kz * ox + geom[f, G_DY, k]
-            ez = sz + kx * oy - ky * ox
+            ex = ws[W_SIGMA + 0, k] - kz * oy + geom[f, G_DX, k]
+            ey = ws[W_SIGMA + 1, k] + kz * ox + geom[f, G_DY, k]
+            ez = ws[W_SIGMA + 2, k] + 1.0 + kx * oy - ky * ox
             lam = np.sqrt(ex * ex + ey * ey + ez * ez)
             h = hill_force_length(lam / geom[f, G_LAM0, k])
-            if h <= 0.0:
-                continue
             # force along the unit tangent e / lam
-            fl = a * geom[f, G_FMAX, k] * inv_e * h / lam
+            fl = a * geom[f, G_FMAX, k] / ws[W_DIL, k] * h / lam
             fx = fl * ex
             fy = fl * ey
             fz = fl * ez
-            n0 += fx
-            n1 += fy
-            n2 += fz
+            extra_n[0, k] += fx
+            extra_n[1, k] += fy
+            extra_n[2, k] += fz
             # couple x × n with x = (ox, oy, 0)
-            c0 += oy * fz
-            c1 -= ox * fz
-            c2 += ox * fy - oy * fx
-        a_tm = act[4]
-        if a_tm > 0.0:
-            fl = a_tm * tm_fmax[k] * inv_e * hill_force_length(np.sqrt(inv_e))
+            scratch[MS_COUPLE + 0, k] += oy * fz
+            scratch[MS_COUPLE + 1, k] -= ox * fz
+            scratch[MS_COUPLE + 2, k] += ox * fy - oy * fx
+    a_tm = act[TM_ELEMENT]
+    if a_tm > 0.0:
+        for k in range(n):
+            e = ws[W_DIL, k]
+            sx = ws[W_SIGMA + 0, k]
+            sy = ws[W_SIGMA + 1, k]
+            sz = ws[W_SIGMA + 2, k] + 1.0
+            fl = a_tm * tm_fmax[k] / e * hill_force_length(1.0 / np.sqrt(e))
             fl /= np.sqrt(sx * sx + sy * sy + sz * sz)
-            n0 -= fl * sx
-            n1 -= fl * sy
-            n2 -= fl * sz
-        extra_n[0, k] = n0
-        extra_n[1, k] = n1
-        extra_n[2, k] = n2
-        if k > 0:
-            extra_tau[0, k - 1] = 0.5 * (pc0 + c0)
-            extra_tau[1, k - 1] = 0.5 * (pc1 + c1)
-            extra_tau[2, k - 1] = 0.5 * (pc2 + c2)
-        pc0 = c0
-        pc1 = c1
-        pc2 = c2
+            extra_n[0, k] -= fl * sx
+            extra_n[1, k] -= fl * sy
+            extra_n[2, k] -= fl * sz
+    for i in range(3):
+        for k in range(n - 1):
+            extra_tau[i, k] = 0.5 * (scratch[MS_COUPLE + i, k] + scratch[MS_COUPLE + i, k + 1])

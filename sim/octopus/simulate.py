@@ -24,6 +24,7 @@ from sim.control import DIM, N_ARMS, N_ELEMENTS, pulse_parameters
 from sim.octopus import _loop as L
 from sim.octopus.model import OctopusModel, model_for
 from sim.octopus.modifiers import PlantModifiers
+from sim.octopus.muscles import MS_ROWS
 from sim.octopus.presets import OctopusPreset, get_preset
 
 STATUS_OK = "ok"
@@ -172,6 +173,7 @@ def _advance(model, state, amp, width, peak, n_steps, t0, frames=None, rec_every
         f_elems.copy(),
         f_elems.copy(),
         np.zeros((b, N_ARMS, 3, n - 1)),
+        np.zeros((b, N_ARMS, MS_ROWS, n)),
         np.zeros((b, 3)),
         np.zeros((b, 3)),
         amp,

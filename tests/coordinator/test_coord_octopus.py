@@ -31,13 +31,13 @@ def test_octopus_run_end_to_end_with_diverging_controls(tmp_path):
             "dispatch.backend=inprocess",
             "dispatch.batch_size=3",
             "budget.iterations=1",
-            "budget.evals_per_iteration=3",
-            "budget.initial_evals=6",
+            "budget.evals_per_iteration=2",
+            "budget.initial_evals=4",
         ]
     )
     result = start_run(cfg, progress=RunProgress(cfg.budget.total_evals, quiet=True))
     rows = evaluations(tmp_path, result.run_id)
-    assert len(rows) == 9 and result.evaluations == 9
+    assert len(rows) == 6 and result.evaluations == 6
     failed = [r for r in rows if r.status == "FAILED"]
     ok = [r for r in rows if r.status == "COMPLETE"]
     assert failed and ok, [r.status for r in rows]

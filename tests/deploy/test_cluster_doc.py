@@ -79,7 +79,7 @@ def _signal_all(pids: list[int], signum: int) -> None:
             pass
 
 
-def _end_marked(marker: str, grace_s: float = 15.0, kill_s: float = 15.0) -> list[int]:
+def _end_marked(marker: str, grace_s: float = 3.0, kill_s: float = 15.0) -> list[int]:
     """SIGTERM every process carrying ``marker``, then SIGKILL what is left.
 
     SIGKILL is repeated until none is left (or ``kill_s`` passes): a dying
@@ -150,7 +150,8 @@ def test_rehearsal_runs_as_written():
         done = subprocess.run(["bash", "-c", script], env=env, cwd=base, capture_output=True,
                               text=True, timeout=240)
         output = done.stdout + done.stderr
-        assert done.returncode == 0, f"stdout:\n{done.stdout[-3000:]}\nstderr:\n{done.stderr[-5000:]}"
+        tails = f"stdout:\n{done.stdout[-3000:]}\nstderr:\n{done.stderr[-5000:]}"
+        assert done.returncode == 0, tails
         assert _active_nodes(env) == 2
         assert "COMPLETE" in output and "evaluations 24/24 (0 failed, 0 pending)" in output
         (runs,) = base.glob("tmp.*/runs")

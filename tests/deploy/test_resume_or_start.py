@@ -143,6 +143,22 @@ def test_unfinished_run_of_another_configuration_is_not_resumed(tmp_path):
     final, reason = wrapper.plan(command)
     assert final == command and "no unfinished run" in reason
     # ... while the one with the same configuration (any dispatch) is.
-    final, reason = wrapper.plan(_command(_config(tmp_path, seed=1), runs) + ["--address", "auto"])
-    assert final[:4] == ["duo", "run", "--resume", "other-seed"]
-    assert final[-3:] == ["--address", "auto", "--quiet"]
+    final, reason = wrapper.plan(
+        _command(_config(tmp_path, seed=1), runs) + ["--address", "auto", "--report"]
+    )
+    assert final == ["duo", "run", "--resume", "other-seed", "--run-dir", str(runs), "--quiet",
+                     "--address", "auto", "--report"]
+    assert "resuming run other-seed" in reason
+
+
+def test_wrapper_knows_the_real_duo_run_options():
+    """The options the wrapper reads or drops still exist in `duo run`, taking a value."""
+    import typer.main
+
+    from coordinator.cli import app
+
+    run = typer.main.get_command(app).commands["run"]
+    takes_value = {opt for p in run.params if not getattr(p, "is_flag", False) for opt in p.opts}
+    wrapper = _load_wrapper()
+    assert set(wrapper.CONFIG_OPTIONS) <= takes_value
+    assert {"--run-dir", "--resume", "--address"} <= takes_value

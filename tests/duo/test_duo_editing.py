@@ -2,29 +2,14 @@
 
 import numpy as np
 import pytest
-
-from duo import DUO, DUOConfig
-
-D, H = 8, 4
-
-
-def toy_f(u):
-    """Good controls copy the first half into the second: f = -mean((u2 - u1)^2)."""
-    return -np.mean((u[:, H:] - u[:, :H]) ** 2, axis=1)
+from duo_toys import TOY_D as D
+from duo_toys import TOY_H as H
+from duo_toys import toy_f
 
 
 @pytest.fixture(scope="module")
-def trained():
-    rng = np.random.default_rng(0)
-    a = rng.uniform(-1, 1, (1000, H))
-    good = np.clip(np.hstack([a, a + 0.05 * rng.standard_normal(a.shape)]), -1, 1)
-    u = np.vstack([good, rng.uniform(-1, 1, (1000, D))])
-    cfg = DUOConfig.preset("test", dim=D, denoiser_width=64, denoiser_steps=1500, n_denoisers=2,
-                           n_surrogates=2, surrogate_steps=10, batch_size=256)
-    opt = DUO(cfg)
-    opt.tell(u, toy_f(u))
-    opt.fit()
-    return opt, good[:64], rng
+def trained(toy_model):
+    return toy_model
 
 
 @pytest.mark.timeout(120)

@@ -28,8 +28,17 @@ def test_denoiser_reproduces_a_two_mode_distribution():
     sched = DDPMScheduler(64)
     g = torch.Generator().manual_seed(0)
     net = EnsembleDenoiser(2, 2, 64, 2, 64, emb_dim=16, generator=g)
-    train_denoisers(net, sched, torch.tensor(x, dtype=torch.float32), torch.ones(n), steps=1500,
-                    batch_size=256, lr=2e-3, cond_dropout=0.15, generator=g)
+    train_denoisers(
+        net,
+        sched,
+        torch.tensor(x, dtype=torch.float32),
+        torch.ones(n),
+        steps=1500,
+        batch_size=256,
+        lr=2e-3,
+        cond_dropout=0.15,
+        generator=g,
+    )
     out = sample(net, sched, torch.ones(2, 1000), guidance_scale=0.0, generator=g).numpy()
     for member in out:
         da = np.linalg.norm(member - MODE_A, axis=1)
@@ -47,8 +56,16 @@ def test_conditioned_samples_hit_the_requested_value():
     d = 4
     u = rng.uniform(-1, 1, (2000, d))
     y = u.mean(axis=1)  # toy objective f(u) = mean(u)
-    cfg = DUOConfig.preset("test", dim=d, denoiser_width=64, denoiser_steps=1500, n_denoisers=2,
-                           n_surrogates=2, surrogate_steps=10, batch_size=256)
+    cfg = DUOConfig.preset(
+        "test",
+        dim=d,
+        denoiser_width=64,
+        denoiser_steps=1500,
+        n_denoisers=2,
+        n_surrogates=2,
+        surrogate_steps=10,
+        batch_size=256,
+    )
     opt = DUO(cfg)
     opt.tell(u, y)
     opt.fit()

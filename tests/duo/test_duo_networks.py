@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 import torch
 
-from duo.networks import BatchedLinear, EnsembleDenoiser, EnsembleSurrogate, member_slice, sinusoidal_features
+from duo.networks import (
+    BatchedLinear,
+    EnsembleDenoiser,
+    EnsembleSurrogate,
+    member_slice,
+    sinusoidal_features,
+)
 from duo.schedule import DDPMScheduler
 from duo.training import denoiser_loss, make_adam
 

@@ -14,8 +14,15 @@ DIM = 6
 
 def tiny(**kw):
     """A fast config: tests here check behaviour, not optimisation quality."""
-    base = dict(denoiser_width=16, surrogate_width=16, denoiser_steps=30, surrogate_steps=20,
-                batch_size=32, n_denoisers=3, n_surrogates=3)
+    base = dict(
+        denoiser_width=16,
+        surrogate_width=16,
+        denoiser_steps=30,
+        surrogate_steps=20,
+        batch_size=32,
+        n_denoisers=3,
+        n_surrogates=3,
+    )
     return DUOConfig.preset("test", dim=DIM, **{**base, **kw})
 
 
@@ -33,15 +40,28 @@ def test_presets_and_config_validation():
         cfg = DUOConfig.preset(name, dim=216)
         assert cfg.dim == 216 and cfg.n_denoisers == 8 and cfg.n_surrogates == 8
         assert cfg.diffusion_steps == 64 and cfg.cond_dropout == 0.15 and cfg.guidance_scale == 2.0
-        assert cfg.kappa == 1.0 and cfg.eta == 0.25 and cfg.proposal_ratio == 3.0 and cfg.target_low == 0.6
+        assert (
+            cfg.kappa == 1.0
+            and cfg.eta == 0.25
+            and cfg.proposal_ratio == 3.0
+            and cfg.target_low == 0.6
+        )
     assert DUOConfig.preset("paper", dim=216).denoiser_steps == 10_000
     assert DUOConfig.from_dict(tiny().to_dict()) == tiny()
     with pytest.raises(ValueError, match="unknown DUO preset"):
         DUOConfig.preset("huge", dim=3)
     with pytest.raises(ValueError, match="unknown DUOConfig fields"):
         DUOConfig.preset("test", dim=3, widht=3)
-    for bad in ({"dim": 0}, {"ablation": "nope"}, {"cond_dropout": 1.0}, {"proposal_ratio": 0.5},
-                {"n_denoisers": 1}, {"failed_rule": "zero"}, {"device": "tpu"}, {"eta": -1.0}):
+    for bad in (
+        {"dim": 0},
+        {"ablation": "nope"},
+        {"cond_dropout": 1.0},
+        {"proposal_ratio": 0.5},
+        {"n_denoisers": 1},
+        {"failed_rule": "zero"},
+        {"device": "tpu"},
+        {"eta": -1.0},
+    ):
         with pytest.raises(ValueError):
             DUOConfig(**{"dim": 3, **bad})
 
@@ -145,8 +165,10 @@ def test_resume_of_a_fitted_state_and_wrong_config():
     b.load_state_dict(_roundtrip(a.state_dict()))
     assert b.is_fitted
     assert np.array_equal(a.propose(6), b.propose(6))
-    assert np.array_equal(a.edit(a.data[0][:2], np.eye(DIM, dtype=bool)[0], values=np.zeros(DIM)),
-                          b.edit(b.data[0][:2], np.eye(DIM, dtype=bool)[0], values=np.zeros(DIM)))
+    assert np.array_equal(
+        a.edit(a.data[0][:2], np.eye(DIM, dtype=bool)[0], values=np.zeros(DIM)),
+        b.edit(b.data[0][:2], np.eye(DIM, dtype=bool)[0], values=np.zeros(DIM)),
+    )
     with pytest.raises(ValueError, match="different DUOConfig"):
         DUO(tiny(seed=4)).load_state_dict(a.state_dict())
     with pytest.raises(ValueError):
@@ -174,7 +196,9 @@ def test_negative_objective_targets_use_the_guard_range():
     grid = opt.last_proposal["grid"]
     y_max = opt._stats["y_max"]
     assert y_max < 0
-    assert grid.max() == pytest.approx(y_max) and grid.min() == pytest.approx(y_max - 0.4 * abs(y_max))
+    assert grid.max() == pytest.approx(y_max) and grid.min() == pytest.approx(
+        y_max - 0.4 * abs(y_max)
+    )
 
 
 def test_bf16_autocast_runs():

@@ -62,7 +62,9 @@ def test_reverse_step_with_true_noise_is_the_posterior_mean():
         assert np.abs(uk).max() < 1  # no clipping, so the closed form applies
         zero = torch.zeros(50, dtype=torch.float64)
         mean = s.step(torch.as_tensor(eps), k, torch.as_tensor(uk), zero).numpy()
-        post = (np.sqrt(ab_prev) * beta / (1 - ab)) * u0 + (np.sqrt(1 - beta) * (1 - ab_prev) / (1 - ab)) * uk
+        post = (np.sqrt(ab_prev) * beta / (1 - ab)) * u0 + (
+            np.sqrt(1 - beta) * (1 - ab_prev) / (1 - ab)
+        ) * uk
         inside = np.abs(post) < 1
         assert np.allclose(mean[inside], post[inside], atol=1e-12)
 
@@ -90,7 +92,9 @@ def test_jump_composes_forward_steps():
     assert np.allclose(out.numpy(), np.sqrt(ratio) * 0.5, atol=CLOSED_FORM_TOL)
 
 
-@pytest.mark.parametrize("kw", [{"num_steps": 0}, {"beta_start": 0.5, "beta_end": 0.1}, {"clip": 0}])
+@pytest.mark.parametrize(
+    "kw", [{"num_steps": 0}, {"beta_start": 0.5, "beta_end": 0.1}, {"clip": 0}]
+)
 def test_bad_schedule_raises(kw):
     with pytest.raises(ValueError):
         DDPMScheduler(**{"num_steps": 64, **kw})

@@ -113,10 +113,18 @@ def test_crawl_objective_failed_entry():
     assert "diverged" in res.reasons[1]
 
 
-def test_disabled_arms_weaken_the_gait(base_results):
+def test_plant_modifiers_change_the_crawl(base_results):
     u, r = base_results
-    weak = evaluate_batch(u[1:2], "fast", PlantModifiers(disabled_arms=(1, 3, 5, 7)))
-    assert weak.dx_m[0] < 0.8 * r.dx_m[1]
+    ref = u[1:2]
+    half_arms = evaluate_batch(ref, "fast", PlantModifiers(disabled_arms=(1, 3, 5, 7)))
+    assert half_arms.dx_m[0] < 0.8 * r.dx_m[1]
+    weak_grip = evaluate_batch(ref, "fast", PlantModifiers(suction_scale=0.25))
+    assert weak_grip.dx_m[0] < 0.8 * r.dx_m[1]
+    sticky = evaluate_batch(ref, "fast", PlantModifiers(friction=(0.3, 0.3, 0.45)))
+    assert sticky.dx_m[0] != r.dx_m[1]
+    # one thread gives the same bits as the default
+    one = CrawlObjective("fast", threads=1).evaluate(ref)
+    np.testing.assert_array_equal(one.info["dx_m"], r.dx_m[1:2])
 
 
 @pytest.mark.slow

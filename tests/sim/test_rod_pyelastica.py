@@ -53,6 +53,14 @@ def test_free_rod_gravity_physical_damping(rng, rodref):
     _compare(rodref, case, REL_TOL_NUMPY_PATH)
 
 
+def test_clamped_rod_bitwise(rng, rodref):
+    """``OneEndFixedBC`` at the base (values after each drift, rates before damping)."""
+    case = rodref.Case(rods=[rodref.random_rod(rng, N, start=(0.0, 0.0, 0.5))], steps=STEPS,
+                       damping=DampingSpec(uniform_per_s=0.5), clamp_base=(True,))
+    state, _ = _compare(rodref, case, 0.0)
+    np.testing.assert_array_equal(state.rods.x[0, 0, :, 0], [0.0, 0.0, 0.5])
+
+
 def test_rod_on_plane_contact_bitwise(rng, rodref):
     case = rodref.Case(rods=[rodref.random_rod(rng, N, start=(0.0, 0.0, 0.011))], steps=STEPS,
                 plane=PlaneSpec(k=1.0, nu=1e-3, friction=False),

@@ -115,3 +115,24 @@ def test_make_evaluator_ray_reports_failures_per_control(ray_local):
         res = ev.evaluate(u, batch_size=3)
     assert list(np.flatnonzero(res.status == EvalStatus.FAILED)) == [5]
     assert "FloatingPointError" in res.reasons[5]
+
+
+@pytest.mark.timeout(120)
+def test_ray_evaluator_replaces_an_actor_ray_gave_up_on(ray_local):
+    """With Ray's restarts and retries at 0, our own layer replaces the actor and resubmits."""
+    from workers.ray_pool import RayEvaluator
+
+    slow = BenchmarkObjective(name="rastrigin", dim=5, delay_s=0.1)
+    u = _controls(12, seed=4)
+    with RayEvaluator(slow, num_workers=2, max_restarts=0, max_task_retries=0, resubmits=1) as ev:
+        pids = ev.worker_pids()
+        killer = threading.Timer(0.4, os.kill, args=(pids[1], signal.SIGKILL))
+        killer.start()
+        results = list(ev.map_batches(((i, i + 2), u[i : i + 2]) for i in range(0, 12, 2)))
+        killer.join()
+        assert sorted(r.key for r in results) == [(i, i + 2) for i in range(0, 12, 2)]
+        assert max(r.attempts for r in results) == 2  # one batch was resubmitted by us
+        assert all(r.result.ok.all() for r in results)
+        got = np.concatenate([r.result.values for r in sorted(results, key=lambda r: r.key)])
+        np.testing.assert_array_equal(got, make_benchmark("rastrigin", 5).evaluate(u).values)
+        assert pids[1] not in ev.worker_pids() and len(ev.worker_pids()) == 2
