@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/duo info
+	$(BIN)/duo run --preset local --report
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

@@ -20,7 +20,10 @@ def serve(
     host: Annotated[str, typer.Option(help="interface to listen on")] = "127.0.0.1",
     port: Annotated[int, typer.Option(min=0, max=65535, help="TCP port (0: any free one)")] = 8000,
     runs_dir: Annotated[
-        Path | None, typer.Option(help="directory of the runs; default DUO_API_RUNS_DIR or ./runs")
+        Path | None,
+        typer.Option(
+            help="directory of the runs; default $DUO_API_RUNS_DIR, $DUO_RUN_DIR or ./runs"
+        ),
     ] = None,
     log_level: Annotated[str, typer.Option(help="uvicorn log level")] = "info",
 ) -> None:

@@ -26,6 +26,8 @@ MAX_SEED = 2**53
 
 Unit = Annotated[float, Field(ge=-1.0, le=1.0, allow_inf_nan=False)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
+#: objective values are metres-scale; far larger targets overflow the model's float32
+Target = Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)]
 Control = Annotated[
     list[Unit],
     Field(
@@ -109,7 +111,7 @@ class SampleRequest(Strict):
     direction_deg: Finite = Field(
         0.0, ge=-360.0, le=360.0, description="commanded crawling direction [deg], 0 = canonical"
     )
-    target: Finite | None = Field(None, description="absolute target objective value y")
+    target: Target | None = Field(None, description="absolute target objective value y")
     target_fraction: Annotated[float, Field(ge=0.0, le=1.0)] | None = Field(
         None, description="target as a fraction of the run's observed range"
     )
@@ -194,7 +196,7 @@ class EditRequest(Strict):
     controls: Annotated[list[Control], Field(min_length=1, max_length=MAX_BATCH)]
     preset: ConstraintPreset | None = None
     constraints: Annotated[list[ChannelConstraint], Field(max_length=DIM)] | None = None
-    target: Finite | None = Field(
+    target: Target | None = Field(
         None, description="target objective of the edit; default the run's y_max"
     )
     target_fraction: Annotated[float, Field(ge=0.0, le=1.0)] | None = None

@@ -154,6 +154,16 @@ def _target(model: ServedModel, target: float | None, fraction: float | None) ->
     return y_max
 
 
+def _check_finite(u: np.ndarray, target: float) -> None:
+    # Far outside the data the conditioning can overflow; say so instead of
+    # answering NaN controls.
+    if not np.all(np.isfinite(u)):
+        raise InvalidRequest(
+            f"the model produced non-finite controls at target {target:g}; "
+            "ask for a target nearer the run's observed range (GET /v1/models)"
+        )
+
+
 def _predictions(mu: np.ndarray, sigma: np.ndarray) -> list[schemas.Prediction]:
     return [schemas.Prediction(mean=float(m), std=float(s)) for m, s in zip(mu, sigma, strict=True)]
 
@@ -171,6 +181,7 @@ def sample(
         u = np.asarray(
             model.model.sample(req.n, target, guidance_scale=req.guidance_scale, seed=seed)
         )
+        _check_finite(u, target)
         mu, sigma = model.model.predict(u)
     u_phi = direction_control(u, phi)
     w = model.guidance_scale if req.guidance_scale is None else req.guidance_scale
@@ -224,6 +235,7 @@ def edit(
                 guidance_scale=req.guidance_scale,
             )
         )
+        _check_finite(edited, target)
         mu, sigma = model.model.predict(np.concatenate([u, constrained, edited]))
     preds = _predictions(mu, sigma)
     violation = con.violation(edited)

@@ -47,8 +47,9 @@ class ApiSettings(BaseSettings):
     api_keys: Annotated[tuple[SecretStr, ...], NoDecode] = ()
     """Accepted keys; in the environment a comma-separated list."""
 
-    runs_dir: Path = Path("runs")
-    """Directory holding the coordinator's runs (store + checkpoints)."""
+    runs_dir: Path = Field(default_factory=lambda: Path(os.environ.get("DUO_RUN_DIR", "runs")))
+    """Directory holding the coordinator's runs (store + checkpoints); default
+    ``$DUO_RUN_DIR`` (the coordinator's) or ``./runs``."""
 
     serve_runs: Annotated[tuple[str, ...], NoDecode] = ()
     """Runs whose latest DUO checkpoint is loaded at start-up; empty: none."""
@@ -59,6 +60,9 @@ class ApiSettings(BaseSettings):
     torch_threads: int | None = Field(None, ge=1, le=256)
     """torch intra-op threads of the server; None = torch's default. On a
     shared or busy CPU, 1 avoids the spin-wait slowdown of oversubscription."""
+
+    max_body_bytes: int = Field(16_000_000, ge=1_000, le=1_000_000_000)
+    """Largest request body (declared Content-Length) accepted; above: 413."""
 
     max_samples: int = Field(256, ge=1, le=1024)
     """Largest N of one sample request (the schema allows at most 1024)."""

@@ -3,7 +3,8 @@
     python -m benchmarks.dispatch [--quick] [--json PATH]
 
 1. Evaluations per second of the CyberOctopus objective (``fast`` preset)
-   in-process (the reference), with 1 Ray worker and with 2 Ray workers, and
+   in-process with one numba thread (the reference: what one Ray actor
+   gets), with 1 Ray worker and with 2 Ray workers, and
    the scaling efficiency rate(2) / (2 rate(1)). Workers are warmed (compiled)
    before timing; every evaluator sees the same controls.
 2. A short run of the ``local`` preset (real DUO, real simulator, Ray with 2
@@ -17,6 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from benchmarks._common import emit, parser
@@ -42,8 +44,15 @@ def throughput(n_controls: int, batch_size: int) -> dict[str, float]:
     spec = OctopusObjective(preset="fast")
     controls = np.random.default_rng(0).uniform(-1, 1, size=(n_controls, 216))
     out: dict[str, float] = {}
-    with InProcessEvaluator(spec) as ev:
-        out["inprocess_evals_per_s"] = _rate(ev, controls, batch_size)
+    # The reference runs with one numba thread, as each Ray actor does
+    # (cpus_per_worker = 1), so the ratio shows the cost of Ray itself.
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        with InProcessEvaluator(spec) as ev:
+            out["inprocess_evals_per_s"] = _rate(ev, controls, batch_size)
+    finally:
+        numba.set_num_threads(threads)
     owns = ensure_ray(None, 2)
     try:
         for workers in (1, 2):
@@ -101,7 +110,7 @@ def main() -> None:
     figures: dict[str, object] = {"controls": n, "batch_size": 2}
     figures.update(throughput(n, batch_size=2))
     print(f"octopus fast, {n} controls, batches of 2:")
-    print(f"  in-process (reference) {figures['inprocess_evals_per_s']:.2f} evals/s")
+    print(f"  in-process, 1 thread (reference) {figures['inprocess_evals_per_s']:.2f} evals/s")
     print(
         f"  Ray, 1 worker          {figures['ray1_evals_per_s']:.2f} evals/s "
         f"({figures['ray1_vs_inprocess']:.2f}x in-process)"

@@ -123,8 +123,8 @@ def main() -> None:
             figures[f"f_per_s_{preset}_{threads}t"] = rate
             figures[f"cpu_s_per_f_{preset}_{threads}t"] = cpu
             print(
-                f"{preset:>5} preset, {threads} thread(s): {rate:8.3f} f/s ({1.0 / rate:.3f} s wall, "
-                f"{cpu:.3f} s CPU per f)"
+                f"{preset:>5} preset, {threads} thread(s): {rate:8.3f} f/s "
+                f"({1.0 / rate:.3f} s wall, {cpu:.3f} s CPU per f)"
             )
     # on a loaded machine the CPU time of the 1-thread run is the honest per-core figure
     one_core_fast = min(1.0 / figures["f_per_s_fast_1t"], figures["cpu_s_per_f_fast_1t"])

@@ -5,7 +5,8 @@ Figures:
     evaluations (band), the batch maximum and the best value so far.
   * ``pca.png`` — all evaluated controls projected on the first two principal
     components of the whole run, one colour per iteration (how the generated
-    controls move and contract).
+    controls move and contract), and each iteration's mean pairwise distance
+    (diversity).
   * ``timings.png`` — per-iteration wall time split into train, propose,
     simulate and persist.
 """
@@ -65,8 +66,24 @@ def _progress_figure(its, path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def mean_pairwise_distance(x: np.ndarray) -> float:
+    """Mean Euclidean distance between distinct rows of (N, d) ``x``, divided by sqrt(d).
+
+    A diversity measure of one iteration's controls (about sqrt(2/3) = 0.82 for
+    i.i.d. uniform controls on [-1, 1]^d at large d: E|u - v|^2 = 2d/3); NaN
+    for N < 2.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    n = len(x)
+    if n < 2:
+        return float("nan")
+    sq = np.sum(x**2, axis=1)
+    d2 = np.maximum(sq[:, None] + sq[None, :] - 2.0 * x @ x.T, 0.0)
+    return float(np.sqrt(d2)[np.triu_indices(n, 1)].mean() / np.sqrt(x.shape[1]))
+
+
 def _pca_figure(arrays, path: Path, title: str) -> None:
-    fig, ax = plt.subplots(figsize=(6, 5))
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.5), width_ratios=(1.3, 1))
     if len(arrays.controls):
         scores, ratio = pca_2d(arrays.controls)
         iters = arrays.iteration
@@ -74,7 +91,13 @@ def _pca_figure(arrays, path: Path, title: str) -> None:
         fig.colorbar(sc, ax=ax, label="iteration")
         ax.set_xlabel(f"PC1 ({100 * ratio[0]:.1f} % of variance)")
         ax.set_ylabel(f"PC2 ({100 * ratio[1]:.1f} % of variance)")
+        its = np.unique(iters)
+        spread = [mean_pairwise_distance(arrays.controls[iters == i]) for i in its]
+        ax2.plot(its, spread, "o-")
     ax.set_title(title)
+    ax2.set_xlabel("iteration")
+    ax2.set_ylabel("mean pairwise distance / sqrt(d)")
+    ax2.set_title("diversity of each iteration's controls")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

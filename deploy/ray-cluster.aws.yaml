@@ -95,6 +95,9 @@ worker_setup_commands: []
 
 # Start Ray. --num-cpus matches the node type's resources above (physical cores).
 # These run on the cluster's own nodes, inside the container.
+# Note: the launcher runs every command, `ray exec` ones too, with
+# OMP_NUM_THREADS=1; start `duo run` with OMP_NUM_THREADS=<head's cores> so
+# that DUO's torch training uses the head (docs/cluster.md has the line).
 head_start_ray_commands:
   - ray stop
   - >-

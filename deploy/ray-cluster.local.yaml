@@ -62,6 +62,9 @@ setup_commands:
 # --num-cpus=0 keeps simulation actors off it, so training keeps its cores.
 # (With few machines, give the head some CPUs instead: the coordinator trains
 # only between iterations, while simulations run.)
+# Note: the launcher runs every command, `ray exec` ones too, with
+# OMP_NUM_THREADS=1; start `duo run` with OMP_NUM_THREADS=<head's cores> so
+# that DUO's torch training uses the head (docs/cluster.md has the line).
 head_start_ray_commands:
   - ray stop
   - >-

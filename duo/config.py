@@ -8,8 +8,8 @@ Presets (``DUOConfig.preset(name, dim=...)``):
     at d = 216 (about 45 min per iteration on 2 CPU cores).
   * ``local``: the same algorithm sized for 2 CPU cores: width 128, 1,000
     denoiser and 500 surrogate steps per fit with warm start; one fit + one
-    proposal of a few hundred candidates at d = 216 takes ~15-20 s on 2 cores
-    (``python -m benchmarks.duo_training`` prints the figure).
+    proposal of 200 from 640 candidates at d = 216 took 15 s on the shared
+    2-core machine (``python -m benchmarks.duo_training`` prints the figure).
   * ``test``: tiny (width 32, a few hundred steps), seconds.
 """
 

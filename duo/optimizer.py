@@ -30,10 +30,11 @@ import numpy as np
 import torch
 
 from duo import acquisition as acq
+from duo import sampling
 from duo.base import Optimizer
 from duo.config import DUOConfig
+from duo.constraints import box_constraint
 from duo.networks import EnsembleDenoiser, EnsembleSurrogate
-from duo.sampling import inpaint, sample
 from duo.schedule import DDPMScheduler
 from duo.training import autocast, train_denoisers, train_surrogates
 
@@ -298,7 +299,7 @@ class DUO(Optimizer):
             .expand(e, -1)
             .contiguous()
         )
-        u = sample(
+        u = sampling.sample(
             self._denoiser,
             self.scheduler,
             y_t,
@@ -387,7 +388,7 @@ class DUO(Optimizer):
         member, slot, rows = self._route(n, gen)
         y_pad = torch.ones(self.config.n_denoisers, rows, dtype=torch.float32)
         y_pad[member, slot] = torch.as_tensor(yn, dtype=torch.float32)
-        out = sample(
+        out = sampling.sample(
             self._denoiser,
             self.scheduler,
             y_pad.to(self.device),
@@ -432,7 +433,7 @@ class DUO(Optimizer):
             exactly (or lie within the bounds), all channels in [-1, 1].
         """
         self._require_fitted_stats()
-        lo, hi, mask_b, u0 = self._constraint(controls, mask, values, lower, upper)
+        lo, hi, mask_b, u0 = box_constraint(controls, mask, values, lower, upper, self.dim)
         b = len(u0)
         k0 = self.config.diffusion_steps // 2 if noise_level is None else int(noise_level)
         if not 1 <= k0 <= self.config.diffusion_steps:
@@ -451,7 +452,7 @@ class DUO(Optimizer):
             return torch.as_tensor(out, device=self.device)
 
         f32 = np.float32
-        out = inpaint(
+        out = sampling.inpaint(
             self._denoiser,
             self.scheduler,
             pad(u0.astype(f32), 0.0),
@@ -469,57 +470,6 @@ class DUO(Optimizer):
         edited = out.cpu().numpy()[member, slot].astype(np.float64)
         # exact projection in float64: masked channels land exactly on the constraint
         return np.clip(edited, lo, hi)
-
-    def _constraint(self, controls, mask, values, lower, upper):
-        """Validate an edit request; returns (lo, hi, mask, u) as (B, d) arrays."""
-        u = np.asarray(controls, dtype=np.float64)
-        if u.ndim != 2 or u.shape[1] != self.dim:
-            raise ValueError(f"edit: controls must have shape (B, {self.dim}), got {u.shape}")
-        if not np.all(np.isfinite(u)) or u.min() < -1.0 - 1e-9 or u.max() > 1.0 + 1e-9:
-            raise ValueError("edit: controls must be finite and lie in [-1, 1]")
-        u = np.clip(u, -1.0, 1.0)
-        m = np.asarray(mask)
-        if m.dtype != bool:
-            raise ValueError(f"edit: mask must be boolean, got dtype {m.dtype}")
-        try:
-            m = np.broadcast_to(m, u.shape)
-        except ValueError:
-            raise ValueError(
-                f"edit: mask must have shape ({self.dim},) or {u.shape}, got {m.shape}"
-            ) from None
-
-        def full(x, name):
-            a = np.asarray(x, dtype=np.float64)
-            try:
-                a = np.broadcast_to(a, u.shape)
-            except ValueError:
-                raise ValueError(
-                    f"edit: {name} must have shape ({self.dim},) or {u.shape}, got {a.shape}"
-                ) from None
-            if np.any(np.isnan(a[m])):
-                raise ValueError(f"edit: {name} is NaN on a masked channel")
-            return a
-
-        lo, hi = np.full(u.shape, -1.0), np.full(u.shape, 1.0)
-        if values is not None:
-            if lower is not None or upper is not None:
-                raise ValueError("edit: give values OR lower/upper bounds, not both")
-            v = full(values, "values")
-            if np.any(np.abs(v[m]) > 1.0 + 1e-12):
-                raise ValueError("edit: values on masked channels must lie in [-1, 1]")
-            lo[m] = hi[m] = np.clip(v[m], -1.0, 1.0)
-        elif lower is not None or upper is not None:
-            if lower is not None:
-                lo[m] = np.maximum(full(lower, "lower")[m], -1.0)
-            if upper is not None:
-                hi[m] = np.minimum(full(upper, "upper")[m], 1.0)
-            if np.any(lo > hi):
-                raise ValueError(
-                    "edit: lower bound above upper bound (within [-1, 1]) on some channel"
-                )
-        else:
-            raise ValueError("edit: give values or lower/upper bounds for the masked channels")
-        return lo, hi, np.ascontiguousarray(m), u
 
     # ---------------------------------------------------------------- state
     def state_dict(self) -> dict[str, Any]:
@@ -580,13 +530,13 @@ class DUO(Optimizer):
         exact continuation is only promised on the device that saved it.
         """
         cfg = DUOConfig.from_dict(state["config"])
-        if device is not None and device != cfg.device:
+        moved = device is not None and device != cfg.device
+        if moved:
             cfg = cfg.replace(device=device)
-            state = {**state, "config": cfg.to_dict(), "gen": None}
         opt = cls(cfg)
-        if state["gen"] is None:
-            gen_state = opt._gen.get_state()
-            opt.load_state_dict({**state, "gen": gen_state})
-        else:
-            opt.load_state_dict(state)
+        # a generator state only fits a generator of the same device type, so a
+        # moved optimizer keeps its fresh device stream (seeded from the config)
+        fresh = opt._gen.get_state()
+        moved_state = {**state, "config": cfg.to_dict(), "gen": fresh} if moved else state
+        opt.load_state_dict(moved_state)
         return opt

@@ -1,7 +1,8 @@
 """Per-rod numba building blocks of the Cosserat-rod engine (PyElastica 1.0.0 scheme).
 
-Every function here is ``@njit(cache=True, error_model="numpy")``, works on the arrays of ONE rod,
-writes into preallocated outputs and never allocates, so that another
+Every function here is ``@njit(cache=True, error_model="numpy")`` (no
+division-by-zero checks; the bits are unchanged), works on the arrays of ONE
+rod, writes into preallocated outputs and never allocates, so that another
 compiled loop can call it inside ``prange`` over a batch. The batched engine
 (:mod:`sim.rod_system`) and the CyberOctopus loop both compose them.
 
@@ -36,7 +37,10 @@ Exactness: each kernel performs PyElastica's floating-point operations in
 PyElastica's order (no fastmath, no contraction to FMA), so that trajectories
 agree bit for bit. Where PyElastica multiplies by the zero off-diagonal
 entries of its diagonal S, B, J, J⁻¹ matrices we skip the product: adding an
-exact zero does not change the sum.
+exact zero does not change the sum. ``half_drift_fast``,
+``update_geometry_fast`` and ``internal_loads_fast`` (used together) are the
+fast mode: series instead of libm calls and reciprocals instead of repeated
+divisions, each within ~1 ulp (docs/engine.md).
 """
 
 from __future__ import annotations
@@ -74,6 +78,7 @@ from sim._rod_layout import (
     W_COUPLE,
     W_CSTRESS,
     W_DIL,
+    W_DILRATE,
     W_INV_DIL,
     W_KAPPA,
     W_LEN,
@@ -403,14 +408,15 @@ def _internal_loads(x, v, Q, w, prm, ws, extra_n, extra_tau, int_f, int_t, fast)
         rdv1 = x[0, k + 1] * v[0, k + 1] + x[1, k + 1] * v[1, k + 1] + x[2, k + 1] * v[2, k + 1]
         r1dv = x[0, k + 1] * v[0, k] + x[1, k + 1] * v[1, k] + x[2, k + 1] * v[2, k]
         rdv_1 = x[0, k] * v[0, k + 1] + x[1, k] * v[1, k + 1] + x[2, k] * v[2, k + 1]
-        e = ws[W_DIL, k]
         if fast:
-            inv_e = ws[W_INV_DIL, k]
             inv_rl = prm[P_INV_REST_LEN, k]
-            erate = (rdv + rdv1 - rdv_1 - r1dv) * (inv_e * inv_rl * inv_rl)
+            ws[W_DILRATE, k] = (rdv + rdv1 - rdv_1 - r1dv) * (ws[W_INV_DIL, k] * inv_rl * inv_rl)
         else:
-            inv_e = 0.0
-            erate = (rdv + rdv1 - rdv_1 - r1dv) / ws[W_LEN, k] / prm[P_REST_LEN, k]
+            ws[W_DILRATE, k] = (rdv + rdv1 - rdv_1 - r1dv) / ws[W_LEN, k] / prm[P_REST_LEN, k]
+    for k in range(ne):
+        e = ws[W_DIL, k]
+        erate = ws[W_DILRATE, k]
+        inv_e = ws[W_INV_DIL, k] if fast else 0.0
         t0 = ws[W_TAN + 0, k]
         t1 = ws[W_TAN + 1, k]
         t2 = ws[W_TAN + 2, k]

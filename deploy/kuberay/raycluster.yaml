@@ -49,12 +49,15 @@ spec:
               - containerPort: 10001
                 name: client
             env:
-              # The coordinator's torch threads = the head's CPU limit (torch
-              # would otherwise start one per core of the whole node).
+              # The coordinator's torch threads = the head's CPU limit. Unset, Ray
+              # gives the job's driver (a child of a 0-CPU actor) OMP_NUM_THREADS=1.
               - name: OMP_NUM_THREADS
                 value: "8"
-              # Where `duo runs`, `duo report` and `duo serve` look by default.
+              # Where `duo runs`, `duo runs show`, `duo report` and `duo run
+              # --resume` look by default, and `duo serve` (docs/api.md).
               - name: DUO_RUN_DIR
+                value: /home/ray/runs
+              - name: DUO_API_RUNS_DIR
                 value: /home/ray/runs
             # requests == limits: Guaranteed QoS, so the head -- which holds
             # the GCS and the coordinator -- is the last pod evicted.

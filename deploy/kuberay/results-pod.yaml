@@ -29,6 +29,8 @@ spec:
       env:
         - name: DUO_RUN_DIR
           value: /home/ray/runs
+        - name: DUO_API_RUNS_DIR
+          value: /home/ray/runs
       resources:
         requests:
           cpu: "1"

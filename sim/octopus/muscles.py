@@ -50,7 +50,7 @@ G_OX = 0  # offset direction × ratio, d1 component (times the current radius) [
 G_OY = 1  # offset direction × ratio, d2 component [-]
 G_DX = 2  # d(offset)/ds at rest, d1 component [-]
 G_DY = 3  # d(offset)/ds at rest, d2 component [-]
-G_LAM0 = 4  # rest fibre stretch |d3 + dx/ds| [-]
+G_INV_LAM0 = 4  # 1 / rest fibre stretch |d3 + dx/ds| [-]
 G_FMAX = 5  # maximum force sigma_max × rest fibre area [N]
 G_ROWS = 6
 
@@ -121,7 +121,7 @@ def muscle_geometry(preset: OctopusPreset, rest_radius_m: np.ndarray):
         geom[f, G_OY] = ratio * sn
         geom[f, G_DX] = ratio * (drds * c - r * dth * sn)
         geom[f, G_DY] = ratio * (drds * sn + r * dth * c)
-        geom[f, G_LAM0] = np.sqrt(1.0 + geom[f, G_DX] ** 2 + geom[f, G_DY] ** 2)
+        geom[f, G_INV_LAM0] = 1.0 / np.sqrt(1.0 + geom[f, G_DX] ** 2 + geom[f, G_DY] ** 2)
         geom[f, G_FMAX] = stress_area * area
         elem[f] = el
     tm_fmax = preset.tm_max_stress_pa * preset.tm_area_ratio * area
@@ -131,7 +131,8 @@ def muscle_geometry(preset: OctopusPreset, rest_radius_m: np.ndarray):
 #: rows of the per-arm muscle scratch (MS_ROWS, n)
 MS_KAPPA = 0  # 3 rows: curvature at the elements [1/m]
 MS_COUPLE = 3  # 3 rows: muscle couple at the elements [N m]
-MS_ROWS = 6
+MS_INV_E = 6  # 1 / dilatation at the elements [-]
+MS_ROWS = 7
 
 
 @njit(cache=True)
@@ -159,6 +160,8 @@ def muscle_loads(ws, geom, fibre_element, tm_fmax, act, scratch, extra_n, extra_
         for k in range(n):
             extra_n[i, k] = 0.0
             scratch[MS_COUPLE + i, k] = 0.0
+    for k in range(n):
+        scratch[MS_INV_E, k] = 1.0 / ws[W_DIL, k]
     for f in range(geom.shape[0]):
         a = act[fibre_element[f]]
         if a <= 0.0:
@@ -175,9 +178,9 @@ def muscle_loads(ws, geom, fibre_element, tm_fmax, act, scratch, extra_n, extra_
             ey = ws[W_SIGMA + 1, k] + kz * ox + geom[f, G_DY, k]
             ez = ws[W_SIGMA + 2, k] + 1.0 + kx * oy - ky * ox
             lam = np.sqrt(ex * ex + ey * ey + ez * ez)
-            h = hill_force_length(lam / geom[f, G_LAM0, k])
+            h = hill_force_length(lam * geom[f, G_INV_LAM0, k])
             # force along the unit tangent e / lam
-            fl = a * geom[f, G_FMAX, k] / ws[W_DIL, k] * h / lam
+            fl = a * geom[f, G_FMAX, k] * scratch[MS_INV_E, k] * h / lam
             fx = fl * ex
             fy = fl * ey
             fz = fl * ez

@@ -65,7 +65,7 @@ class OctopusPreset:
     #: adhesion at full activation, per unit arm length [N/m]
     sucker_adhesion_n_m: float = 10.0
     #: tangential damping at full activation, per unit arm length [N s/m²]
-    sucker_damping_ns_m2: float = 1.0e4
+    sucker_damping_ns_m2: float = 1.0e3
     # --- floor (ours, PyElastica RodPlaneContactWithAnisotropicFriction form) ---
     # Low skin friction (wet skin slides; the suckers are what grips), so
     # that anchoring by suction, not the skin, decides where the body goes.

@@ -14,6 +14,7 @@ Yaw is read from the mantle's d1 director projected on the floor,
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass
 
@@ -118,6 +119,10 @@ def _rest_state(model: OctopusModel) -> State:
 
 
 _SETTLED: dict = {}
+#: numba's default "workqueue" threading layer must not be entered by two
+#: Python threads at once (an API server evaluates from a thread pool), so
+#: kernel launches within one process are serialised
+_KERNEL_LOCK = threading.Lock()
 
 
 def settled_state(model: OctopusModel) -> State:
@@ -156,54 +161,55 @@ def _advance(model, state, amp, width, peak, n_steps, t0, frames=None, rec_every
         tr_body = np.zeros((b, 0, 12))
     else:
         tr_x, tr_act, tr_body = frames
-    L.run_batch(
-        state.x,
-        state.v,
-        state.Q,
-        state.w,
-        state.sx,
-        state.sv,
-        state.sQ,
-        state.sw,
-        model.prm,
-        ws,
-        f_nodes,
-        f_nodes.copy(),
-        f_elems,
-        f_elems.copy(),
-        f_elems.copy(),
-        np.zeros((b, N_ARMS, 3, n - 1)),
-        np.zeros((b, N_ARMS, MS_ROWS, n)),
-        np.zeros((b, 3)),
-        np.zeros((b, 3)),
-        amp,
-        width,
-        peak,
-        np.zeros((b, N_ARMS, N_ELEMENTS)),
-        model.geom,
-        model.fibre_element,
-        model.tm_fmax,
-        model.sucker_len,
-        model.attach,
-        model.rest_rot,
-        model.joint,
-        model.zero_joint,
-        model.sprm,
-        model.plane,
-        model.contact,
-        model.gravity,
-        cst,
-        model.contact_k0,
-        int(n_steps),
-        int(max(rec_every, 1)),
-        tr_x,
-        tr_act,
-        tr_body,
-        status,
-        fail_step,
-        fail_arm,
-        np.zeros((b, N_ARMS, 6)),
-    )
+    with _KERNEL_LOCK:
+        L.run_batch(
+            state.x,
+            state.v,
+            state.Q,
+            state.w,
+            state.sx,
+            state.sv,
+            state.sQ,
+            state.sw,
+            model.prm,
+            ws,
+            f_nodes,
+            f_nodes.copy(),
+            f_elems,
+            f_elems.copy(),
+            f_elems.copy(),
+            np.zeros((b, N_ARMS, 3, n - 1)),
+            np.zeros((b, N_ARMS, MS_ROWS, n)),
+            np.zeros((b, 3)),
+            np.zeros((b, 3)),
+            amp,
+            width,
+            peak,
+            np.zeros((b, N_ARMS, N_ELEMENTS)),
+            model.geom,
+            model.fibre_element,
+            model.tm_fmax,
+            model.sucker_len,
+            model.attach,
+            model.rest_rot,
+            model.joint,
+            model.zero_joint,
+            model.sprm,
+            model.plane,
+            model.contact,
+            model.gravity,
+            cst,
+            model.contact_k0,
+            int(n_steps),
+            int(max(rec_every, 1)),
+            tr_x,
+            tr_act,
+            tr_body,
+            status,
+            fail_step,
+            fail_arm,
+            np.zeros((b, N_ARMS, 6)),
+        )
     return status, fail_step, fail_arm
 
 

@@ -27,7 +27,8 @@ class FakeModel:
 
     def sample(self, n, y_target, guidance_scale=None, seed=None):
         rng = np.random.default_rng(seed)
-        return rng.uniform(-1, 1, size=(n, DIM)) * 0.5 + 0.1 * np.tanh(y_target)
+        u = rng.uniform(-1, 1, size=(n, DIM)) * 0.5 + 0.1 * np.tanh(y_target)
+        return u if y_target < 1e5 else u * np.nan  # as a real model can overflow
 
     def predict(self, u):
         u = np.asarray(u)

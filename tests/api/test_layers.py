@@ -62,6 +62,10 @@ def test_dev_key_is_refused_when_keys_are_configured(fake_client):
         ("/v1/samples", {"n": 2, "direction_deg": 400}, "direction_deg"),
         ("/v1/samples", {"n": 2, "target": 1.0, "target_fraction": 0.5}, "either target"),
         ("/v1/samples", {"n": 2, "target_fraction": 1.5}, "target_fraction"),
+        ("/v1/samples", {"n": 2, "target": 2e6}, "target"),
+        ("/v1/samples", {"n": 2, "target": 5e5}, "non-finite controls"),
+        ("/v1/samples", {"n": True}, "n"),
+        ("/v1/samples", {"n": "2"}, "n"),
         ("/v1/samples", {"n": 2, "guidance_scale": -1}, "guidance_scale"),
         ("/v1/samples", {"n": 2, "seed": -3}, "seed"),
         ("/v1/samples", {"n": 2, "bogus": 1}, "bogus"),
@@ -138,10 +142,18 @@ def test_non_finite_controls_are_refused(fake_client, token):
     assert r.status_code == 422 and r.headers["content-type"] == PROBLEM
 
 
+def test_body_too_large(fake_client):
+    big = b"[" + b"0," * 9_000_000 + b"0]"
+    r = fake_client.post("/v1/edits", content=big, headers={"content-type": "application/json"})
+    assert r.status_code == 413 and r.headers["content-type"] == PROBLEM
+
+
 def test_malformed_json_and_unknown_routes(fake_client):
     r = fake_client.post(
         "/v1/samples", content="{not json", headers={"content-type": "application/json"}
     )
+    assert r.status_code == 422 and r.headers["content-type"] == PROBLEM
+    r = fake_client.post("/v1/samples", json=[1, 2])
     assert r.status_code == 422 and r.headers["content-type"] == PROBLEM
     r = fake_client.get("/v1/nothing")
     assert r.status_code == 404 and r.headers["content-type"] == PROBLEM

@@ -10,6 +10,8 @@ removed ``Function._nodeid``.)
 
 from __future__ import annotations
 
+import os
+
 import pytest
 import schemathesis
 from api_fakes import KEY
@@ -23,7 +25,10 @@ from api.settings import ApiSettings
 
 pytestmark = pytest.mark.timeout(300)
 
-MAX_EXAMPLES = 20
+#: examples per operation; DUO_API_FUZZ_EXAMPLES raises it for a longer hunt
+MAX_EXAMPLES = int(os.environ.get("DUO_API_FUZZ_EXAMPLES", "20"))
+#: fixed example sequence in the default suite (reproducible); random when hunting
+DERANDOMIZE = "DUO_API_FUZZ_EXAMPLES" not in os.environ
 PUBLIC = ("/v1/health", "/v1/ready", "/v1/models")
 
 schema = schemathesis.openapi.from_dict(create_app(ApiSettings(api_keys=(KEY,))).openapi())
@@ -53,7 +58,12 @@ def fuzz_server(real_run):
 
 
 @schema.parametrize()
-@settings(max_examples=MAX_EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(
+    max_examples=MAX_EXAMPLES,
+    deadline=None,
+    derandomize=DERANDOMIZE,
+    suppress_health_check=list(HealthCheck),
+)
 def test_no_server_error_with_key(case, fuzz_server):
     # All of schemathesis' checks (no 5xx, documented status codes, content types
     # and response schemas, invalid data rejected) except "schema-valid data is
@@ -66,7 +76,9 @@ def test_no_server_error_with_key(case, fuzz_server):
 
 
 @schema.parametrize()
-@settings(max_examples=4, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(
+    max_examples=4, deadline=None, derandomize=DERANDOMIZE, suppress_health_check=list(HealthCheck)
+)
 def test_no_server_error_without_key(case, fuzz_server):
     response = case.call_and_validate(base_url=fuzz_server, checks=[not_a_server_error])
     if case.path not in PUBLIC:

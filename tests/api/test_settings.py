@@ -13,6 +13,14 @@ def test_defaults_accept_only_the_dev_key(monkeypatch):
     assert s.mode == "development" and s.accepted_keys() == (DEV_API_KEY,)
 
 
+def test_runs_dir_follows_the_coordinator(monkeypatch, tmp_path):
+    monkeypatch.delenv("DUO_API_RUNS_DIR", raising=False)
+    monkeypatch.setenv("DUO_RUN_DIR", str(tmp_path))
+    assert ApiSettings().runs_dir == tmp_path
+    monkeypatch.setenv("DUO_API_RUNS_DIR", "elsewhere")
+    assert str(ApiSettings().runs_dir) == "elsewhere"
+
+
 def test_env_comma_list(monkeypatch):
     monkeypatch.setenv("DUO_API_API_KEYS", "alpha-key, beta-key")
     monkeypatch.setenv("DUO_API_SERVE_RUNS", "run-a,run-b")

@@ -19,13 +19,14 @@ def test_paper_preset_has_the_papers_scale():
     assert cfg.budget.total_evals == 1800 + 100 * 1800
     from duo import DUOConfig
 
-    duo = DUOConfig.preset(cfg.optimizer.preset, dim=216)
+    duo = build_optimizer(cfg, 216).config
     assert (duo.n_denoisers, duo.n_surrogates, duo.denoiser_steps, duo.surrogate_steps) == (
         8,
         8,
         10_000,
         10_000,
     )
+    assert duo == DUOConfig.preset("paper", dim=216, device="auto")
 
 
 def test_local_preset_is_the_two_core_octopus_demo():

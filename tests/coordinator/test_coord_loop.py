@@ -20,7 +20,7 @@ from coordinator.read_api import (
     load_optimizer,
     run_progress,
 )
-from coordinator.report import pca_2d, write_report
+from coordinator.report import mean_pairwise_distance, pca_2d, write_report
 from coordinator.store import StorageError, Store
 from workers import InProcessEvaluator
 
@@ -114,6 +114,9 @@ def test_pca_projection_is_orthogonal_and_ranked():
     assert ratio[0] > ratio[1] > 0 and ratio.sum() > 0.95
     assert abs(np.corrcoef(scores.T)[0, 1]) < 1e-8
     assert pca_2d(x[:1])[0].shape == (1, 2)
+    u = np.random.default_rng(1).uniform(-1, 1, size=(400, 300))
+    assert abs(mean_pairwise_distance(u) - np.sqrt(2 / 3)) < 0.01  # E|u-v|^2 = 2d/3
+    assert mean_pairwise_distance(np.zeros((3, 4))) == 0.0
 
 
 def test_failed_controls_are_recorded_and_the_run_goes_on(tmp_path):

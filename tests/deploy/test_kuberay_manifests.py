@@ -14,11 +14,14 @@ fail, so the validation is shown to bite.
 from __future__ import annotations
 
 import copy
+import gzip
+import json
 import re
 
 import jsonschema
 import pytest
 from deploy_helpers import (
+    CRD_BUNDLE,
     DEPLOY,
     KUBERAY_VERSION,
     OBJECT_META,
@@ -113,6 +116,12 @@ def test_manifest_set_is_complete():
 def test_schemas_are_the_pinned_kuberay_release(crd):
     assert KUBERAY_VERSION == "v1.4.2"
     assert set(crd) == {"RayCluster", "RayJob"}
+    # The README names the upstream files and hashes the archive records.
+    bundle = json.loads(gzip.decompress(CRD_BUNDLE.read_bytes()))
+    readme = (CRD_BUNDLE.parent / "README.md").read_text()
+    assert bundle["kuberay_version"] in readme and "Apache License 2.0" in readme
+    for source in bundle["sources"].values():
+        assert source["file"] in readme and source["sha256"] in readme
 
 
 @pytest.mark.parametrize(("name", "kind"), sorted(MANIFESTS.items()))

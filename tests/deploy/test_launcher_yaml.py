@@ -66,6 +66,15 @@ def test_misspelt_field_is_rejected(launcher, where, good, bad):
         validate_config(config)
 
 
+@pytest.mark.parametrize("path", LAUNCHER_YAMLS, ids=lambda p: p.name)
+def test_provider_names_only_fields_the_schema_lists(path, launcher):
+    # ray's schema lets a provider section carry extra keys (providers read
+    # their own), so a misspelt one would pass the schema: require every key
+    # to be one the schema names.
+    known = set(launcher.schema["properties"]["provider"]["properties"])
+    assert set(_load(path)["provider"]) <= known
+
+
 def test_aws_head_takes_no_simulations_and_workers_match_their_resources():
     config = _load(DEPLOY / "ray-cluster.aws.yaml")
     types = config["available_node_types"]

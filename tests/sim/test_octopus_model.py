@@ -5,7 +5,7 @@ import pytest
 
 from sim.octopus import PRESETS, PlantModifiers, get_preset
 from sim.octopus.model import ARM_ANGLES_RAD, build_model
-from sim.octopus.muscles import G_LAM0, G_OX, G_OY, hill_force_length, muscle_geometry
+from sim.octopus.muscles import G_INV_LAM0, G_OX, G_OY, hill_force_length, muscle_geometry
 from sim.octopus.suckers import sucker_lengths
 
 
@@ -89,7 +89,7 @@ def test_muscle_geometry_coomm_ratios():
     turns = (ang_p[-1] - ang_p[0]) / (2 * np.pi) * p.n_elements / (p.n_elements - 1)
     assert turns == pytest.approx(6.0, rel=1e-6)
     assert (ang_m[-1] - ang_m[0]) == pytest.approx(-(ang_p[-1] - ang_p[0]))
-    assert np.all(geom[:, G_LAM0] >= 1.0)
+    assert np.all(geom[:, G_INV_LAM0] <= 1.0)  # helices are longer than the arm
     # TM strength at the base: 15 kPa over its annulus
     area = np.pi * r[0] ** 2 * ((4.5 / 12) ** 2 - (2 / 12) ** 2)
     assert tm_fmax[0] == pytest.approx(15e3 * area)

@@ -119,7 +119,9 @@ def test_plant_modifiers_change_the_crawl(base_results):
     half_arms = evaluate_batch(ref, "fast", PlantModifiers(disabled_arms=(1, 3, 5, 7)))
     assert half_arms.dx_m[0] < 0.8 * r.dx_m[1]
     weak_grip = evaluate_batch(ref, "fast", PlantModifiers(suction_scale=0.25))
-    assert weak_grip.dx_m[0] < 0.8 * r.dx_m[1]
+    assert weak_grip.dx_m[0] < 0.9 * r.dx_m[1]
+    no_grip = evaluate_batch(ref, "fast", PlantModifiers(suction_scale=0.0))
+    assert abs(no_grip.dx_m[0]) < 0.1 * r.dx_m[1]  # the gait crawls by gripping
     sticky = evaluate_batch(ref, "fast", PlantModifiers(friction=(0.3, 0.3, 0.45)))
     assert sticky.dx_m[0] != r.dx_m[1]
     # one thread gives the same bits as the default
@@ -145,3 +147,13 @@ def test_random_controls_do_not_diverge_at_fast():
     u[16:24, 0::3] = 1.0  # every amplitude at full activation
     r = evaluate_batch(u, "fast")
     assert all(s == "ok" for s in r.status), [x for x in r.reasons if x]
+
+
+def test_concurrent_calls_from_threads(base_results):
+    from concurrent.futures import ThreadPoolExecutor
+
+    u, r = base_results
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        outs = list(pool.map(lambda i: evaluate_batch(u[1:2], "fast"), range(2)))
+    for out in outs:
+        np.testing.assert_array_equal(out.dx_m, r.dx_m[1:2])

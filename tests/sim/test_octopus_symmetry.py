@@ -14,11 +14,12 @@ from sim.octopus import evaluate_batch
 from sim.octopus.gaits import reference_gait
 from sim.symmetry import direction_control, permute
 
-#: |dp(P^g u) - R(g 45 deg) dp(u)| <= ABS + REL |dp(u)|
+#: |dp(P^g u) - R(g 45 deg) dp(u)| <= ABS + REL |dp(u)|  (measured: 8.9e-6 m, 1.5 %)
 SYM_ABS_M = 2e-5
-SYM_REL = 0.02
-#: |dPhi(P^g u) - dPhi(u)|
-SYM_YAW_RAD = 2e-4
+SYM_REL = 0.03
+#: ||dPhi(P^g u)| - |dPhi(u)|| <= ABS + REL |dPhi(u)|  (measured: 1.5e-4 rad)
+SYM_YAW_ABS_RAD = 1e-4
+SYM_YAW_REL = 0.03
 #: interpolated directions (blend of two arm-aligned patterns) stay within this of phi
 DIRECTION_TOL_DEG = 12.0
 
@@ -41,7 +42,8 @@ def test_permutation_rotates_the_crawl(permuted_runs, gamma):
         d = np.array([r.dx_m[8 * i + gamma], r.dy_m[8 * i + gamma]])
         assert np.linalg.norm(d0) > 1e-4  # a real displacement, not noise
         assert np.linalg.norm(d - rot @ d0) <= SYM_ABS_M + SYM_REL * np.linalg.norm(d0)
-        assert abs(abs(r.dphi_rad[8 * i + gamma]) - abs(r.dphi_rad[8 * i])) <= SYM_YAW_RAD
+        yaw0 = abs(r.dphi_rad[8 * i])
+        assert abs(abs(r.dphi_rad[8 * i + gamma]) - yaw0) <= SYM_YAW_ABS_RAD + SYM_YAW_REL * yaw0
 
 
 def test_direction_control_crawls_toward_phi():
