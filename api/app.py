@@ -7,7 +7,6 @@ above the service may pass ``services`` built from in-process parts.
 
 from __future__ import annotations
 
-import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -19,8 +18,6 @@ from api import __version__, errors, routers
 from api.deps import Services
 from api.schemas import Problem
 from api.settings import ApiSettings
-
-log = logging.getLogger(__name__)
 
 DESCRIPTION = """\
 Sample, edit and evaluate crawling controls of the CyberOctopus with a DUO

@@ -52,7 +52,8 @@ from sim.rods import RodBatchState, RodParams, damping_factors, new_workspace, p
 
 MODES = ("exact", "fast")
 """exact: PyElastica's operations bit for bit; fast: small-angle series instead of
-sin/cos/arccos (see sim._rod_kernels.half_drift_fast), ~1e-13 from exact."""
+sin/cos/arccos and reciprocals instead of divisions (sim._rod_kernels.*_fast),
+each within ~1 ulp; ~1e-11 from exact on smooth dynamics over 2,000 steps."""
 
 
 @dataclass(frozen=True)

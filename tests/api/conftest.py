@@ -17,6 +17,17 @@ from api.app import create_app
 from api.settings import ApiSettings
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _torch_threads_restored():
+    """The run and the servers set torch's (process-wide) thread count to 1;
+    give the other areas' tests, later in the same session, their own back."""
+    import torch
+
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture
 def settings():
     return ApiSettings(api_keys=(KEY,), max_samples=64, max_eval_controls=8, max_pending_jobs=4)

@@ -274,3 +274,25 @@ def test_a_bug_of_ours_is_a_500_not_a_422(settings):
     assert r.status_code == 500 and r.headers["content-type"] == PROBLEM
     assert "ValidationError" in r.json()["detail"]
     services.jobs.shutdown()
+
+
+def test_not_ready_without_a_store(tmp_path):
+    from api_fakes import KEY
+    from fastapi.testclient import TestClient
+
+    from api.app import create_app
+    from api.settings import ApiSettings
+
+    s = ApiSettings(api_keys=(KEY,), runs_dir=tmp_path, serve_runs=("missing-run",))
+    with TestClient(create_app(s), headers={"X-API-Key": KEY}) as client:  # real backends
+        ready = client.get("/v1/ready")
+        assert ready.status_code == 503 and not ready.json()["ready"]
+        checks = {c["name"]: c for c in ready.json()["checks"]}
+        assert (
+            "missing-run" in checks["model"]["detail"]
+            and "no run store" in checks["store"]["detail"]
+        )
+        assert client.get("/v1/models").json() == {"models": []}
+        r = client.post("/v1/samples", json={"n": 1})
+        assert r.status_code == 503 and r.headers["content-type"] == PROBLEM
+        assert client.get("/v1/runs").status_code == 503

@@ -177,7 +177,12 @@ def test_interrupted_dispatch_resumes_to_identical_data(tmp_path, reference):
     (run,) = list_runs(tmp_path)
     p = run_progress(tmp_path, run.id)
     assert p.current_iteration == 1 and p.current_phase == "DISPATCHING" and p.evals_pending == 5
-    result = resume_run(tmp_path, run.id, progress=_quiet(cfg))
+    with pytest.raises(StorageError, match="may only override dispatch"):
+        resume_run(tmp_path, run.id, dispatch_overrides=("seed=4",))
+    # where and how batches run may change on resume; the data may not
+    result = resume_run(
+        tmp_path, run.id, dispatch_overrides=("dispatch.batch_size=5",), progress=_quiet(cfg)
+    )
     assert result.evaluations == 26
     _assert_same_data(tmp_path, run.id, reference[0], reference[1].run_id)
     assert run_progress(tmp_path, run.id).run.status == "COMPLETE"

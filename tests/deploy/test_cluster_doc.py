@@ -1,10 +1,13 @@
 """docs/cluster.md's one-machine rehearsal runs exactly as written.
 
 The fenced blocks tagged ``cluster-test`` (```` ```bash cluster-test ````)
-are concatenated and run by bash with ``set -euo pipefail``: a Ray head and a
-second Ray node as separate processes (``ray start --head`` + ``ray start
---address``), a tiny ``duo run --address`` through them, then ``duo runs``
-and ``duo runs show``. The results are then checked in the run's SQLite store.
+are concatenated and run by bash with ``set -euo pipefail`` from the
+repository root: a Ray head and a second Ray node as separate processes
+(``ray start --head`` + ``ray start --address``), a tiny ``duo run
+--address`` through them, ``duo runs`` and ``duo runs show``, then the same
+run as a Ray job (``ray job submit``, as KubeRay's RayJob submits it) through
+deploy/resume_or_start.py with ``--address auto``. The results are then
+checked in the runs' SQLite store.
 
 Only the processes this test started are stopped: every one of them carries
 a unique environment variable (inherited by everything Ray spawns), and the
@@ -102,7 +105,7 @@ def test_doc_has_a_rehearsal_that_stays_in_its_lane():
     assert len(blocks) >= 2
     script = "\n".join(blocks)
     for needed in ("ray start --head", "ray start --address", "duo run --address",
-                   "duo runs --run-dir", "duo runs show"):
+                   "duo runs --run-dir", "duo runs show", "ray job submit"):
         assert needed in script, needed
     assert not re.search(r"\bray\s+stop\b", script), "the tested commands must not run `ray stop`"
     ports = [int(p) for p in re.findall(r"--[\w-]*port=(\d+)", script)]
@@ -147,21 +150,29 @@ def test_rehearsal_runs_as_written():
         "RAY_USAGE_STATS_ENABLED": "0",  # no network here
     })
     try:
-        done = subprocess.run(["bash", "-c", script], env=env, cwd=base, capture_output=True,
+        # From the repository root, as the doc says (the job's entrypoint is
+        # the wrapper in the checkout); everything is written under ``base``.
+        done = subprocess.run(["bash", "-c", script], env=env, cwd=REPO, capture_output=True,
                               text=True, timeout=240)
         output = done.stdout + done.stderr
         tails = f"stdout:\n{done.stdout[-3000:]}\nstderr:\n{done.stderr[-5000:]}"
         assert done.returncode == 0, tails
         assert _active_nodes(env) == 2
-        assert "COMPLETE" in output and "evaluations 24/24 (0 failed, 0 pending)" in output
+        assert "evaluations 24/24 (0 failed, 0 pending)" in output  # duo runs show
         (runs,) = base.glob("tmp.*/runs")
-        (run,) = list_runs(runs)
-        progress = run_progress(runs, run.id)
-        assert progress.run.status == "COMPLETE" and progress.evals_done == 24
-        # Two actors (one per node: each node offers one CPU) did the work.
-        workers = {e.worker for e in evaluations(runs, run.id)}
-        assert len(workers) == 2, workers
-        assert run.config.dispatch.address == "127.0.0.1:6400"
+        first, second = list_runs(runs)
+        # 1: `duo run --address HOST:PORT` from the shell; 2: a Ray job whose
+        # entrypoint (the wrapper) ran `duo run --address auto` on the head.
+        assert first.config.dispatch.address == "127.0.0.1:6400"
+        assert second.config.dispatch.address == "auto"
+        assert "no unfinished run with this configuration" in output
+        assert re.search(r"Job '\S+' succeeded", output)
+        for run in (first, second):
+            progress = run_progress(runs, run.id)
+            assert progress.run.status == "COMPLETE" and progress.evals_done == 24
+            # Two actors (one per node: each node offers one CPU) did the work.
+            workers = {e.worker for e in evaluations(runs, run.id)}
+            assert len(workers) == 2, workers
     finally:
         leftover = _end_marked(marker)
         shutil.rmtree(base, ignore_errors=True)

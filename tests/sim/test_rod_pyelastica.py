@@ -1,6 +1,6 @@
 """Trajectories of our engine against PyElastica 1.0.0 on shared cases (≥ 2,000 steps
 from random initial velocity and spin). Bitwise where the operations are the same;
-see docs/engine.md for the two cases that agree to ~1e-13 instead and why."""
+see docs/engine.md for the two cases that agree to ~1e-12 instead and why."""
 
 from __future__ import annotations
 
