@@ -112,11 +112,11 @@ def main() -> None:
     print(f"octopus fast, {n} controls, batches of 2:")
     print(f"  in-process, 1 thread (reference) {figures['inprocess_evals_per_s']:.2f} evals/s")
     print(
-        f"  Ray, 1 worker          {figures['ray1_evals_per_s']:.2f} evals/s "
+        f"  Ray, 1 worker                    {figures['ray1_evals_per_s']:.2f} evals/s "
         f"({figures['ray1_vs_inprocess']:.2f}x in-process)"
     )
     print(
-        f"  Ray, 2 workers         {figures['ray2_evals_per_s']:.2f} evals/s "
+        f"  Ray, 2 workers                   {figures['ray2_evals_per_s']:.2f} evals/s "
         f"(scaling efficiency {100 * figures['scaling_efficiency_2_workers']:.0f} %)"
     )
     figures.update(breakdown(args.quick))

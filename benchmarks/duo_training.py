@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
 import torch
 
 from benchmarks._common import emit, parser
@@ -36,31 +35,38 @@ from duo.training import autocast, denoiser_loss, make_adam
 DIM = 216
 
 
-def _timeit(fn, repeats: int, warmup: int = 2) -> float:
-    """Best wall time [s] of fn() over ``repeats`` calls after ``warmup``.
+def _best_times(fns: list, repeats: int, warmup: int = 2) -> list[float]:
+    """Best wall time [s] of each fn over ``repeats`` interleaved rounds.
 
     The minimum, not the median: on a shared machine other processes only
-    ever add time, so the best run is the closest to what the code costs,
-    and the reference and the measured step are taken the same way.
+    ever add time, so the best run is the closest to what the code costs.
+    Interleaving (f1, f2, f1, f2, ...) exposes the functions that are
+    compared with each other to the same load, so their ratios are fair.
     """
     for _ in range(warmup):
-        fn()
-    times = []
+        for fn in fns:
+            fn()
+    best = [float("inf")] * len(fns)
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.min(times))
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            best[i] = min(best[i], time.perf_counter() - t0)
+    return best
 
 
-def matmul_gflops(e: int, b: int, w: int, repeats: int, dtype=torch.float32) -> float:
-    """Dense (E, B, W) @ (E, W, W) throughput [GFLOP/s]."""
-    x = torch.randn(e, b, w, dtype=dtype)
-    m = torch.randn(e, w, w, dtype=dtype)
-    out = torch.empty(e, b, w, dtype=dtype)
+def _matmul_reference(e: int, b: int, w: int):
+    """(callable, FLOPs): ten dense (E, B, W) @ (E, W, W) products into a preallocated output."""
+    x = torch.randn(e, b, w)
+    m = torch.randn(e, w, w)
+    out = torch.empty(e, b, w)
     inner = 10
-    t = _timeit(lambda: [torch.bmm(x, m, out=out) for _ in range(inner)], repeats)
-    return 2 * e * b * w * w * inner / t / 1e9
+
+    def run() -> None:
+        for _ in range(inner):
+            torch.bmm(x, m, out=out)
+
+    return run, 2 * e * b * w * w * inner
 
 
 class _Trainer:
@@ -92,15 +98,19 @@ def _denoiser(e: int, width: int, blocks: int) -> EnsembleDenoiser:
 
 
 def training_figures(e: int, width: int, blocks: int, batch: int, repeats: int) -> dict[str, float]:
+    """Reference matmul rate, batched step and E separate steps, measured interleaved."""
     net = _denoiser(e, width, blocks)
     flops = 3 * net.matmul_flops(batch)
+    ref, ref_flops = _matmul_reference(e, batch, width)
     batched = _Trainer([net], batch)
-    t_batched = _timeit(batched.step, repeats)
     separate = _Trainer([member_slice(net, i) for i in range(e)], batch)
-    t_sep = _timeit(separate.step, repeats)
+    t_ref, t_batched, t_sep = _best_times([ref, batched.step, separate.step], repeats)
+    limit = ref_flops / t_ref / 1e9
     return {
+        "matmul_limit_gflops": limit,
         "step_ms": 1e3 * t_batched,
         "train_gflops": flops / t_batched / 1e9,
+        "fraction_of_limit": flops / t_batched / 1e9 / limit,
         "separate_step_ms": 1e3 * t_sep,
         "batched_speedup": t_sep / t_batched,
         "params_per_member": sum(p.numel() for p in net.parameters()) // e,
@@ -109,8 +119,9 @@ def training_figures(e: int, width: int, blocks: int, batch: int, repeats: int) 
 
 def bf16_figures(e: int, width: int, blocks: int, batch: int, repeats: int) -> dict[str, float]:
     net = _denoiser(e, width, blocks)
-    t32 = _timeit(_Trainer([net], batch).step, repeats)
-    t16 = _timeit(_Trainer([net], batch, bf16=True).step, repeats)
+    t32, t16 = _best_times(
+        [_Trainer([net], batch).step, _Trainer([net], batch, bf16=True).step], repeats
+    )
     return {"fp32_step_ms": 1e3 * t32, "bf16_step_ms": 1e3 * t16, "bf16_speedup": t32 / t16}
 
 
@@ -121,7 +132,9 @@ def sampling_figures(
     sched = DDPMScheduler(64)
     gen = torch.Generator().manual_seed(2)
     y = torch.ones(e, per_member)
-    t = _timeit(lambda: sample(net, sched, y, guidance_scale=2.0, generator=gen), repeats, warmup=1)
+    (t,) = _best_times(
+        [lambda: sample(net, sched, y, guidance_scale=2.0, generator=gen)], repeats, warmup=1
+    )
     return {"controls": e * per_member, "sample_s": t, "controls_per_s": e * per_member / t}
 
 
@@ -163,10 +176,10 @@ def main() -> None:
     print(f"DUO ensemble training, E = {e}, d = {DIM}, torch threads = {torch.get_num_threads()}")
     figs: dict[str, object] = {"threads": torch.get_num_threads(), "E": e, "d": DIM}
     for label, s in sizes.items():
-        limit = matmul_gflops(e, s["batch"], s["width"], rep)
-        tr = training_figures(e, s["width"], s["blocks"], s["batch"], rep)
-        tr["matmul_limit_gflops"] = limit
-        tr["fraction_of_limit"] = tr["train_gflops"] / limit
+        # small steps are cheap, and more repeats make the best-of robust to the noise
+        r = rep if label == "default" else 5 * rep
+        tr = training_figures(e, s["width"], s["blocks"], s["batch"], r)
+        limit = tr["matmul_limit_gflops"]
         figs[label] = {**s, **tr}
         print(
             f"[{label}] width {s['width']}, {s['blocks']} blocks, batch {s['batch']}/member, "

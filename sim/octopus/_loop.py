@@ -18,6 +18,9 @@ in PyElastica's Position-Verlet order. One step of one candidate::
 Every candidate integrates independently inside its own ``prange`` iteration,
 so a diverging candidate stops only itself: divergence is checked every
 ``CHECK_EVERY`` steps and at the end, and the candidate's loop ends there.
+All kernels use ``error_model="numpy"``: a division by zero yields inf/NaN,
+which the divergence check reports for that candidate, instead of raising
+an exception that would abort the whole batch (and it lets loops vectorise).
 """
 
 from __future__ import annotations
@@ -103,7 +106,7 @@ N_CST = 15
 PULSE_CUT_Z2 = 2.0 * np.log(1.0e4)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _activations(amp, width, peak, t, cycle, act):
     """act[m, e] = amp exp(-(d/w)²/2), d = t - peak wrapped into [-T/2, T/2); 0 beyond the cut."""
     for m in range(amp.shape[0]):
@@ -117,7 +120,7 @@ def _activations(amp, width, peak, t, cycle, act):
             act[m, e] = a * np.exp(-0.5 * z2) if z2 < PULSE_CUT_Z2 else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _aabb(x, ws, k0, box):
     """Bounding box of nodes k0.. grown by max radius + max element length; box (6,)."""
     ne = x.shape[1] - 1
@@ -139,7 +142,7 @@ def _aabb(x, ws, k0, box):
         box[2 * i + 1] = hi + grow
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _boxes_overlap(a, b):
     for i in range(3):
         if a[2 * i + 1] < b[2 * i] or b[2 * i + 1] < a[2 * i]:
@@ -147,7 +150,7 @@ def _boxes_overlap(a, b):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _elements_in_box(x, ws, k0, box):
     """First and last element (>= k0) whose grown segment box meets ``box``; (-1, -1) if none."""
     ne = x.shape[1] - 1
@@ -169,7 +172,7 @@ def _elements_in_box(x, ws, k0, box):
     return first, last
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _record(f, x, act, sx, sQ, tr_x, tr_act, tr_body):
     """Store frame f: arm nodes (M, 3, n+1), activations (M, 9), body (12,) = x, Q rows."""
     for m in range(x.shape[0]):
@@ -184,7 +187,7 @@ def _record(f, x, act, sx, sQ, tr_x, tr_act, tr_body):
             tr_body[f, 3 + 3 * i + j] = sQ[i, j]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _check(x, v, w, sx, sv, bound):
     """(code, arm) of the first diverged arm, arm = -1 for the body."""
     for m in range(x.shape[0]):
@@ -199,7 +202,7 @@ def _check(x, v, w, sx, sv, bound):
     return DIV_OK, 0
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def run_batch(
     x,
     v,

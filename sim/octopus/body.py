@@ -24,7 +24,7 @@ from sim._rod_joint import fixed_joint
 BODY_SLIP_EPS_M_S = 1.0e-3
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lab_omega(sQ, sw):
     """Angular velocity in the lab frame, Qᵀ ω."""
     return (
@@ -34,14 +34,14 @@ def _lab_omega(sQ, sw):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _add_lab_torque(sQ, st, c0, c1, c2):
     """st += Q c (lab-frame torque into the body's material frame)."""
     for i in range(3):
         st[i] += sQ[i, 0] * c0 + sQ[i, 1] * c1 + sQ[i, 2] * c2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def body_floor_contact(sx, sv, sQ, sw, sf, st, radius_m, k_n_m, nu_ns_m, mu):
     """Floor (z = 0) contact of the sphere; adds to sf (3,) [N] and st (3,) [N m, body frame]."""
     pen = radius_m - sx[2]
@@ -64,7 +64,7 @@ def body_floor_contact(sx, sv, sQ, sw, sf, st, radius_m, k_n_m, nu_ns_m, mu):
     _add_lab_torque(sQ, st, radius_m * fy, -radius_m * fx, 0.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def arm_body_joint(
     sx, sv, sQ, sw, sf, st, attach, x, v, Q, w, ext_f, ext_t, joint, zero_joint, rest_rot
 ):

@@ -55,7 +55,7 @@ G_FMAX = 5  # maximum force sigma_max × rest fibre area [N]
 G_ROWS = 6
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def hill_force_length(lam):
     """COOMM force–length weight h(lambda) at full activation [-]."""
     h = ((3.06 * lam - 13.64) * lam + 18.01) * lam - 6.44
@@ -135,7 +135,7 @@ MS_INV_E = 6  # 1 / dilatation at the elements [-]
 MS_ROWS = 7
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def muscle_loads(ws, geom, fibre_element, tm_fmax, act, scratch, extra_n, extra_tau):
     """Muscle resultants of one arm, written (not added) into the extra buffers.
 

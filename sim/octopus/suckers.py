@@ -46,7 +46,7 @@ def sucker_lengths(preset: OctopusPreset) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sucker_loads(
     x, v, Q, prm, ws, lengths, a_p, a_m, capture_m, adhesion_n_m, damping_ns_m2, dt, ext_f
 ):

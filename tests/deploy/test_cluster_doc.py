@@ -139,8 +139,9 @@ def _active_nodes(env: dict[str, str], wait_s: float = 30.0) -> int:
 @pytest.mark.timeout(300)
 def test_rehearsal_runs_as_written():
     script = "set -euo pipefail\n" + "\n".join(rehearsal_blocks(DOC.read_text())) + "\n"
-    # A short base folder: Ray's Unix socket paths under it must stay < 108 bytes.
-    base = Path(tempfile.mkdtemp(prefix="duo-deploy-", dir="/tmp"))
+    # A short base folder: Ray's Unix socket paths under it (the dashboard's
+    # .../session_<date>_<pid>/sockets/dash_TaskEventsHead) must stay < 108 bytes.
+    base = Path(tempfile.mkdtemp(prefix="d", dir="/tmp"))
     marker = f"DUO_DEPLOY_TEST_MARK={uuid.uuid4().hex}"
     env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_")}
     env.update({

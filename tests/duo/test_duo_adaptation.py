@@ -89,3 +89,15 @@ def test_duo_edit_cli_on_a_stored_run(tmp_path):
         app, ["edit", "nope", "--channels", "0", "--run-dir", str(tmp_path)]
     )
     assert missing.exit_code != 0
+
+
+def test_edit_cli_uses_the_simulator_constraint_presets():
+    from duo.cli_commands import _constraints
+    from sim.control import CONSTRAINT_PRESETS, DIM, constraint_preset
+
+    u = np.random.default_rng(0).uniform(-1, 1, (3, DIM))
+    got = _constraints("all", None, 0.0, u)
+    assert [label for label, _, _ in got] == list(CONSTRAINT_PRESETS)
+    for label, mask, values in got:
+        ref_mask, ref_values = constraint_preset(label, u)
+        assert np.array_equal(mask, ref_mask) and np.array_equal(values, ref_values)

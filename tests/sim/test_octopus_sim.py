@@ -157,3 +157,38 @@ def test_concurrent_calls_from_threads(base_results):
         outs = list(pool.map(lambda i: evaluate_batch(u[1:2], "fast"), range(2)))
     for out in outs:
         np.testing.assert_array_equal(out.dx_m, r.dx_m[1:2])
+
+
+def test_body_rests_on_the_floor_and_arms_stay_attached():
+    from sim.octopus import get_preset
+    from sim.octopus.model import build_model
+
+    p = get_preset("fast")
+    model = build_model(p)
+    state = initial_state(1, "fast")
+    # settled mantle: the floor carries its weight (measured: 55 %; the arms carry the rest)
+    mass = model.sprm[0]
+    pen = p.body_radius_m - state.sx[0, 2]
+    assert (
+        0.25 * mass * p.gravity_m_s2 / p.body_floor_k_n_m
+        < pen
+        < 3 * mass * p.gravity_m_s2 / p.body_floor_k_n_m
+    )
+    run_cycles(state, reference_gait()[None], "fast")
+    for m in range(8):
+        attach = state.sx[0] + state.sQ[0].T @ model.attach[m]
+        assert np.linalg.norm(state.x[0, m, :, 0] - attach) < 2e-3  # joint holds within 2 mm
+
+
+def test_chunked_batches_give_the_same_numbers(base_results, monkeypatch):
+    import sim.octopus.simulate as simulate
+
+    u, r = base_results
+    monkeypatch.setattr(simulate, "CHUNK", 2)
+    chunked = evaluate_batch(u, "fast", record=True)
+    np.testing.assert_array_equal(chunked.dx_m, r.dx_m)
+    np.testing.assert_array_equal(chunked.dphi_rad, r.dphi_rad)
+    assert chunked.frames["arms"].shape[0] == 3
+    np.testing.assert_allclose(
+        chunked.frames["body"][:, -1, 0] - chunked.frames["body"][:, 0, 0], r.dx_m
+    )
