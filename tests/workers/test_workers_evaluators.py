@@ -126,10 +126,12 @@ def test_ray_evaluator_replaces_an_actor_ray_gave_up_on(ray_local):
     u = _controls(12, seed=4)
     with RayEvaluator(slow, num_workers=2, max_restarts=0, max_task_retries=0, resubmits=1) as ev:
         pids = ev.worker_pids()
-        killer = threading.Timer(0.4, os.kill, args=(pids[1], signal.SIGKILL))
-        killer.start()
-        results = list(ev.map_batches(((i, i + 2), u[i : i + 2]) for i in range(0, 12, 2)))
-        killer.join()
+        results = []
+        for res in ev.map_batches(((i, i + 2), u[i : i + 2]) for i in range(0, 12, 2)):
+            if not results:
+                # both actors still hold queued batches: this kill hits work in flight
+                os.kill(pids[1], signal.SIGKILL)
+            results.append(res)
         assert sorted(r.key for r in results) == [(i, i + 2) for i in range(0, 12, 2)]
         assert max(r.attempts for r in results) == 2  # one batch was resubmitted by us
         assert all(r.result.ok.all() for r in results)
