@@ -167,7 +167,8 @@ class RayEvaluator(Evaluator):
     def map_batches(self, batches: Iterable[tuple[Hashable, np.ndarray]]) -> Iterator[BatchResult]:
         source = iter(batches)
         retry: deque[tuple[Hashable, np.ndarray, int]] = deque()
-        inflight: dict[Any, tuple[Hashable, np.ndarray, int, int]] = {}
+        # ref -> (key, controls, attempts, slot, the actor handle it was sent to)
+        inflight: dict[Any, tuple[Hashable, np.ndarray, int, int, Any]] = {}
         load = [0] * len(self._actors)
         exhausted = False
 
@@ -190,20 +191,24 @@ class RayEvaluator(Evaluator):
                 if item is None:
                     break
                 slot = int(np.argmin(load))
-                ref = self._actors[slot].evaluate.remote(item[1])
-                inflight[ref] = (*item, slot)
+                actor = self._actors[slot]
+                ref = actor.evaluate.remote(item[1])
+                inflight[ref] = (*item, slot, actor)
                 load[slot] += 1
             if not inflight:
                 return
             (ref,), _ = ray.wait(list(inflight), num_returns=1)
-            key, controls, attempts, slot = inflight.pop(ref)
+            key, controls, attempts, slot, actor = inflight.pop(ref)
             load[slot] -= 1
             try:
                 result, label, wall_s = ray.get(ref)
             except RayActorError as err:
-                # Ray has used up its restarts/retries for this actor: replace it.
-                log.warning("worker %d lost (%s); replacing it", slot, type(err).__name__)
-                self._replace(slot)
+                # Ray has used up its restarts/retries for this actor: replace it,
+                # once - the other tasks it held fail too and must not replace
+                # the replacement.
+                if self._actors[slot] is actor:
+                    log.warning("worker %d lost (%s); replacing it", slot, type(err).__name__)
+                    self._replace(slot)
                 if attempts <= self.resubmits:
                     retry.append((key, controls, attempts + 1))
                 else:

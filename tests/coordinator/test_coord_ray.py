@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import signal
-import threading
 
 import numpy as np
 import pytest
@@ -17,17 +16,21 @@ from workers import make_evaluator
 
 
 class _KillWorkerDuringDispatch(RunProgress):
-    """SIGKILLs one actor's process shortly after iteration 1's dispatch starts."""
+    """SIGKILLs one actor's process when iteration 1's first batch result arrives.
+
+    At that moment the other batches of the iteration are queued or running
+    on both actors, so the kill always hits work in flight.
+    """
 
     def __init__(self, total, pid):
         super().__init__(total, quiet=True)
-        self.pid, self.timer = pid, None
+        self.pid, self.killed = pid, False
 
-    def start_dispatch(self, n, done_already):
-        if self._label.startswith("iteration 1/") and self.timer is None:
-            self.timer = threading.Timer(0.3, os.kill, args=(self.pid, signal.SIGKILL))
-            self.timer.start()
-        super().start_dispatch(n, done_already)
+    def evaluated(self, n, best):
+        if self._label.startswith("iteration 1/") and not self.killed:
+            os.kill(self.pid, signal.SIGKILL)
+            self.killed = True
+        super().evaluated(n, best)
 
 
 @pytest.mark.timeout(300)
@@ -54,7 +57,7 @@ def test_ray_run_survives_a_killed_worker_and_records_failures(tmp_path, ray_loc
         pids = ev.worker_pids()
         progress = _KillWorkerDuringDispatch(cfg.budget.total_evals, pids[0])
         result = start_run(cfg, evaluator=ev, progress=progress)
-        progress.timer.join()
+        assert progress.killed
         assert pids[0] not in ev.worker_pids()  # the actor was restarted in a new process
     rows = evaluations(tmp_path, result.run_id)
     assert len(rows) == 36 and len({(r.iteration, r.candidate) for r in rows}) == 36

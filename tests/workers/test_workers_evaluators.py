@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import os
 import signal
-import threading
-import time
 
 import numpy as np
 import pytest
@@ -83,20 +81,16 @@ def test_ray_evaluator_same_results_completion_order_and_worker_loss(ray_local):
         assert len(set(pids)) == 2 and os.getpid() not in pids
         np.testing.assert_array_equal(ev.evaluate(u, batch_size=4).values, expected)
 
-        # Kill one actor's process while batches are in flight.
+        # Kill one actor's process at the first result: both still hold batches.
         keys = [(i, i + 4) for i in range(0, 40, 4)]
-        killer = threading.Timer(0.3, os.kill, args=(pids[0], signal.SIGKILL))
-        killer.start()
         got = {}
         workers = set()
-        t0 = time.perf_counter()
         for res in ev.map_batches((k, u[k[0] : k[1]]) for k in keys):
+            if not got:
+                os.kill(pids[0], signal.SIGKILL)
             got[res.key] = res.result.values
             workers.add(res.worker)
             assert res.result.ok.all()
-        killer.join()
-        # the kill landed while batches were still running (10 batches x 0.1 s per actor)
-        assert time.perf_counter() - t0 > 0.4
         assert sorted(got) == keys
         np.testing.assert_array_equal(np.concatenate([got[k] for k in keys]), expected)
         assert len(workers) >= 2
