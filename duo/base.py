@@ -48,7 +48,9 @@ class Optimizer(abc.ABC):
         """Restore a snapshot produced by ``state_dict``."""
 
     @staticmethod
-    def check_told(controls: np.ndarray, values: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    def check_told(
+        controls: np.ndarray, values: np.ndarray, dim: int
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Validate a ``tell`` and return (u (B, d) float64, y (B,) float64)."""
         u = np.asarray(controls, dtype=np.float64)
         y = np.asarray(values, dtype=np.float64).reshape(-1)

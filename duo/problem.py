@@ -88,7 +88,9 @@ class BatchObjective(abc.ABC):
         """Validate and return ``controls`` as a C-contiguous (B, d) float64 array."""
         u = np.ascontiguousarray(controls, dtype=np.float64)
         if u.ndim != 2 or u.shape[1] != self.dim:
-            raise ValueError(f"{self.name}: controls must have shape (B, {self.dim}), got {u.shape}")
+            raise ValueError(
+                f"{self.name}: controls must have shape (B, {self.dim}), got {u.shape}"
+            )
         if not np.all(np.isfinite(u)):
             raise ValueError(f"{self.name}: controls contain NaN or inf")
         if u.size and (u.min() < -1.0 - 1e-12 or u.max() > 1.0 + 1e-12):

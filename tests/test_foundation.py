@@ -18,14 +18,20 @@ def test_package_imports(pkg):
 
 def test_cli_help_lists_info():
     out = subprocess.run(
-        [sys.executable, "-m", "coordinator.cli", "--help"], capture_output=True, text=True, check=True
+        [sys.executable, "-m", "coordinator.cli", "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
     ).stdout
     assert "info" in out
 
 
 def test_cli_info_runs():
     out = subprocess.run(
-        [sys.executable, "-m", "coordinator.cli", "info"], capture_output=True, text=True, check=True
+        [sys.executable, "-m", "coordinator.cli", "info"],
+        capture_output=True,
+        text=True,
+        check=True,
     ).stdout
     assert "torch" in out and "numba" in out
 
