@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -214,12 +215,19 @@ class CheckpointSpec(_Spec):
     )
 
 
+def default_run_dir() -> Path:
+    """The root folder when none is given: ``$DUO_RUN_DIR`` or ``./runs``."""
+    return Path(os.environ.get("DUO_RUN_DIR", "runs"))
+
+
 class RunConfig(_Spec):
     """Everything that defines a run; stored with it."""
 
     name: str | None = Field(None, description="human label; the run id is generated")
     run_dir: Path = Field(
-        Path("runs"), description="root folder: the SQLite store duo.sqlite and one folder per run"
+        default_factory=lambda: default_run_dir(),
+        description="root folder: the SQLite store duo.sqlite and one folder per run "
+        "(default $DUO_RUN_DIR or ./runs)",
     )
     seed: int = Field(
         0, ge=0, description="seed of the optimizer (its RNG streams and network inits)"

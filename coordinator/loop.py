@@ -20,7 +20,6 @@ interrupted and an uninterrupted run feed the optimizer identical data.
 from __future__ import annotations
 
 import logging
-import os
 import secrets
 import time
 from dataclasses import dataclass
@@ -30,7 +29,14 @@ from pathlib import Path
 import numpy as np
 
 from coordinator.checkpoint import delete_checkpoint_file, load_checkpoint, save_checkpoint
-from coordinator.config import RunConfig, load_config, merge, parse_override, validate
+from coordinator.config import (
+    RunConfig,
+    default_run_dir,
+    load_config,
+    merge,
+    parse_override,
+    validate,
+)
 from coordinator.lock import RunLock
 from coordinator.optimizers import build_optimizer, objective_dim, restore_optimizer
 from coordinator.progress import RunProgress
@@ -372,5 +378,5 @@ def load_run_config(
 
 
 def default_root() -> Path:
-    """Where ``duo runs`` looks when not told: ``$DUO_RUN_DIR`` or ``./runs``."""
-    return Path(os.environ.get("DUO_RUN_DIR", "runs"))
+    """Where the commands look when not told: ``$DUO_RUN_DIR`` or ``./runs``."""
+    return default_run_dir()

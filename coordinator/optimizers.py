@@ -40,6 +40,12 @@ def build_optimizer(config: RunConfig, dim: int) -> Optimizer:
             f"optimizer.options: set {sorted(reserved)} with their own fields "
             "(seed, optimizer.ablation, optimizer.device), not in options"
         )
+    options = dict(opt.options)
+    if config.torch_threads is not None:
+        # DUO re-applies its thread count around every fit/propose: a numba
+        # parallel kernel run in the same process (in-process evaluation, the
+        # API) resets torch's count through the shared OpenMP runtime.
+        options.setdefault("threads", config.torch_threads)
     try:
         duo_config = DUOConfig.preset(
             opt.preset,
@@ -47,7 +53,7 @@ def build_optimizer(config: RunConfig, dim: int) -> Optimizer:
             seed=config.seed,
             ablation=opt.ablation,
             device=opt.device,
-            **opt.options,
+            **options,
         )
         return DUO(duo_config)
     except (ValueError, TypeError) as err:

@@ -40,6 +40,8 @@ from duo.training import autocast, train_denoisers, train_surrogates
 
 STATE_VERSION = 1
 _PREDICT_CHUNK = 4096
+#: |normalised target| above which a request is refused (float32 headroom)
+_MAX_NORMALISED_TARGET = 1e6
 _F = TypeVar("_F", bound=Callable[..., Any])
 
 
@@ -362,7 +364,15 @@ class DUO(Optimizer):
         )
         if not np.all(np.isfinite(y)):
             raise ValueError("target y must be finite")
-        return self._normalise(y)
+        yn = self._normalise(y)
+        # the networks run in float32: a target whose normalised value does not
+        # fit there would come back as NaN controls instead of an error
+        if np.any(np.abs(yn) > _MAX_NORMALISED_TARGET):
+            raise ValueError(
+                f"target y normalises to {float(np.max(np.abs(yn))):.3g} times the data's range; "
+                f"at most {_MAX_NORMALISED_TARGET:g} is accepted"
+            )
+        return yn
 
     @_computes
     def sample(

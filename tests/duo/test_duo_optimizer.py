@@ -206,3 +206,19 @@ def test_bf16_autocast_runs():
     opt = DUO(tiny(bf16=True))
     run(opt, f, 2, 8)
     assert np.isfinite(opt.last_fit["denoiser_loss"]).all()
+
+
+def test_targets_outside_float32_headroom_are_refused():
+    f = make_benchmark("ackley", DIM)
+    opt = DUO(tiny())
+    run(opt, f, 1, 12)
+    opt.fit()
+    lo, hi = opt.y_range
+    mask = np.zeros(DIM, bool)
+    mask[0] = True
+    for bad in (1e300, -1e300):
+        with pytest.raises(ValueError, match="normalises to"):
+            opt.sample(2, y_target=bad, seed=0)
+        with pytest.raises(ValueError, match="normalises to"):
+            opt.edit(np.zeros((1, DIM)), mask, np.zeros(DIM), target_y=bad, seed=0)
+    assert np.all(np.isfinite(opt.sample(2, y_target=hi + 10 * (hi - lo), seed=0)))
