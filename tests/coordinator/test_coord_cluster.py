@@ -92,7 +92,7 @@ def _processes_under(temp_dir: str) -> list[int]:
 @pytest.fixture
 def two_node_cluster():
     if _port_open(6390):
-        pytest.skip("port 6390 is taken (another cluster of this test?)")
+        pytest.fail("port 6390 is taken: stop whatever listens there (another Ray cluster?)")
     temp_dir = tempfile.mkdtemp(
         prefix="coordray", dir="/tmp"
     )  # short: Ray's socket paths are length-limited
