@@ -3,7 +3,7 @@
 Three narrow seams connect the service to the rest of the project:
 
 * a *model*: any object with DUO's serving methods (``sample``, ``predict``,
-  ``edit``, ``y_range``; CONTRACTS.md "DUO -> COORD / API"), wrapped with its
+  ``edit``, ``y_range``; docs/architecture.md), wrapped with its
   run's metadata in :class:`ServedModel`;
 * a :class:`RunCatalog`: the coordinator's read API over runs, their
   per-iteration statistics and their checkpoints;

@@ -1,7 +1,7 @@
 """The CyberOctopus control vector: layout, names, pulse maps, editing presets.
 
 A control is ``u in [-1, 1]^216`` = 8 arms x 9 actuation elements x 3 pulse
-parameters, arm-major and element-major within an arm (CONTRACTS.md):
+parameters, arm-major and element-major within an arm (docs/architecture.md):
 
     index = arm * 27 + element * 3 + param        (all 0-based)
 
@@ -130,7 +130,7 @@ def activation(
     return np.asarray(amplitude) * np.exp(-0.5 * (d / np.asarray(width_s)) ** 2)
 
 
-# --- editing constraints (lead's decision, CONTRACTS.md) -------------------
+# --- editing constraints (docs/architecture.md) -------------------
 
 CONSTRAINT_PRESETS: tuple[str, ...] = ("muscles_x0.75", "suction_x0.25", "arms_1357_off")
 

@@ -1,4 +1,4 @@
-"""Control layout, names, pulse maps and editing presets (CONTRACTS.md)."""
+"""Control layout, names, pulse maps and editing presets (docs/architecture.md)."""
 
 import numpy as np
 import pytest
