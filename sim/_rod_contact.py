@@ -247,18 +247,7 @@ def _plane_friction(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, nx, ny, nz,
     for k in range(ne):
         # kinetic rolling torque of this element first (it is what PyElastica's
         # static rolling friction reads), then the element totals for statics
-        rad = ws[W_RAD, k]
-        arm0 = -nx * rad
-        arm1 = -ny * rad
-        arm2 = -nz * rad
-        fd0 = ws[W_C_FD + 0, k]
-        fd1 = ws[W_C_FD + 1, k]
-        fd2 = ws[W_C_FD + 2, k]
-        c0 = arm1 * fd2 - arm2 * fd1
-        c1 = arm2 * fd0 - arm0 * fd2
-        c2 = arm0 * fd1 - arm1 * fd0
-        for i in range(3):
-            ext_t[i, k] += Q[i, 0, k] * c0 + Q[i, 1, k] * c1 + Q[i, 2, k] * c2
+        _add_arm_torque(Q, ws, W_C_FD, ext_t, nx, ny, nz, k)
         f0 = ws[W_C_FB + 0, k]
         f1 = ws[W_C_FB + 1, k]
         f2 = ws[W_C_FB + 2, k]
@@ -302,22 +291,29 @@ def _plane_friction(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, nx, ny, nz,
     _add_arm_torques(Q, ws, ext_t, nx, ny, nz, ne)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_arm_torque(Q, ws, row, ext_t, nx, ny, nz, k):
+    """ext_t[:, k] += Q (arm × F) for the element force F in ws[row:row+3, k], with
+    arm = -normal · radius (the contact point)."""
+    rad = ws[W_RAD, k]
+    arm0 = -nx * rad
+    arm1 = -ny * rad
+    arm2 = -nz * rad
+    f0 = ws[row + 0, k]
+    f1 = ws[row + 1, k]
+    f2 = ws[row + 2, k]
+    c0 = arm1 * f2 - arm2 * f1
+    c1 = arm2 * f0 - arm0 * f2
+    c2 = arm0 * f1 - arm1 * f0
+    for i in range(3):
+        ext_t[i, k] += Q[i, 0, k] * c0 + Q[i, 1, k] * c1 + Q[i, 2, k] * c2
+
+
 @njit(cache=True, error_model="numpy")
 def _add_arm_torques(Q, ws, ext_t, nx, ny, nz, ne):
-    """ext_t[:, k] += Q (arm × F_B) with arm = -normal · radius (the contact point)."""
+    """ext_t[:, k] += Q (arm × F_B) for every element."""
     for k in range(ne):
-        rad = ws[W_RAD, k]
-        arm0 = -nx * rad
-        arm1 = -ny * rad
-        arm2 = -nz * rad
-        fb0 = ws[W_C_FB + 0, k]
-        fb1 = ws[W_C_FB + 1, k]
-        fb2 = ws[W_C_FB + 2, k]
-        c0 = arm1 * fb2 - arm2 * fb1
-        c1 = arm2 * fb0 - arm0 * fb2
-        c2 = arm0 * fb1 - arm1 * fb0
-        for i in range(3):
-            ext_t[i, k] += Q[i, 0, k] * c0 + Q[i, 1, k] * c1 + Q[i, 2, k] * c2
+        _add_arm_torque(Q, ws, W_C_FB, ext_t, nx, ny, nz, k)
 
 
 @njit(cache=True, error_model="numpy", inline="always")

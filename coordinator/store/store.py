@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from dataclasses import fields
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 from sqlalchemy import func, select, update
@@ -37,6 +39,8 @@ from coordinator.store.records import (
     control_to_bytes,
 )
 from duo.problem import EvalStatus, EvaluationBatch
+
+_R = TypeVar("_R")
 
 DB_NAME = "duo.sqlite"
 # Extras that have their own columns; every other info key goes to info_json.
@@ -436,79 +440,35 @@ class Store:
 # ------------------------------------------------------------------ converters
 
 
+def _from_row(record_type: type[_R], row: object, **converted: object) -> _R:
+    """A frozen record from an ORM row: each field copied from the row's attribute of
+    the same name, except those given already ``converted``."""
+    values = {
+        f.name: converted[f.name] if f.name in converted else getattr(row, f.name)
+        for f in fields(record_type)
+    }
+    return record_type(**values)
+
+
 def _run_record(r: RunRow) -> RunRecord:
-    return RunRecord(
-        id=r.id,
-        name=r.name,
-        status=r.status,
-        config_json=r.config_json,
-        objective=r.objective,
-        method=r.method,
-        dim=r.dim,
-        seed=r.seed,
-        iterations_planned=r.iterations_planned,
-        evals_planned=r.evals_planned,
-        code_version=r.code_version,
-        error=r.error,
-        created_at=r.created_at,
-        updated_at=r.updated_at,
-    )
+    return _from_row(RunRecord, r)
 
 
 def _iteration_record(r: IterationRow) -> IterationRecord:
-    return IterationRecord(
-        run_id=r.run_id,
-        index=r.index,
-        phase=r.phase,
-        n_candidates=r.n_candidates,
-        train_s=r.train_s,
-        propose_s=r.propose_s,
-        simulate_s=r.simulate_s,
-        persist_s=r.persist_s,
-        checkpoint_s=r.checkpoint_s,
-        n_ok=r.n_ok,
-        n_failed=r.n_failed,
-        y_min=r.y_min,
-        y_max=r.y_max,
-        y_mean=r.y_mean,
-        best_so_far=r.best_so_far,
-        started_at=r.started_at,
-        finished_at=r.finished_at,
-    )
+    return _from_row(IterationRecord, r)
 
 
 def _evaluation_record(r: EvaluationRow) -> EvaluationRecord:
-    return EvaluationRecord(
-        run_id=r.run_id,
-        iteration=r.iteration,
-        candidate=r.candidate,
+    return _from_row(
+        EvaluationRecord,
+        r,
         control=control_from_bytes(r.control),
-        status=r.status,
-        reason=r.reason,
-        y=r.y,
-        dx_m=r.dx_m,
-        dy_m=r.dy_m,
-        dphi_rad=r.dphi_rad,
         info=EvaluationRecord.parse_info(r.info_json),
-        worker=r.worker,
-        attempts=r.attempts,
-        wall_s=r.wall_s,
-        created_at=r.created_at,
-        finished_at=r.finished_at,
     )
 
 
 def _checkpoint_record(r: CheckpointRow) -> CheckpointRecord:
-    return CheckpointRecord(
-        run_id=r.run_id,
-        iteration=r.iteration,
-        phase=r.phase,
-        path=r.path,
-        sha256=r.sha256,
-        size_bytes=r.size_bytes,
-        deleted=r.deleted,
-        created_at=r.created_at,
-    )
+    return _from_row(CheckpointRecord, r)
 
 
 def _checkpoint_row(c: CheckpointRecord) -> CheckpointRow:
