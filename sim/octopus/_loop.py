@@ -25,9 +25,6 @@ an exception that would abort the whole batch (and it lets loops vectorise).
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import numpy as np
 from numba import njit, prange
 
@@ -47,38 +44,6 @@ from sim._rod_layout import DAMP_UNIFORM, DIV_NONFINITE, DIV_OK, DIV_OUT_OF_BOUN
 from sim.octopus.body import arm_body_joint, body_floor_contact
 from sim.octopus.muscles import muscle_loads
 from sim.octopus.suckers import sucker_loads
-
-
-def _refresh_cache_stamp() -> None:
-    """Make numba's on-disk caches of the octopus kernels follow their dependencies.
-
-    numba validates a cached function by its own file's timestamp only, while
-    these kernels inline others from other files (the rod engine's; the loop
-    also the muscles', suckers' and body's): after an edit there, a stale
-    compiled kernel would run silently. So, before anything is compiled, each
-    file's timestamp is moved past its newest dependency's, which invalidates
-    its cache entries.
-    """
-    here = Path(__file__)
-    engine = [
-        here.parent.parent / f
-        for f in ("_rod_kernels.py", "_rod_contact.py", "_rod_joint.py", "_rod_layout.py")
-    ]
-    ours = [here.parent / f for f in ("muscles.py", "suckers.py", "body.py")]
-    try:
-        newest = max(p.stat().st_mtime for p in engine)
-        for p in ours:
-            if p.stat().st_mtime <= newest:
-                os.utime(p, (newest + 1.0, newest + 1.0))
-        newest = max(p.stat().st_mtime for p in engine + ours)
-        if here.stat().st_mtime <= newest:
-            os.utime(here, (newest + 1.0, newest + 1.0))
-    except OSError:
-        # a read-only install cannot be edited, so it cannot go stale either
-        pass
-
-
-_refresh_cache_stamp()
 
 CHECK_EVERY = 50
 

@@ -46,6 +46,7 @@ class Case:
     joints: tuple = ()
     clamp_base: tuple | None = None
     mode: str = "exact"
+    engine: str = "auto"
 
 
 def random_rod(rng, n, start, direction=(1.0, 0.0, 0.0), normal=(0.0, 0.0, 1.0), length=0.2,
@@ -67,7 +68,7 @@ def build_ours(case: Case):
     system = RodSystem(
         rods, case.dt, gravity_m_s2=case.gravity, damping=case.damping, plane=case.plane,
         contacts=case.contacts, sphere=case.sphere, joints=case.joints,
-        clamp_base=case.clamp_base, mode=case.mode,
+        clamp_base=case.clamp_base, mode=case.mode, engine=case.engine,
     )
     state = system.initial_state(1)
     for j, rc in enumerate(case.rods):

@@ -5,6 +5,7 @@ see docs/engine.md for the two cases that agree to ~1e-12 instead and why."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from sim.rod_system import ContactPair, DampingSpec, JointSpec, PlaneSpec, SphereSpec
 
@@ -39,30 +40,43 @@ def _compare(R, case, tol: float):
     return state, ref
 
 
-def test_free_rod_gravity_uniform_damping_bitwise(rng, rodref):
-    case = rodref.Case(rods=[rodref.random_rod(rng, N, start=(0.0, 0.0, 0.5))], steps=STEPS,
+# the rod-major engine and the batch-innermost one (a batch of one rod takes a
+# chunk of lanes that all hold copies of it)
+ENGINES = pytest.mark.parametrize("engine", ["rods", "lanes"])
+
+
+@ENGINES
+def test_free_rod_gravity_uniform_damping_bitwise(rng, rodref, engine):
+    case = rodref.Case(
+        engine=engine, rods=[rodref.random_rod(rng, N, start=(0.0, 0.0, 0.5))], steps=STEPS,
                 damping=DampingSpec(uniform_per_s=0.5))
     _compare(rodref, case, 0.0)
 
 
-def test_free_rod_gravity_physical_damping(rng, rodref):
+@ENGINES
+def test_free_rod_gravity_physical_damping(rng, rodref, engine):
     # PyElastica raises the rotational factor to the dilatation with numpy's
     # SIMD pow (SVML), we with libm's pow: they differ by <= 1 ulp per call.
-    case = rodref.Case(rods=[rodref.random_rod(rng, N, start=(0.0, 0.0, 0.5))], steps=STEPS,
+    case = rodref.Case(
+        engine=engine, rods=[rodref.random_rod(rng, N, start=(0.0, 0.0, 0.5))], steps=STEPS,
                 damping=DampingSpec(translational=0.01, rotational=1e-5))
     _compare(rodref, case, REL_TOL_NUMPY_PATH)
 
 
-def test_clamped_rod_bitwise(rng, rodref):
+@ENGINES
+def test_clamped_rod_bitwise(rng, rodref, engine):
     """``OneEndFixedBC`` at the base (values after each drift, rates before damping)."""
-    case = rodref.Case(rods=[rodref.random_rod(rng, N, start=(0.0, 0.0, 0.5))], steps=STEPS,
+    case = rodref.Case(
+        engine=engine, rods=[rodref.random_rod(rng, N, start=(0.0, 0.0, 0.5))], steps=STEPS,
                        damping=DampingSpec(uniform_per_s=0.5), clamp_base=(True,))
     state, _ = _compare(rodref, case, 0.0)
     np.testing.assert_array_equal(state.rods.x[0, 0, :, 0], [0.0, 0.0, 0.5])
 
 
-def test_rod_on_plane_contact_bitwise(rng, rodref):
-    case = rodref.Case(rods=[rodref.random_rod(rng, N, start=(0.0, 0.0, 0.011))], steps=STEPS,
+@ENGINES
+def test_rod_on_plane_contact_bitwise(rng, rodref, engine):
+    case = rodref.Case(
+        engine=engine, rods=[rodref.random_rod(rng, N, start=(0.0, 0.0, 0.011))], steps=STEPS,
                 plane=PlaneSpec(k=1.0, nu=1e-3, friction=False),
                 damping=DampingSpec(uniform_per_s=0.1))
     state, _ = _compare(rodref, case, 0.0)
@@ -70,16 +84,20 @@ def test_rod_on_plane_contact_bitwise(rng, rodref):
     assert state.rods.x[0, 0, 2].min() < 0.012
 
 
-def test_rod_on_plane_anisotropic_friction_bitwise(rng, rodref):
-    case = rodref.Case(rods=[rodref.random_rod(rng, N, start=(0.0, 0.0, 0.0108))], steps=STEPS,
+@ENGINES
+def test_rod_on_plane_anisotropic_friction_bitwise(rng, rodref, engine):
+    case = rodref.Case(
+        engine=engine, rods=[rodref.random_rod(rng, N, start=(0.0, 0.0, 0.0108))], steps=STEPS,
                 plane=FRICTION)
     state, _ = _compare(rodref, case, 0.0)
     assert state.rods.x[0, 0, 2].min() < 0.012
 
 
-def test_fast_mode_stays_within_goal_on_smooth_dynamics(rng, rodref):
+@ENGINES
+def test_fast_mode_stays_within_goal_on_smooth_dynamics(rng, rodref, engine):
     rods = [rodref.random_rod(rng, N, start=(0.0, 0.0, 0.5))]
-    case = rodref.Case(rods=rods, steps=STEPS, damping=DampingSpec(uniform_per_s=0.5), mode="fast")
+    case = rodref.Case(
+        engine=engine, rods=rods, steps=STEPS, damping=DampingSpec(uniform_per_s=0.5), mode="fast")
     state, ref = _compare(rodref, case, REL_TOL_FAST)
     # it is a different computation (else this test would not test the series)
     assert not np.array_equal(state.rods.w[0, 0], ref[0][3])

@@ -1,0 +1,748 @@
+"""Batch-innermost ("lane") kernels of the rod engine: the same PyElastica
+operations as :mod:`sim._rod_kernels`, vectorised across rods.
+
+Layout. A *chunk* holds L independent rods (lanes) of the same n. Every
+per-node, per-element or per-Voronoi quantity of a chunk is one row of
+``nn * L`` float64 (nn = n + 1), column ``j = k * L + l`` for node/element k
+of lane l, so that
+
+* the same operation on the L lanes of one element is L consecutive values,
+  and a kernel's loop runs over ``j`` (elements × lanes) as one flat loop;
+* a neighbour (k + 1) of column j is column ``j + L``.
+
+State rows: x (3, nn L) [m], v (3, nn L) [m/s], Q (9, nn L) with director
+component (i, j) at row 3 i + j, ω (3, nn L) [rad/s, material frame];
+parameters ``prm`` (N_PRM, nn L) and workspace ``ws`` (N_WS, nn L) use the
+row numbers of :mod:`sim._rod_layout`.
+
+Why: the flat loops over consecutive lanes are what LLVM vectorises (one
+AVX instruction does the same operation for 4 lanes), while PyElastica's
+rod-major order keeps a rod's neighbour differences scalar. Two things make
+it happen, each measured (docs/engine.md): unsigned loop indices (numba's
+negative-index handling of signed ones blocks the vectoriser), and a larger
+budget for LLVM's runtime no-alias checks (``-runtime-memory-check-threshold``,
+set below through llvmlite's public ``set_option``): numba cannot tell LLVM
+that its array arguments do not overlap, so LLVM versions each loop on a
+run-time overlap test, and a kernel reading ~30 rows needs more tests than
+LLVM's default budget of 8 allows.
+
+Exactness: every lane performs the operations of the rod-major kernels in
+the same order (no fastmath, no FMA contraction); vector +, -, ×, ÷ and √
+are IEEE-exact per lane, and the libm calls (sin, cos, arccos, pow) stay
+scalar in loops of their own. So a lane's trajectory is the rod-major one,
+bit for bit, and hence PyElastica's (tests/sim/test_lanes.py).
+"""
+
+from __future__ import annotations
+
+import llvmlite.binding as _llvm
+import numpy as np
+from numba import njit
+
+from sim._rod_kernels import (
+    SERIES_MAX_ANGLE,
+    SERIES_MAX_ONE_MINUS_COS,
+    _arccos_near_one,
+    _one_minus_cos_series,
+    _sin_series,
+)
+from sim._rod_layout import (
+    C_K,
+    C_KIN_B,
+    C_KIN_F,
+    C_KIN_S,
+    C_NU,
+    C_SLIP_TOL,
+    C_ST_B,
+    C_ST_F,
+    C_ST_S,
+    C_SURF_TOL,
+    DAMP_PHYSICAL,
+    DAMP_UNIFORM,
+    DIV_NONFINITE,
+    DIV_OK,
+    DIV_OUT_OF_BOUNDS,
+    P_BEND,
+    P_DAMP_V,
+    P_DAMP_W,
+    P_INV_REST_LEN,
+    P_INV_REST_VOR,
+    P_J,
+    P_JINV,
+    P_MASS,
+    P_REST_KAPPA,
+    P_REST_LEN,
+    P_REST_SIGMA,
+    P_REST_VOR,
+    P_SHEAR,
+    P_VOLUME,
+    PL_NORMAL,
+    PL_ORIGIN,
+    W_C_AXIAL,
+    W_C_FA,
+    W_C_FB,
+    W_C_FD,
+    W_C_NMAG,
+    W_C_OFF,
+    W_C_ROLL,
+    W_C_SLIPAX,
+    W_C_SLIPROLL,
+    W_COUPLE,
+    W_CSTRESS,
+    W_DIL,
+    W_DILRATE,
+    W_INV_DIL,
+    W_KAPPA,
+    W_LEN,
+    W_RAD,
+    W_ROT,
+    W_SIGMA,
+    W_STRESS,
+    W_TAN,
+    W_TMP,
+    W_TWIST2D,
+    W_TWIST3D,
+    W_VDIL,
+)
+
+# LLVM's budget of run-time overlap checks per loop (default 8); see module doc.
+MEMORY_CHECK_THRESHOLD = 4096
+_llvm.set_option("", f"-runtime-memory-check-threshold={MEMORY_CHECK_THRESHOLD}")
+_llvm.set_option("", f"-vectorize-memory-check-threshold={MEMORY_CHECK_THRESHOLD}")
+
+_U0 = np.uint64(0)
+_INV_PI = 1.0 / np.pi
+
+_JIT = dict(cache=True, error_model="numpy")
+
+
+@njit(**_JIT, inline="always")
+def _sign(a):
+    """np.sign for floats (1, -1, 0, NaN), written as selects."""
+    return 1.0 if a > 0.0 else (-1.0 if a < 0.0 else (0.0 if a == 0.0 else a))
+
+
+@njit(**_JIT, inline="always")
+def _slip_function(speed, tol):
+    """1 below the slip tolerance, falling linearly to 0 at twice it [-]."""
+    return np.fabs(1.0 - min(1.0, speed / tol - 1.0)) if np.fabs(speed) > tol else 1.0
+
+
+# ---------------------------------------------------------------------------
+# kinematics
+# ---------------------------------------------------------------------------
+@njit(**_JIT)
+def half_drift(x, v, Q, w, half_dt, ws, L, ne, recompute, fast):
+    """``x += half_dt v``; ``Q <- R(half_dt ω) Q`` for every lane (rod-major:
+    :func:`sim._rod_kernels.half_drift`). L, ne: uint64 lanes, elements."""
+    nnl = (ne + np.uint64(1)) * L
+    nel = ne * L
+    for i in range(3):
+        for j in range(nnl):
+            x[i, j] += half_dt * v[i, j]
+    if recompute:
+        for j in range(nel):
+            v0 = w[0, j]
+            v1 = w[1, j]
+            v2 = w[2, j]
+            theta = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+            v0 /= theta + 1e-14
+            v1 /= theta + 1e-14
+            v2 /= theta + 1e-14
+            theta *= half_dt
+            ws[W_ROT + 0, j] = v0
+            ws[W_ROT + 1, j] = v1
+            ws[W_ROT + 2, j] = v2
+            ws[W_ROT + 3, j] = theta
+            if fast:
+                ws[W_ROT + 4, j] = _sin_series(theta)
+                ws[W_ROT + 5, j] = _one_minus_cos_series(theta)
+        # libm calls: scalar, in a loop of their own
+        for j in range(nel):
+            theta = ws[W_ROT + 3, j]
+            if not fast or not theta < SERIES_MAX_ANGLE:
+                ws[W_ROT + 4, j] = np.sin(theta)
+                ws[W_ROT + 5, j] = 1.0 - np.cos(theta)
+        for j in range(nel):
+            v0 = ws[W_ROT + 0, j]
+            v1 = ws[W_ROT + 1, j]
+            v2 = ws[W_ROT + 2, j]
+            s = ws[W_ROT + 4, j]
+            c1 = ws[W_ROT + 5, j]
+            ws[W_ROT + 0, j] = 1.0 - c1 * (v1 * v1 + v2 * v2)
+            ws[W_ROT + 4, j] = 1.0 - c1 * (v0 * v0 + v2 * v2)
+            ws[W_ROT + 8, j] = 1.0 - c1 * (v0 * v0 + v1 * v1)
+            ws[W_ROT + 1, j] = s * v2 + c1 * v0 * v1
+            ws[W_ROT + 3, j] = -s * v2 + c1 * v0 * v1
+            ws[W_ROT + 2, j] = -s * v1 + c1 * v0 * v2
+            ws[W_ROT + 6, j] = s * v1 + c1 * v0 * v2
+            ws[W_ROT + 5, j] = s * v0 + c1 * v1 * v2
+            ws[W_ROT + 7, j] = -s * v0 + c1 * v1 * v2
+    for j in range(nel):
+        q00 = Q[0, j]
+        q01 = Q[1, j]
+        q02 = Q[2, j]
+        q10 = Q[3, j]
+        q11 = Q[4, j]
+        q12 = Q[5, j]
+        q20 = Q[6, j]
+        q21 = Q[7, j]
+        q22 = Q[8, j]
+        for i in range(3):
+            r0 = ws[W_ROT + 3 * i, j]
+            r1 = ws[W_ROT + 3 * i + 1, j]
+            r2 = ws[W_ROT + 3 * i + 2, j]
+            Q[3 * i + 0, j] = r0 * q00 + r1 * q10 + r2 * q20
+            Q[3 * i + 1, j] = r0 * q01 + r1 * q11 + r2 * q21
+            Q[3 * i + 2, j] = r0 * q02 + r1 * q12 + r2 * q22
+
+
+@njit(**_JIT)
+def update_geometry(x, Q, prm, ws, L, ne, fast):
+    """Lengths, tangents, radius, dilatations, σ and κ (rod-major:
+    :func:`sim._rod_kernels.update_geometry`)."""
+    nel = ne * L
+    nvl = nel - L
+    for j in range(nel):
+        d0 = x[0, j + L] - x[0, j]
+        d1 = x[1, j + L] - x[1, j]
+        d2 = x[2, j + L] - x[2, j]
+        length = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + 1e-14
+        if fast:
+            inv_len = 1.0 / length
+            t0 = d0 * inv_len
+            t1 = d1 * inv_len
+            t2 = d2 * inv_len
+            ws[W_RAD, j] = np.sqrt(prm[P_VOLUME, j] * inv_len * _INV_PI)
+            e = length * prm[P_INV_REST_LEN, j]
+            ws[W_INV_DIL, j] = prm[P_REST_LEN, j] * inv_len
+        else:
+            t0 = d0 / length
+            t1 = d1 / length
+            t2 = d2 / length
+            ws[W_RAD, j] = np.sqrt(prm[P_VOLUME, j] / length / np.pi)
+            e = length / prm[P_REST_LEN, j]
+        ws[W_LEN, j] = length
+        ws[W_TAN + 0, j] = t0
+        ws[W_TAN + 1, j] = t1
+        ws[W_TAN + 2, j] = t2
+        ws[W_DIL, j] = e
+        ws[W_SIGMA + 0, j] = e * (Q[0, j] * t0 + Q[1, j] * t1 + Q[2, j] * t2) - 0.0
+        ws[W_SIGMA + 1, j] = e * (Q[3, j] * t0 + Q[4, j] * t1 + Q[5, j] * t2) - 0.0
+        ws[W_SIGMA + 2, j] = e * (Q[6, j] * t0 + Q[7, j] * t1 + Q[8, j] * t2) - 1.0
+    for j in range(nvl):
+        if fast:
+            ws[W_VDIL, j] = (0.5 * (ws[W_LEN, j + L] + ws[W_LEN, j])) * prm[P_INV_REST_VOR, j]
+        else:
+            ws[W_VDIL, j] = (0.5 * (ws[W_LEN, j + L] + ws[W_LEN, j])) / prm[P_REST_VOR, j]
+    for j in range(nvl):
+        jn = j + L
+        p00, p01, p02 = Q[0, j], Q[1, j], Q[2, j]
+        p10, p11, p12 = Q[3, j], Q[4, j], Q[5, j]
+        p20, p21, p22 = Q[6, j], Q[7, j], Q[8, j]
+        q00, q01, q02 = Q[0, jn], Q[1, jn], Q[2, jn]
+        q10, q11, q12 = Q[3, jn], Q[4, jn], Q[5, jn]
+        q20, q21, q22 = Q[6, jn], Q[7, jn], Q[8, jn]
+        a00 = q00 * p00 + q01 * p01 + q02 * p02
+        a11 = q10 * p10 + q11 * p11 + q12 * p12
+        a22 = q20 * p20 + q21 * p21 + q22 * p22
+        a21 = q20 * p10 + q21 * p11 + q22 * p12
+        a12 = q10 * p20 + q11 * p21 + q12 * p22
+        a02 = q00 * p20 + q01 * p21 + q02 * p22
+        a20 = q20 * p00 + q21 * p01 + q22 * p02
+        a10 = q10 * p00 + q11 * p01 + q12 * p02
+        a01 = q00 * p10 + q01 * p11 + q02 * p12
+        ws[W_KAPPA + 0, j] = a21 - a12
+        ws[W_KAPPA + 1, j] = a02 - a20
+        ws[W_KAPPA + 2, j] = a10 - a01
+        trace = (a00 + a11) + a22
+        trace = min(trace, 3.0)
+        trace = max(trace, -1.0)
+        cos_theta = 0.5 * trace - 0.5
+        ws[W_TMP, j] = cos_theta
+        if fast:
+            theta = _arccos_near_one(1.0 - cos_theta) + 1e-14
+            ws[W_TWIST2D, j] = -0.5 * theta / _sin_series(theta)
+    # libm calls: scalar, in a loop of their own (W_TWIST2D row as scratch;
+    # internal_loads overwrites it)
+    for j in range(nvl):
+        cos_theta = ws[W_TMP, j]
+        if not fast or not cos_theta > 1.0 - SERIES_MAX_ONE_MINUS_COS:
+            theta = np.arccos(cos_theta) + 1e-14
+            ws[W_TWIST2D, j] = -0.5 * theta / np.sin(theta)
+    for i in range(3):
+        for j in range(nvl):
+            if fast:
+                ws[W_KAPPA + i, j] = (ws[W_KAPPA + i, j] * ws[W_TWIST2D, j]) * prm[
+                    P_INV_REST_VOR, j]
+            else:
+                ws[W_KAPPA + i, j] = (ws[W_KAPPA + i, j] * ws[W_TWIST2D, j]) / prm[P_REST_VOR, j]
+
+
+@njit(**_JIT)
+def internal_loads(x, v, Q, w, prm, ws, int_f, int_t, L, ne, fast):
+    """Internal node forces int_f (3, nn L) [N] and element torques int_t (3, nn L)
+    [N m, material frame] (rod-major: :func:`sim._rod_kernels.internal_loads`
+    without the extra_n / extra_tau terms)."""
+    nel = ne * L
+    nvl = nel - L
+    for j in range(nel):
+        n0 = prm[P_SHEAR + 0, j] * (ws[W_SIGMA + 0, j] - prm[P_REST_SIGMA + 0, j])
+        n1 = prm[P_SHEAR + 1, j] * (ws[W_SIGMA + 1, j] - prm[P_REST_SIGMA + 1, j])
+        n2 = prm[P_SHEAR + 2, j] * (ws[W_SIGMA + 2, j] - prm[P_REST_SIGMA + 2, j])
+        ws[W_STRESS + 0, j] = n0
+        ws[W_STRESS + 1, j] = n1
+        ws[W_STRESS + 2, j] = n2
+        if fast:
+            inv_e = ws[W_INV_DIL, j]
+            for i in range(3):
+                ws[W_CSTRESS + i, j] = (Q[i, j] * n0 + Q[3 + i, j] * n1 + Q[6 + i, j] * n2) * inv_e
+        else:
+            e = ws[W_DIL, j]
+            for i in range(3):
+                ws[W_CSTRESS + i, j] = (Q[i, j] * n0 + Q[3 + i, j] * n1 + Q[6 + i, j] * n2) / e
+    for i in range(3):
+        for j in range(L):
+            int_f[i, j] = ws[W_CSTRESS + i, j]
+        for j in range(L, nel):
+            int_f[i, j] = ws[W_CSTRESS + i, j] - ws[W_CSTRESS + i, j - L]
+        for j in range(nel, nel + L):
+            int_f[i, j] = -ws[W_CSTRESS + i, j - L]
+
+    for j in range(nvl):
+        k0 = ws[W_KAPPA + 0, j]
+        k1 = ws[W_KAPPA + 1, j]
+        k2 = ws[W_KAPPA + 2, j]
+        c0 = prm[P_BEND + 0, j] * (k0 - prm[P_REST_KAPPA + 0, j])
+        c1 = prm[P_BEND + 1, j] * (k1 - prm[P_REST_KAPPA + 1, j])
+        c2 = prm[P_BEND + 2, j] * (k2 - prm[P_REST_KAPPA + 2, j])
+        ws[W_COUPLE + 0, j] = c0
+        ws[W_COUPLE + 1, j] = c1
+        ws[W_COUPLE + 2, j] = c2
+        eps = ws[W_VDIL, j]
+        inv_cube = 1.0 / (eps * eps * eps)
+        rvl = prm[P_REST_VOR, j]
+        ws[W_TWIST2D + 0, j] = c0 * inv_cube
+        ws[W_TWIST2D + 1, j] = c1 * inv_cube
+        ws[W_TWIST2D + 2, j] = c2 * inv_cube
+        ws[W_TWIST3D + 0, j] = ((k1 * c2 - k2 * c1) * rvl) * inv_cube
+        ws[W_TWIST3D + 1, j] = ((k2 * c0 - k0 * c2) * rvl) * inv_cube
+        ws[W_TWIST3D + 2, j] = ((k0 * c1 - k1 * c0) * rvl) * inv_cube
+    for i in range(3):
+        for j in range(L):
+            int_t[i, j] = ws[W_TWIST2D + i, j] + 0.5 * ws[W_TWIST3D + i, j]
+        for j in range(L, nvl):
+            int_t[i, j] = (ws[W_TWIST2D + i, j] - ws[W_TWIST2D + i, j - L]) + 0.5 * (
+                ws[W_TWIST3D + i, j] + ws[W_TWIST3D + i, j - L]
+            )
+        for j in range(nvl, nel):
+            int_t[i, j] = -ws[W_TWIST2D + i, j - L] + 0.5 * ws[W_TWIST3D + i, j - L]
+    for j in range(nel):
+        jn = j + L
+        rdv = x[0, j] * v[0, j] + x[1, j] * v[1, j] + x[2, j] * v[2, j]
+        rdv1 = x[0, jn] * v[0, jn] + x[1, jn] * v[1, jn] + x[2, jn] * v[2, jn]
+        r1dv = x[0, jn] * v[0, j] + x[1, jn] * v[1, j] + x[2, jn] * v[2, j]
+        rdv_1 = x[0, j] * v[0, jn] + x[1, j] * v[1, jn] + x[2, j] * v[2, jn]
+        if fast:
+            inv_rl = prm[P_INV_REST_LEN, j]
+            erate = (rdv + rdv1 - rdv_1 - r1dv) * (ws[W_INV_DIL, j] * inv_rl * inv_rl)
+        else:
+            erate = (rdv + rdv1 - rdv_1 - r1dv) / ws[W_LEN, j] / prm[P_REST_LEN, j]
+        ws[W_DILRATE, j] = erate
+        e = ws[W_DIL, j]
+        t0 = ws[W_TAN + 0, j]
+        t1 = ws[W_TAN + 1, j]
+        t2 = ws[W_TAN + 2, j]
+        qt0 = Q[0, j] * t0 + Q[1, j] * t1 + Q[2, j] * t2
+        qt1 = Q[3, j] * t0 + Q[4, j] * t1 + Q[5, j] * t2
+        qt2 = Q[6, j] * t0 + Q[7, j] * t1 + Q[8, j] * t2
+        n0 = ws[W_STRESS + 0, j]
+        n1 = ws[W_STRESS + 1, j]
+        n2 = ws[W_STRESS + 2, j]
+        rl = prm[P_REST_LEN, j]
+        w0 = w[0, j]
+        w1 = w[1, j]
+        w2 = w[2, j]
+        if fast:
+            inv_e = ws[W_INV_DIL, j]
+            jw0 = (prm[P_J + 0, j] * w0) * inv_e
+            jw1 = (prm[P_J + 1, j] * w1) * inv_e
+            jw2 = (prm[P_J + 2, j] * w2) * inv_e
+            un0 = (jw0 * erate) * inv_e
+            un1 = (jw1 * erate) * inv_e
+            un2 = (jw2 * erate) * inv_e
+        else:
+            jw0 = (prm[P_J + 0, j] * w0) / e
+            jw1 = (prm[P_J + 1, j] * w1) / e
+            jw2 = (prm[P_J + 2, j] * w2) / e
+            un0 = (jw0 * erate) / e
+            un1 = (jw1 * erate) / e
+            un2 = (jw2 * erate) / e
+        int_t[0, j] = ((int_t[0, j] + (qt1 * n2 - qt2 * n1) * rl) + (jw1 * w2 - jw2 * w1)) + un0
+        int_t[1, j] = ((int_t[1, j] + (qt2 * n0 - qt0 * n2) * rl) + (jw2 * w0 - jw0 * w2)) + un1
+        int_t[2, j] = ((int_t[2, j] + (qt0 * n1 - qt1 * n0) * rl) + (jw0 * w1 - jw1 * w0)) + un2
+
+
+# ---------------------------------------------------------------------------
+# simple loads, kick, damping
+# ---------------------------------------------------------------------------
+@njit(**_JIT)
+def add_gravity(prm, gravity, ext_f, L, ne):
+    """``ext_f += m g`` on every node; gravity (3,) [m/s²]."""
+    nnl = (ne + np.uint64(1)) * L
+    for i in range(3):
+        g = gravity[i]
+        for j in range(nnl):
+            ext_f[i, j] += g * prm[P_MASS, j]
+
+
+@njit(**_JIT)
+def add_loads(force, torque, ext_f, ext_t, L, ne):
+    """``ext_f += force`` (3, nn L) [N, lab frame], ``ext_t += torque`` (3, nn L)
+    [N m, material frame; element columns only]."""
+    nnl = (ne + np.uint64(1)) * L
+    nel = ne * L
+    for i in range(3):
+        for j in range(nnl):
+            ext_f[i, j] += force[i, j]
+        for j in range(nel):
+            ext_t[i, j] += torque[i, j]
+
+
+@njit(**_JIT)
+def kick_and_damp(v, w, int_f, ext_f, int_t, ext_t, prm, ws, dt, L, ne, clamp, damp_mode):
+    """``v += dt F / m``; ``ω += dt J⁻¹ τ e``; clamped lanes' base rates set to 0;
+    then AnalyticalLinearDamper (rod-major: kick, fix_node_rates, damp)."""
+    nnl = (ne + np.uint64(1)) * L
+    nel = ne * L
+    for i in range(3):
+        for j in range(nnl):
+            v[i, j] += dt * ((int_f[i, j] + ext_f[i, j]) / prm[P_MASS, j])
+    for i in range(3):
+        for j in range(nel):
+            w[i, j] += dt * ((prm[P_JINV + i, j] * (int_t[i, j] + ext_t[i, j])) * ws[W_DIL, j])
+    for j in range(L):
+        if clamp[j]:
+            for i in range(3):
+                v[i, j] = 0.0
+                w[i, j] = 0.0
+    if damp_mode != DAMP_UNIFORM and damp_mode != DAMP_PHYSICAL:
+        return
+    for i in range(3):
+        for j in range(nnl):
+            v[i, j] *= prm[P_DAMP_V, j]
+    if damp_mode == DAMP_UNIFORM:
+        for i in range(3):
+            for j in range(nel):
+                w[i, j] *= prm[P_DAMP_W + i, j]
+    else:
+        for i in range(3):
+            for j in range(nel):
+                w[i, j] *= prm[P_DAMP_W + i, j] ** ws[W_DIL, j]
+
+
+@njit(**_JIT)
+def fix_base_values(x, Q, clamp, clamp_x, clamp_Q, L):
+    """Clamped lanes: node 0 at clamp_x (3, L), element 0's directors clamp_Q (9, L)."""
+    for j in range(L):
+        if clamp[j]:
+            for i in range(3):
+                x[i, j] = clamp_x[i, j]
+            for i in range(9):
+                Q[i, j] = clamp_Q[i, j]
+
+
+@njit(**_JIT)
+def zero(a):
+    """Set every entry of a 2-D array to 0."""
+    for i in range(a.shape[0]):
+        for j in range(np.uint64(a.shape[1])):
+            a[i, j] = 0.0
+
+
+# ---------------------------------------------------------------------------
+# plane contact and anisotropic friction
+# ---------------------------------------------------------------------------
+@njit(**_JIT)
+def _elements_to_nodes(ws, row, ext_f, L, ne):
+    """ext_f += half of element vector ws[row:row+3] on each of its two nodes, in
+    the rod-major kernel's order (node k: + half of element k-1, then of k)."""
+    nel = ne * L
+    for i in range(3):
+        for j in range(L):
+            ext_f[i, j] += 0.5 * ws[row + i, j]
+        for j in range(L, nel):
+            ext_f[i, j] = (ext_f[i, j] + 0.5 * ws[row + i, j - L]) + 0.5 * ws[row + i, j]
+        for j in range(nel, nel + L):
+            ext_f[i, j] += 0.5 * ws[row + i, j - L]
+
+
+@njit(**_JIT)
+def _element_totals(int_f, ext_f, ws, row, L, ne):
+    """ws[row:row+3] = PyElastica's ``_node_to_element_mass_or_force`` of int_f + ext_f."""
+    nel = ne * L
+    for i in range(3):
+        for j in range(nel):
+            ws[row + i, j] = 0.5 * (
+                (int_f[i, j] + ext_f[i, j]) + (int_f[i, j + L] + ext_f[i, j + L])
+            )
+        for j in range(L):
+            ws[row + i, j] += 0.5 * (int_f[i, j] + ext_f[i, j])
+        for j in range(nel - L, nel):
+            ws[row + i, j] += 0.5 * (int_f[i, j + L] + ext_f[i, j + L])
+
+
+@njit(**_JIT)
+def plane_contact(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, plane, contact,
+                  with_friction, L, ne):
+    """Rod–plane contact and, with_friction, anisotropic Coulomb friction
+    (rod-major: :func:`sim._rod_contact.plane_contact`)."""
+    nel = ne * L
+    o0 = plane[PL_ORIGIN]
+    o1 = plane[PL_ORIGIN + 1]
+    o2 = plane[PL_ORIGIN + 2]
+    nx = plane[PL_NORMAL]
+    ny = plane[PL_NORMAL + 1]
+    nz = plane[PL_NORMAL + 2]
+    k_c = contact[C_K]
+    nu_c = contact[C_NU]
+    surf_tol = contact[C_SURF_TOL]
+    _element_totals(int_f, ext_f, ws, W_C_FB, L, ne)
+    for j in range(nel):
+        jn = j + L
+        f0 = ws[W_C_FB + 0, j]
+        f1 = ws[W_C_FB + 1, j]
+        f2 = ws[W_C_FB + 2, j]
+        fn = nx * f0 + ny * f1 + nz * f2
+        pos = fn > 0.0
+        r0 = 0.0 if pos else -(nx * fn)
+        r1 = 0.0 if pos else -(ny * fn)
+        r2 = 0.0 if pos else -(nz * fn)
+        p0 = 0.5 * (x[0, jn] + x[0, j])
+        p1 = 0.5 * (x[1, jn] + x[1, j])
+        p2 = 0.5 * (x[2, jn] + x[2, j])
+        dist = nx * (p0 - o0) + ny * (p1 - o1) + nz * (p2 - o2)
+        gap = dist - ws[W_RAD, j]
+        pen = min(gap, 0.0)
+        m0 = prm[P_MASS, j]
+        m1 = prm[P_MASS, jn]
+        msum = m1 + m0
+        ev0 = (m1 * v[0, jn] + m0 * v[0, j]) / msum
+        ev1 = (m1 * v[1, jn] + m0 * v[1, j]) / msum
+        ev2 = (m1 * v[2, jn] + m0 * v[2, j]) / msum
+        vn = nx * ev0 + ny * ev1 + nz * ev2
+        ws[W_C_FB + 0, j] = ev0
+        ws[W_C_FB + 1, j] = ev1
+        ws[W_C_FB + 2, j] = ev2
+        off = gap > surf_tol
+        ws[W_C_OFF, j] = 1.0 if off else 0.0
+        ws[W_C_NMAG, j] = 0.0 if off else np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+        ws[W_C_FA + 0, j] = 0.0 if off else (r0 + (-k_c) * (nx * pen)) + (-nu_c) * (nx * vn)
+        ws[W_C_FA + 1, j] = 0.0 if off else (r1 + (-k_c) * (ny * pen)) + (-nu_c) * (ny * vn)
+        ws[W_C_FA + 2, j] = 0.0 if off else (r2 + (-k_c) * (nz * pen)) + (-nu_c) * (nz * vn)
+    _elements_to_nodes(ws, W_C_FA, ext_f, L, ne)
+    if with_friction:
+        _kinetic_friction(Q, w, ws, nx, ny, nz, contact, L, ne)
+        _elements_to_nodes(ws, W_C_FA, ext_f, L, ne)
+        _elements_to_nodes(ws, W_C_FD, ext_f, L, ne)
+        _element_totals(int_f, ext_f, ws, W_C_FB, L, ne)
+        _static_friction(Q, ws, int_t, ext_t, nx, ny, nz, contact, L, ne)
+        _elements_to_nodes(ws, W_C_FA, ext_f, L, ne)
+        _elements_to_nodes(ws, W_C_FB, ext_f, L, ne)
+        _add_arm_torques(Q, ws, W_C_FB, ext_t, nx, ny, nz, L, ne)
+
+
+@njit(**_JIT)
+def _kinetic_friction(Q, w, ws, nx, ny, nz, contact, L, ne):
+    """Kinetic friction: axial element force -> FA, rolling -> FD; writes the
+    axial and rolling directions and slip functions for the statics."""
+    slip_tol = contact[C_SLIP_TOL]
+    kin_f = contact[C_KIN_F]
+    kin_b = contact[C_KIN_B]
+    kin_s = contact[C_KIN_S]
+    nel = ne * L
+    for j in range(nel):
+        t0 = ws[W_TAN + 0, j]
+        t1 = ws[W_TAN + 1, j]
+        t2 = ws[W_TAN + 2, j]
+        tn = nx * t0 + ny * t1 + nz * t2
+        tp0 = t0 - nx * tn
+        tp1 = t1 - ny * tn
+        tp2 = t2 - nz * tn
+        inv = 1 / (np.sqrt(tp0 * tp0 + tp1 * tp1 + tp2 * tp2) + 1e-14)
+        a0 = inv * tp0
+        a1 = inv * tp1
+        a2 = inv * tp2
+        ws[W_C_AXIAL + 0, j] = a0
+        ws[W_C_AXIAL + 1, j] = a1
+        ws[W_C_AXIAL + 2, j] = a2
+        ev0 = ws[W_C_FB + 0, j]
+        ev1 = ws[W_C_FB + 1, j]
+        ev2 = ws[W_C_FB + 2, j]
+        va = ev0 * a0 + ev1 * a1 + ev2 * a2
+        vax0 = va * a0
+        vax1 = va * a1
+        vax2 = va * a2
+        sgn = _sign(va)
+        kin_mu = 0.5 * (kin_f * (1 + sgn) + kin_b * (1 - sgn))
+        slip_ax = _slip_function(np.sqrt(vax0 * vax0 + vax1 * vax1 + vax2 * vax2), slip_tol)
+        ws[W_C_SLIPAX, j] = slip_ax
+        rd0 = a1 * nz - a2 * ny
+        rd1 = a2 * nx - a0 * nz
+        rd2 = a0 * ny - a1 * nx
+        ws[W_C_ROLL + 0, j] = rd0
+        ws[W_C_ROLL + 1, j] = rd1
+        ws[W_C_ROLL + 2, j] = rd2
+        rad = ws[W_RAD, j]
+        arm0 = -nx * rad
+        arm1 = -ny * rad
+        arm2 = -nz * rad
+        vr = ev0 * rd0 + ev1 * rd1 + ev2 * rd2
+        q00, q01, q02 = Q[0, j], Q[1, j], Q[2, j]
+        q10, q11, q12 = Q[3, j], Q[4, j], Q[5, j]
+        q20, q21, q22 = Q[6, j], Q[7, j], Q[8, j]
+        qa0 = q00 * arm0 + q01 * arm1 + q02 * arm2
+        qa1 = q10 * arm0 + q11 * arm1 + q12 * arm2
+        qa2 = q20 * arm0 + q21 * arm1 + q22 * arm2
+        w0 = w[0, j]
+        w1 = w[1, j]
+        w2 = w[2, j]
+        c0 = w1 * qa2 - w2 * qa1
+        c1 = w2 * qa0 - w0 * qa2
+        c2 = w0 * qa1 - w1 * qa0
+        rv0 = q00 * c0 + q10 * c1 + q20 * c2
+        rv1 = q01 * c0 + q11 * c1 + q21 * c2
+        rv2 = q02 * c0 + q12 * c1 + q22 * c2
+        slip_mag = vr + (rv0 * rd0 + rv1 * rd1 + rv2 * rd2)
+        sr0 = slip_mag * rd0
+        sr1 = slip_mag * rd1
+        sr2 = slip_mag * rd2
+        slip_roll = _slip_function(np.sqrt(sr0 * sr0 + sr1 * sr1 + sr2 * sr2), slip_tol)
+        ws[W_C_SLIPROLL, j] = slip_roll
+        u0 = sr0 + vax0
+        u1 = sr1 + vax1
+        u2 = sr2 + vax2
+        un0 = u0 + 1e-14
+        un1 = u1 + 1e-14
+        un2 = u2 + 1e-14
+        unorm = np.sqrt(un0 * un0 + un1 * un1 + un2 * un2)
+        u0 /= unorm
+        u1 /= unorm
+        u2 /= unorm
+        nmag = ws[W_C_NMAG, j]
+        off = ws[W_C_OFF, j] != 0.0
+        sa = (((1.0 - slip_ax) * kin_mu) * nmag) * (u0 * a0 + u1 * a1 + u2 * a2)
+        sr = (((1.0 - slip_roll) * kin_s) * nmag) * (u0 * rd0 + u1 * rd1 + u2 * rd2)
+        ws[W_C_FA + 0, j] = 0.0 if off else -(sa * a0)
+        ws[W_C_FA + 1, j] = 0.0 if off else -(sa * a1)
+        ws[W_C_FA + 2, j] = 0.0 if off else -(sa * a2)
+        ws[W_C_FD + 0, j] = 0.0 if off else -(sr * rd0)
+        ws[W_C_FD + 1, j] = 0.0 if off else -(sr * rd1)
+        ws[W_C_FD + 2, j] = 0.0 if off else -(sr * rd2)
+
+
+@njit(**_JIT)
+def _static_friction(Q, ws, int_t, ext_t, nx, ny, nz, contact, L, ne):
+    """Kinetic rolling torque (FD) of each element, then static friction: axial ->
+    FA, rolling -> FB (FB holds the element force totals on entry)."""
+    st_f = contact[C_ST_F]
+    st_b = contact[C_ST_B]
+    st_s = contact[C_ST_S]
+    nel = ne * L
+    for j in range(nel):
+        q00, q01, q02 = Q[0, j], Q[1, j], Q[2, j]
+        q10, q11, q12 = Q[3, j], Q[4, j], Q[5, j]
+        q20, q21, q22 = Q[6, j], Q[7, j], Q[8, j]
+        rad = ws[W_RAD, j]
+        arm0 = -nx * rad
+        arm1 = -ny * rad
+        arm2 = -nz * rad
+        g0 = ws[W_C_FD + 0, j]
+        g1 = ws[W_C_FD + 1, j]
+        g2 = ws[W_C_FD + 2, j]
+        c0 = arm1 * g2 - arm2 * g1
+        c1 = arm2 * g0 - arm0 * g2
+        c2 = arm0 * g1 - arm1 * g0
+        e0 = ext_t[0, j] + (q00 * c0 + q01 * c1 + q02 * c2)
+        e1 = ext_t[1, j] + (q10 * c0 + q11 * c1 + q12 * c2)
+        e2 = ext_t[2, j] + (q20 * c0 + q21 * c1 + q22 * c2)
+        ext_t[0, j] = e0
+        ext_t[1, j] = e1
+        ext_t[2, j] = e2
+        f0 = ws[W_C_FB + 0, j]
+        f1 = ws[W_C_FB + 1, j]
+        f2 = ws[W_C_FB + 2, j]
+        a0 = ws[W_C_AXIAL + 0, j]
+        a1 = ws[W_C_AXIAL + 1, j]
+        a2 = ws[W_C_AXIAL + 2, j]
+        fa = f0 * a0 + f1 * a1 + f2 * a2
+        sgn = _sign(fa)
+        st_mu = 0.5 * (st_f * (1 + sgn) + st_b * (1 - sgn))
+        nmag = ws[W_C_NMAG, j]
+        max_f = (ws[W_C_SLIPAX, j] * st_mu) * nmag
+        mag = min(np.fabs(fa), max_f) * sgn
+        rd0 = ws[W_C_ROLL + 0, j]
+        rd1 = ws[W_C_ROLL + 1, j]
+        rd2 = ws[W_C_ROLL + 2, j]
+        tt0 = int_t[0, j] + e0
+        tt1 = int_t[1, j] + e1
+        tt2 = int_t[2, j] + e2
+        tl0 = q00 * tt0 + q10 * tt1 + q20 * tt2
+        tl1 = q01 * tt0 + q11 * tt1 + q21 * tt2
+        tl2 = q02 * tt0 + q12 * tt1 + q22 * tt2
+        torque_ax = tl0 * a0 + tl1 * a1 + tl2 * a2
+        fr = f0 * rd0 + f1 * rd1 + f2 * rd2
+        noslip = -((rad * fr - 2.0 * torque_ax) / 3.0 / rad)
+        max_r = (ws[W_C_SLIPROLL, j] * st_s) * nmag
+        mag_r = min(np.fabs(noslip), max_r) * _sign(noslip)
+        off = ws[W_C_OFF, j] != 0.0
+        ws[W_C_FA + 0, j] = 0.0 if off else -(mag * a0)
+        ws[W_C_FA + 1, j] = 0.0 if off else -(mag * a1)
+        ws[W_C_FA + 2, j] = 0.0 if off else -(mag * a2)
+        ws[W_C_FB + 0, j] = 0.0 if off else mag_r * rd0
+        ws[W_C_FB + 1, j] = 0.0 if off else mag_r * rd1
+        ws[W_C_FB + 2, j] = 0.0 if off else mag_r * rd2
+
+
+@njit(**_JIT)
+def _add_arm_torques(Q, ws, row, ext_t, nx, ny, nz, L, ne):
+    """ext_t += Q (arm × F) for the element force F in ws[row:row+3], arm = -normal r."""
+    nel = ne * L
+    for j in range(nel):
+        rad = ws[W_RAD, j]
+        arm0 = -nx * rad
+        arm1 = -ny * rad
+        arm2 = -nz * rad
+        f0 = ws[row + 0, j]
+        f1 = ws[row + 1, j]
+        f2 = ws[row + 2, j]
+        c0 = arm1 * f2 - arm2 * f1
+        c1 = arm2 * f0 - arm0 * f2
+        c2 = arm0 * f1 - arm1 * f0
+        for i in range(3):
+            ext_t[i, j] += Q[3 * i, j] * c0 + Q[3 * i + 1, j] * c1 + Q[3 * i + 2, j] * c2
+
+
+# ---------------------------------------------------------------------------
+# divergence
+# ---------------------------------------------------------------------------
+@njit(**_JIT)
+def divergence_codes(x, v, w, bound_m, L, ne, codes):
+    """codes (L,) int8 = DIV_OK / DIV_NONFINITE / DIV_OUT_OF_BOUNDS per lane
+    (rod-major: :func:`sim._rod_kernels.divergence_code`)."""
+    nn = ne + np.uint64(1)
+    for l in range(L):
+        codes[l] = DIV_OK
+    for i in range(3):
+        for k in range(nn):
+            for l in range(L):
+                j = k * L + l
+                xi = x[i, j]
+                if not (np.isfinite(xi) and np.isfinite(v[i, j])):
+                    codes[l] = DIV_NONFINITE
+                elif abs(xi) > bound_m and codes[l] == DIV_OK:
+                    codes[l] = DIV_OUT_OF_BOUNDS
+        for k in range(ne):
+            for l in range(L):
+                if not np.isfinite(w[i, k * L + l]):
+                    codes[l] = DIV_NONFINITE

@@ -1,0 +1,70 @@
+"""Keep numba's on-disk cache of the simulator honest across files.
+
+numba validates a cached function by a hash of its *own* source file only
+(numba 0.68 ``_SourceFileBackedLocatorMixin.get_source_stamp``), while our
+kernels inline kernels from other files (the octopus loop inlines the rod
+engine, the lanes driver the lane kernels, every kernel the layout
+constants). After an edit in one file, a stale compiled caller in another
+would run silently; numba's documented remedy is to clear the cache.
+
+:func:`clear_if_sources_changed` does that automatically: it hashes every
+``.py`` file of the package and, when the digest differs from the one stored
+beside the cache, deletes the package's ``.nbi`` / ``.nbc`` files before
+anything is compiled, then stores the new digest. Once per source change it
+costs one recompilation; otherwise a few milliseconds at import.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
+STAMP_NAME = "numba-sources.sha256"
+
+
+def sources_digest(package_dir: Path) -> str:
+    """sha256 over the relative path and bytes of every .py file under package_dir."""
+    h = hashlib.sha256()
+    for p in sorted(package_dir.rglob("*.py")):
+        h.update(str(p.relative_to(package_dir)).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def _cache_dirs(package_dir: Path) -> list[Path]:
+    """The folders where numba keeps caches of this package's functions: each
+    source folder's __pycache__, or the mirror under $NUMBA_CACHE_DIR."""
+    user_dir = os.environ.get("NUMBA_CACHE_DIR")
+    out = []
+    for folder in sorted({p.parent for p in package_dir.rglob("*.py")}):
+        out.append(folder / "__pycache__")
+        if user_dir:
+            # numba mirrors the absolute source folder under the cache dir
+            out.append(Path(user_dir) / str(folder.resolve()).lstrip(os.sep))
+    return out
+
+
+def clear_if_sources_changed(package_dir: str | Path) -> bool:
+    """Delete the package's numba cache files when its sources changed since the
+    last call; returns True when it cleared. A read-only install is left alone."""
+    package_dir = Path(package_dir)
+    stamp = package_dir / "__pycache__" / STAMP_NAME
+    try:
+        digest = sources_digest(package_dir)
+        if stamp.is_file() and stamp.read_text().strip() == digest:
+            return False
+        for folder in _cache_dirs(package_dir):
+            if folder.is_dir():
+                for f in folder.iterdir():
+                    if f.suffix in (".nbi", ".nbc"):
+                        f.unlink(missing_ok=True)
+        stamp.parent.mkdir(exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=stamp.parent, prefix=STAMP_NAME)
+        with os.fdopen(fd, "w") as fh:
+            fh.write(digest + "\n")
+        os.replace(tmp, stamp)
+        return True
+    except OSError:
+        return False
