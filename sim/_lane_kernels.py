@@ -31,13 +31,28 @@ the same order (no fastmath, no FMA contraction); vector +, -, ×, ÷ and √
 are IEEE-exact per lane, and the libm calls (sin, cos, arccos, pow) stay
 scalar in loops of their own. So a lane's trajectory is the rod-major one,
 bit for bit, and hence PyElastica's (tests/sim/test_lanes.py).
+
+Division. The divider is what bounds these kernels (about 50 divisions per
+element-step; a 4-wide vector division occupies it for 8 cycles). Where
+PyElastica divides by a constant (rest lengths, masses, π, 3, the slip
+tolerance) or divides several numerators by one value, :func:`_div` computes
+the quotient from the divisor's correctly rounded reciprocal and two
+Markstein corrections with fused multiply-adds: q = x r; q += (x - q y) r,
+twice. By Markstein's theorem (Muller et al., *Handbook of Floating-Point
+Arithmetic*, 2018, §4.7) the result is the correctly rounded x / y, i.e. the
+same bits as the division, for finite operands away from under- and overflow
+(tests/sim/test_lanes.py checks 10⁷ random pairs). Differences: the sign of
+a zero quotient (x = -0) and non-finite inputs give NaN where the division
+gives ±inf, which only a diverged rod reaches.
 """
 
 from __future__ import annotations
 
 import llvmlite.binding as _llvm
 import numpy as np
-from numba import njit
+from llvmlite import ir as _ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 from sim._rod_kernels import (
     SERIES_MAX_ANGLE,
@@ -65,6 +80,8 @@ from sim._rod_layout import (
     P_BEND,
     P_DAMP_V,
     P_DAMP_W,
+    P_INV_MASS,
+    P_INV_MSUM,
     P_INV_REST_LEN,
     P_INV_REST_VOR,
     P_J,
@@ -95,6 +112,8 @@ from sim._rod_layout import (
     W_KAPPA,
     W_LEN,
     W_RAD,
+    W_RCP_DIL,
+    W_RCP_LEN,
     W_ROT,
     W_SIGMA,
     W_STRESS,
@@ -116,6 +135,31 @@ _INV_PI = 1.0 / np.pi
 _JIT = dict(cache=True, error_model="numpy")
 
 
+@intrinsic
+def fma(typingctx, a, b, c):
+    """a * b + c with one rounding (LLVM's llvm.fma.f64; vectorisable)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        d = _ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [d], _ir.FunctionType(d, [d, d, d]))
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+@njit(**_JIT, inline="always")
+def _div(x, y, r):
+    """x / y correctly rounded, from r = RN(1 / y) (see the module doc)."""
+    q = x * r
+    q = fma(fma(-q, y, x), r, q)
+    return fma(fma(-q, y, x), r, q)
+
+
+_THIRD = 1.0 / 3.0
+_RCP_PI = 1.0 / np.pi
+
+
 @njit(**_JIT, inline="always")
 def _sign(a):
     """np.sign for floats (1, -1, 0, NaN), written as selects."""
@@ -123,9 +167,10 @@ def _sign(a):
 
 
 @njit(**_JIT, inline="always")
-def _slip_function(speed, tol):
-    """1 below the slip tolerance, falling linearly to 0 at twice it [-]."""
-    return np.fabs(1.0 - min(1.0, speed / tol - 1.0)) if np.fabs(speed) > tol else 1.0
+def _slip_function(speed, tol, rcp_tol):
+    """1 below the slip tolerance, falling linearly to 0 at twice it [-];
+    rcp_tol = 1 / tol."""
+    return np.fabs(1.0 - min(1.0, _div(speed, tol, rcp_tol) - 1.0)) if np.fabs(speed) > tol else 1.0
 
 
 # ---------------------------------------------------------------------------
@@ -146,9 +191,16 @@ def half_drift(x, v, Q, w, half_dt, ws, L, ne, recompute, fast):
             v1 = w[1, j]
             v2 = w[2, j]
             theta = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-            v0 /= theta + 1e-14
-            v1 /= theta + 1e-14
-            v2 /= theta + 1e-14
+            den = theta + 1e-14
+            if fast:
+                v0 /= den
+                v1 /= den
+                v2 /= den
+            else:
+                rcp = 1.0 / den
+                v0 = _div(v0, den, rcp)
+                v1 = _div(v1, den, rcp)
+                v2 = _div(v2, den, rcp)
             theta *= half_dt
             ws[W_ROT + 0, j] = v0
             ws[W_ROT + 1, j] = v1
@@ -217,11 +269,14 @@ def update_geometry(x, Q, prm, ws, L, ne, fast):
             e = length * prm[P_INV_REST_LEN, j]
             ws[W_INV_DIL, j] = prm[P_REST_LEN, j] * inv_len
         else:
-            t0 = d0 / length
-            t1 = d1 / length
-            t2 = d2 / length
-            ws[W_RAD, j] = np.sqrt(prm[P_VOLUME, j] / length / np.pi)
-            e = length / prm[P_REST_LEN, j]
+            rcp = 1.0 / length
+            t0 = _div(d0, length, rcp)
+            t1 = _div(d1, length, rcp)
+            t2 = _div(d2, length, rcp)
+            ws[W_RAD, j] = np.sqrt(_div(_div(prm[P_VOLUME, j], length, rcp), np.pi, _RCP_PI))
+            e = _div(length, prm[P_REST_LEN, j], prm[P_INV_REST_LEN, j])
+            ws[W_RCP_LEN, j] = rcp
+            ws[W_RCP_DIL, j] = 1.0 / e
         ws[W_LEN, j] = length
         ws[W_TAN + 0, j] = t0
         ws[W_TAN + 1, j] = t1
@@ -234,7 +289,8 @@ def update_geometry(x, Q, prm, ws, L, ne, fast):
         if fast:
             ws[W_VDIL, j] = (0.5 * (ws[W_LEN, j + L] + ws[W_LEN, j])) * prm[P_INV_REST_VOR, j]
         else:
-            ws[W_VDIL, j] = (0.5 * (ws[W_LEN, j + L] + ws[W_LEN, j])) / prm[P_REST_VOR, j]
+            ws[W_VDIL, j] = _div(0.5 * (ws[W_LEN, j + L] + ws[W_LEN, j]), prm[P_REST_VOR, j],
+                                 prm[P_INV_REST_VOR, j])
     for j in range(nvl):
         jn = j + L
         p00, p01, p02 = Q[0, j], Q[1, j], Q[2, j]
@@ -276,7 +332,8 @@ def update_geometry(x, Q, prm, ws, L, ne, fast):
                 ws[W_KAPPA + i, j] = (ws[W_KAPPA + i, j] * ws[W_TWIST2D, j]) * prm[
                     P_INV_REST_VOR, j]
             else:
-                ws[W_KAPPA + i, j] = (ws[W_KAPPA + i, j] * ws[W_TWIST2D, j]) / prm[P_REST_VOR, j]
+                ws[W_KAPPA + i, j] = _div(ws[W_KAPPA + i, j] * ws[W_TWIST2D, j],
+                                          prm[P_REST_VOR, j], prm[P_INV_REST_VOR, j])
 
 
 @njit(**_JIT)
@@ -299,8 +356,10 @@ def internal_loads(x, v, Q, w, prm, ws, int_f, int_t, L, ne, fast):
                 ws[W_CSTRESS + i, j] = (Q[i, j] * n0 + Q[3 + i, j] * n1 + Q[6 + i, j] * n2) * inv_e
         else:
             e = ws[W_DIL, j]
+            rcp_e = ws[W_RCP_DIL, j]
             for i in range(3):
-                ws[W_CSTRESS + i, j] = (Q[i, j] * n0 + Q[3 + i, j] * n1 + Q[6 + i, j] * n2) / e
+                ws[W_CSTRESS + i, j] = _div(Q[i, j] * n0 + Q[3 + i, j] * n1 + Q[6 + i, j] * n2,
+                                            e, rcp_e)
     for i in range(3):
         for j in range(L):
             int_f[i, j] = ws[W_CSTRESS + i, j]
@@ -347,7 +406,8 @@ def internal_loads(x, v, Q, w, prm, ws, int_f, int_t, L, ne, fast):
             inv_rl = prm[P_INV_REST_LEN, j]
             erate = (rdv + rdv1 - rdv_1 - r1dv) * (ws[W_INV_DIL, j] * inv_rl * inv_rl)
         else:
-            erate = (rdv + rdv1 - rdv_1 - r1dv) / ws[W_LEN, j] / prm[P_REST_LEN, j]
+            erate = _div(_div(rdv + rdv1 - rdv_1 - r1dv, ws[W_LEN, j], ws[W_RCP_LEN, j]),
+                         prm[P_REST_LEN, j], prm[P_INV_REST_LEN, j])
         ws[W_DILRATE, j] = erate
         e = ws[W_DIL, j]
         t0 = ws[W_TAN + 0, j]
@@ -372,12 +432,13 @@ def internal_loads(x, v, Q, w, prm, ws, int_f, int_t, L, ne, fast):
             un1 = (jw1 * erate) * inv_e
             un2 = (jw2 * erate) * inv_e
         else:
-            jw0 = (prm[P_J + 0, j] * w0) / e
-            jw1 = (prm[P_J + 1, j] * w1) / e
-            jw2 = (prm[P_J + 2, j] * w2) / e
-            un0 = (jw0 * erate) / e
-            un1 = (jw1 * erate) / e
-            un2 = (jw2 * erate) / e
+            rcp_e = ws[W_RCP_DIL, j]
+            jw0 = _div(prm[P_J + 0, j] * w0, e, rcp_e)
+            jw1 = _div(prm[P_J + 1, j] * w1, e, rcp_e)
+            jw2 = _div(prm[P_J + 2, j] * w2, e, rcp_e)
+            un0 = _div(jw0 * erate, e, rcp_e)
+            un1 = _div(jw1 * erate, e, rcp_e)
+            un2 = _div(jw2 * erate, e, rcp_e)
         int_t[0, j] = ((int_t[0, j] + (qt1 * n2 - qt2 * n1) * rl) + (jw1 * w2 - jw2 * w1)) + un0
         int_t[1, j] = ((int_t[1, j] + (qt2 * n0 - qt0 * n2) * rl) + (jw2 * w0 - jw0 * w2)) + un1
         int_t[2, j] = ((int_t[2, j] + (qt0 * n1 - qt1 * n0) * rl) + (jw0 * w1 - jw1 * w0)) + un2
@@ -417,7 +478,7 @@ def kick_and_damp(v, w, int_f, ext_f, int_t, ext_t, prm, ws, dt, L, ne, clamp, d
     nel = ne * L
     for i in range(3):
         for j in range(nnl):
-            v[i, j] += dt * ((int_f[i, j] + ext_f[i, j]) / prm[P_MASS, j])
+            v[i, j] += dt * _div(int_f[i, j] + ext_f[i, j], prm[P_MASS, j], prm[P_INV_MASS, j])
     for i in range(3):
         for j in range(nel):
             w[i, j] += dt * ((prm[P_JINV + i, j] * (int_t[i, j] + ext_t[i, j])) * ws[W_DIL, j])
@@ -527,9 +588,10 @@ def plane_contact(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, plane, contac
         m0 = prm[P_MASS, j]
         m1 = prm[P_MASS, jn]
         msum = m1 + m0
-        ev0 = (m1 * v[0, jn] + m0 * v[0, j]) / msum
-        ev1 = (m1 * v[1, jn] + m0 * v[1, j]) / msum
-        ev2 = (m1 * v[2, jn] + m0 * v[2, j]) / msum
+        rcp_m = prm[P_INV_MSUM, j]
+        ev0 = _div(m1 * v[0, jn] + m0 * v[0, j], msum, rcp_m)
+        ev1 = _div(m1 * v[1, jn] + m0 * v[1, j], msum, rcp_m)
+        ev2 = _div(m1 * v[2, jn] + m0 * v[2, j], msum, rcp_m)
         vn = nx * ev0 + ny * ev1 + nz * ev2
         ws[W_C_FB + 0, j] = ev0
         ws[W_C_FB + 1, j] = ev1
@@ -557,6 +619,7 @@ def _kinetic_friction(Q, w, ws, nx, ny, nz, contact, L, ne):
     """Kinetic friction: axial element force -> FA, rolling -> FD; writes the
     axial and rolling directions and slip functions for the statics."""
     slip_tol = contact[C_SLIP_TOL]
+    rcp_tol = 1.0 / slip_tol
     kin_f = contact[C_KIN_F]
     kin_b = contact[C_KIN_B]
     kin_s = contact[C_KIN_S]
@@ -585,7 +648,8 @@ def _kinetic_friction(Q, w, ws, nx, ny, nz, contact, L, ne):
         vax2 = va * a2
         sgn = _sign(va)
         kin_mu = 0.5 * (kin_f * (1 + sgn) + kin_b * (1 - sgn))
-        slip_ax = _slip_function(np.sqrt(vax0 * vax0 + vax1 * vax1 + vax2 * vax2), slip_tol)
+        slip_ax = _slip_function(np.sqrt(vax0 * vax0 + vax1 * vax1 + vax2 * vax2), slip_tol,
+                                 rcp_tol)
         ws[W_C_SLIPAX, j] = slip_ax
         rd0 = a1 * nz - a2 * ny
         rd1 = a2 * nx - a0 * nz
@@ -617,7 +681,8 @@ def _kinetic_friction(Q, w, ws, nx, ny, nz, contact, L, ne):
         sr0 = slip_mag * rd0
         sr1 = slip_mag * rd1
         sr2 = slip_mag * rd2
-        slip_roll = _slip_function(np.sqrt(sr0 * sr0 + sr1 * sr1 + sr2 * sr2), slip_tol)
+        slip_roll = _slip_function(np.sqrt(sr0 * sr0 + sr1 * sr1 + sr2 * sr2), slip_tol,
+                                   rcp_tol)
         ws[W_C_SLIPROLL, j] = slip_roll
         u0 = sr0 + vax0
         u1 = sr1 + vax1
@@ -626,9 +691,10 @@ def _kinetic_friction(Q, w, ws, nx, ny, nz, contact, L, ne):
         un1 = u1 + 1e-14
         un2 = u2 + 1e-14
         unorm = np.sqrt(un0 * un0 + un1 * un1 + un2 * un2)
-        u0 /= unorm
-        u1 /= unorm
-        u2 /= unorm
+        rcp_u = 1.0 / unorm
+        u0 = _div(u0, unorm, rcp_u)
+        u1 = _div(u1, unorm, rcp_u)
+        u2 = _div(u2, unorm, rcp_u)
         nmag = ws[W_C_NMAG, j]
         off = ws[W_C_OFF, j] != 0.0
         sa = (((1.0 - slip_ax) * kin_mu) * nmag) * (u0 * a0 + u1 * a1 + u2 * a2)
@@ -692,7 +758,7 @@ def _static_friction(Q, ws, int_t, ext_t, nx, ny, nz, contact, L, ne):
         tl2 = q02 * tt0 + q12 * tt1 + q22 * tt2
         torque_ax = tl0 * a0 + tl1 * a1 + tl2 * a2
         fr = f0 * rd0 + f1 * rd1 + f2 * rd2
-        noslip = -((rad * fr - 2.0 * torque_ax) / 3.0 / rad)
+        noslip = -(_div(rad * fr - 2.0 * torque_ax, 3.0, _THIRD) / rad)
         max_r = (ws[W_C_SLIPROLL, j] * st_s) * nmag
         mag_r = min(np.fabs(noslip), max_r) * _sign(noslip)
         off = ws[W_C_OFF, j] != 0.0

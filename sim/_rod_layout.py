@@ -34,8 +34,10 @@ P_REST_KAPPA = 19  # 3 rows (n-1): rest curvature κ0 [1/m]
 P_DAMP_V = 22  # (n+1) translational damping factor per step exp(-γ dt) [-]
 P_DAMP_W = 23  # 3 rows (n): rotational damping factor per step [-]
 P_INV_REST_LEN = 26  # (n) 1 / l̂ [1/m] (fast mode)
-P_INV_REST_VOR = 27  # (n-1) 1 / D̂ [1/m] (fast mode)
-N_PRM = 28
+P_INV_REST_VOR = 27  # (n-1) 1 / D̂ [1/m] (fast mode; lanes: divisor reciprocal)
+P_INV_MASS = 28  # (n+1) 1 / node mass [1/kg] (lanes: divisor reciprocal)
+P_INV_MSUM = 29  # (n) 1 / (m_k + m_{k+1}) [1/kg] (lanes: divisor reciprocal)
+N_PRM = 30
 
 # ---- ws rows ----------------------------------------------------------------
 W_LEN = 0  # (n) current element length l (+1e-14 as PyElastica) [m]
@@ -64,7 +66,9 @@ W_C_FB = 51  # 3 rows (n): element force B [N]
 W_TMP = 54  # (n) per-element scratch of a single kernel
 W_INV_DIL = 55  # (n) 1 / e, written by the fast-mode geometry only
 W_C_FD = 56  # 3 rows (n): element force D (kinetic rolling friction) [N]
-N_WS = 59
+W_RCP_LEN = 59  # (n) 1 / l, correctly rounded (lanes: divisor reciprocal) [1/m]
+W_RCP_DIL = 60  # (n) 1 / e, correctly rounded (lanes: divisor reciprocal) [-]
+N_WS = 61
 
 # ---- packed small vectors ---------------------------------------------------
 # plane: (6,) = origin (3) [m], unit normal (3)

@@ -27,6 +27,8 @@ from sim._rod_layout import (
     P_BEND,
     P_DAMP_V,
     P_DAMP_W,
+    P_INV_MASS,
+    P_INV_MSUM,
     P_INV_REST_LEN,
     P_INV_REST_VOR,
     P_J,
@@ -296,6 +298,8 @@ def pack_params(rod: RodParams, damp_v: np.ndarray | None = None,
     prm[P_REST_KAPPA : P_REST_KAPPA + 3, : n - 1] = rod.rest_kappa
     prm[P_INV_REST_LEN, :n] = 1.0 / rod.rest_lengths
     prm[P_INV_REST_VOR, : n - 1] = 1.0 / rod.rest_voronoi_lengths
+    prm[P_INV_MASS] = 1.0 / rod.mass
+    prm[P_INV_MSUM, :n] = 1.0 / (rod.mass[1:] + rod.mass[:-1])
     prm[P_DAMP_V] = 1.0 if damp_v is None else damp_v
     prm[P_DAMP_W : P_DAMP_W + 3, :n] = 1.0 if damp_w is None else damp_w
     return prm
