@@ -85,13 +85,14 @@ def _pyelastica(m: int, steps: int):
     return wall * scale, cpu * scale, np.stack([r.position_collection for r in rods])
 
 
-def _ours(m: int, batch: int, steps: int, threads: int, repeat: int = 2, mode: str = "exact"):
+def _ours(m: int, batch: int, steps: int, threads: int, repeat: int = 2, mode: str = "exact",
+          engine: str = "auto"):
     rods = [
         make_tapered_rod(N, LENGTH, R_BASE, R_TIP, RHO, E,
                          start_m=(0.03 * d[0], 0.03 * d[1], R_BASE), direction=d)
         for d in _directions(m)
     ]
-    system = RodSystem(rods, DT, damping=DAMPING, plane=PLANE, mode=mode)
+    system = RodSystem(rods, DT, damping=DAMPING, plane=PLANE, mode=mode, engine=engine)
     v0, w0 = _initial(m)
     best = np.inf
     best_cpu = np.inf
@@ -106,7 +107,7 @@ def _ours(m: int, batch: int, steps: int, threads: int, repeat: int = 2, mode: s
         if res.diverged.any():
             raise RuntimeError("benchmark case diverged")
         best = min(best, res.wall_s)
-    return best, best_cpu, state.rods.x
+    return best, best_cpu, state.rods.x, system.engine_for(batch)
 
 
 def main() -> None:
@@ -122,8 +123,9 @@ def main() -> None:
         our_steps = {(1, 1): 2000, (8, 1): 2000, (8, 64): 500}
     print(f"rod engine benchmark: {N}-element tapered arm on a frictional plane, dt {DT:g} s")
     # compile once outside the timings
-    _ours(1, 1, 2, 1, repeat=1)
-    _ours(1, 1, 2, 1, repeat=1, mode="fast")
+    for engine in ("rods", "lanes"):
+        for mode in ("exact", "fast"):
+            _ours(1, 1, 2, 1, repeat=1, mode=mode, engine=engine)
     figures: dict = {"n_elements": N, "dt_s": DT, "pyelastica": {}, "ours": {},
                      "ratio_per_core": {}}
 
@@ -137,25 +139,29 @@ def main() -> None:
         print(f"PyElastica  {m} rod(s)        : {eps:10.3e} element-steps/s (1 thread; "
               f"{m * N * steps / cpu:.3e} per CPU second)")
         for mode in ("exact", "fast"):
-            _, _, x_ours = _ours(m, 1, steps, 1, repeat=1, mode=mode)
-            err = float(np.max(np.abs(x_ours[0] - x_ref)) / np.max(np.abs(x_ref)))
-            figures[f"agreement_rel_{mode}_{m}_rods_{steps}_steps"] = err
-            print(f"  agreement, {mode} mode, after {steps} steps: max rel. position "
-                  f"difference {err:.1e}")
+            for engine in ("rods", "lanes"):
+                _, _, x_ours, _ = _ours(m, 1, steps, 1, repeat=1, mode=mode, engine=engine)
+                err = float(np.max(np.abs(x_ours[0] - x_ref)) / np.max(np.abs(x_ref)))
+                figures[f"agreement_rel_{mode}_{engine}_{m}_rods_{steps}_steps"] = err
+                print(f"  agreement, {mode} mode, {engine} engine, after {steps} steps: max "
+                      f"rel. position difference {err:.1e}")
 
     pe_ref = figures["pyelastica"]["8_rods"]
     for (m, batch), steps in our_steps.items():
-        for mode in ("exact", "fast") if batch > 1 else ("exact",):
+        for mode, engine in (
+            (("exact", "rods"), ("exact", "lanes"), ("fast", "lanes")) if batch > 1
+            else (("exact", "auto"),)
+        ):
             for threads in sorted({1, cores}):
-                wall, cpu, _ = _ours(m, batch, steps, threads, mode=mode)
+                wall, cpu, _, used = _ours(m, batch, steps, threads, mode=mode, engine=engine)
                 eps = batch * m * N * steps / wall
-                key = f"{mode}_{batch}x{m}_rods_{threads}_threads"
+                key = f"{mode}_{used}_{batch}x{m}_rods_{threads}_threads"
                 figures["ours"][key] = eps
                 ref = figures["pyelastica"]["1_rods"] if m == 1 else pe_ref
                 per_core = eps / threads / ref
                 figures["ratio_per_core"][key] = per_core
-                line = (f"ours {mode:5s} {batch:3d} x {m} rods, {threads} thread(s): {eps:10.3e} "
-                        f"element-steps/s = {per_core:5.1f}x PyElastica per core")
+                line = (f"ours {mode:5s} {used:5s} {batch:3d} x {m} rods, {threads} thread(s): "
+                        f"{eps:10.3e} element-steps/s = {per_core:5.1f}x PyElastica per core")
                 if threads == 1:
                     # CPU time is less sensitive to other load on a shared machine
                     ref_cpu = figures["pyelastica"][

@@ -22,15 +22,21 @@ from numba import njit, prange
 from sim import _lane_kernels as LK
 from sim._rod_layout import DIV_OK, N_WS
 
-DEFAULT_MIN_LANES = 16
-"""Lanes per chunk (rounded up to a multiple of the rods per candidate); 16
-measured fastest on a 2-core AVX-512 Xeon with 2 MB L2 (docs/engine.md)."""
+DEFAULT_MIN_LANES = 8
+"""Lanes per chunk (rounded up to a multiple of the rods per candidate); 8
+measured fastest on the 2-core AVX-512 Xeon of docs/engine.md (16: 3 %, 32:
+10 % slower: a chunk's ~120 rows then no longer stay in the near caches)."""
 
 
-def lanes_for(rods_per_candidate: int, min_lanes: int = DEFAULT_MIN_LANES) -> int:
-    """Lanes per chunk: the smallest multiple of rods_per_candidate >= min_lanes."""
+def lanes_for(rods_per_candidate: int, min_lanes: int = DEFAULT_MIN_LANES,
+              candidates: int | None = None) -> int:
+    """Lanes per chunk: the smallest multiple of rods_per_candidate >= min_lanes,
+    but no more than the batch needs (``candidates`` × rods_per_candidate)."""
     r = int(rods_per_candidate)
-    return r * max(1, -(-int(min_lanes) // r))
+    lanes = r * max(1, -(-int(min_lanes) // r))
+    if candidates is not None:
+        lanes = min(lanes, r * max(1, int(candidates)))
+    return lanes
 
 
 def to_lanes(a: np.ndarray, lanes: int, n_cols: int) -> np.ndarray:

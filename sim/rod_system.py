@@ -383,7 +383,7 @@ class RodSystem:
         b, r = rods.x.shape[:2]
         n = self.n
         nn = n + 1
-        lanes = lanes_for(r, self.min_lanes)
+        lanes = lanes_for(r, self.min_lanes, candidates=b)
         flat = b * r
 
         def lanes_of(a, rows, cols):

@@ -107,6 +107,8 @@ def test_lane_layout_round_trip():
     a = rng.normal(size=(7, 3, 5))
     lanes = lanes_for(2, 3)
     assert lanes == 4
+    # chunks hold whole candidates, and no more lanes than the batch needs
+    assert lanes_for(8, 8) == 8 and lanes_for(3, 8) == 9 and lanes_for(8, 16, candidates=1) == 8
     packed = to_lanes(a, lanes, 6)
     assert packed.shape == (2, 3, 6 * lanes)
     # column k * lanes + l of chunk c is column k of rod c * lanes + l

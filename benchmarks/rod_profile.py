@@ -1,0 +1,195 @@
+"""Where the lanes engine's time goes: each kernel of one step, timed alone.
+
+    python -m benchmarks.rod_profile [--quick] [--json PATH] [--lanes L]
+
+The benchmark case of ``benchmarks.rod_engine`` (50-element tapered arms on a
+frictional plane, 8 rods per candidate) is run 100 steps, then one chunk of
+lanes is taken and each kernel is called repeatedly on it, on one thread.
+Figures are ns per element-step (one element of one rod for one step). A
+kernel repeated alone keeps its data hot in cache, so the sum is a lower
+bound of the full step, which is timed last on the same chunk for the
+comparison. The libm line times the four scalar calls of a step (sin, cos
+in the drift; arccos, sin in the curvature) by themselves.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from numba import njit
+
+from benchmarks._common import emit, parser
+from benchmarks.rod_engine import (
+    DAMPING,
+    DT,
+    LENGTH,
+    PLANE,
+    R_BASE,
+    R_TIP,
+    RHO,
+    E,
+    N,
+    _directions,
+    _initial,
+)
+from sim import _lane_kernels as LK
+from sim._lane_system import _lane_step, lanes_for, to_lanes
+from sim._rod_layout import N_WS, W_C_FB
+from sim.rod_system import RodSystem
+from sim.rods import make_tapered_rod
+
+
+@njit(cache=True)
+def _t_drift(reps, x, v, Q, w, ws, L, ne, recompute):
+    for _ in range(reps):
+        LK.half_drift(x, v, Q, w, 0.0, ws, L, ne, recompute, False)
+
+
+@njit(cache=True)
+def _t_geometry(reps, x, Q, prm, ws, L, ne):
+    for _ in range(reps):
+        LK.update_geometry(x, Q, prm, ws, L, ne, False)
+
+
+@njit(cache=True)
+def _t_internal(reps, x, v, Q, w, prm, ws, intf, intt, L, ne):
+    for _ in range(reps):
+        LK.internal_loads(x, v, Q, w, prm, ws, intf, intt, L, ne, False)
+
+
+@njit(cache=True)
+def _t_normal(reps, x, v, Q, w, prm, ws, intf, intt, extf, extt, plane, contact, L, ne):
+    for _ in range(reps):
+        LK.plane_contact(x, v, Q, w, prm, ws, intf, intt, extf, extt, plane, contact, False, L,
+                         ne)
+
+
+@njit(cache=True)
+def _t_kinetic(reps, Q, w, ws, plane, contact, L, ne):
+    for _ in range(reps):
+        LK._kinetic_friction(Q, w, ws, plane[3], plane[4], plane[5], contact, L, ne)
+
+
+@njit(cache=True)
+def _t_static(reps, Q, ws, intt, extt, plane, contact, L, ne):
+    for _ in range(reps):
+        LK._static_friction(Q, ws, intt, extt, plane[3], plane[4], plane[5], contact, L, ne)
+
+
+@njit(cache=True)
+def _t_spread(reps, intf, extf, ws, L, ne):
+    # friction's force bookkeeping: 4 element->node spreads, 1 element total
+    for _ in range(reps):
+        for _k in range(4):
+            LK._elements_to_nodes(ws, W_C_FB, extf, L, ne)
+        LK._element_totals(intf, extf, ws, W_C_FB, L, ne)
+
+
+@njit(cache=True)
+def _t_kick(reps, v, w, intf, extf, intt, extt, prm, ws, L, ne, clamp):
+    for _ in range(reps):
+        LK.kick_and_damp(v, w, intf, extf, intt, extt, prm, ws, 0.0, L, ne, clamp, 1)
+
+
+@njit(cache=True)
+def _t_libm(reps, a, b, out):
+    for _ in range(reps):
+        for j in range(a.shape[0]):
+            out[j] = np.sin(a[j]) + np.cos(a[j]) + np.sin(np.arccos(b[j]))
+
+
+@njit(cache=True)
+def _t_step(reps, x, v, Q, w, prm, ws, intf, intt, extf, extt, clamp, cx, cq, plane, contact,
+            gravity, dt, L, ne):
+    for s in range(reps):
+        _lane_step(x, v, Q, w, prm, ws, intf, intt, extf, extt, x, x, False, clamp, cx, cq,
+                   plane, contact, True, True, gravity, True, 1, dt, s == 0, False, L, ne)
+
+
+def main() -> None:
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--lanes", type=int, default=8, help="lanes per chunk (multiple of 8)")
+    args = p.parse_args()
+    m = 8
+    rods = [make_tapered_rod(N, LENGTH, R_BASE, R_TIP, RHO, E,
+                             start_m=(0.03 * d[0], 0.03 * d[1], R_BASE), direction=d)
+            for d in _directions(m)]
+    system = RodSystem(rods, DT, damping=DAMPING, plane=PLANE, engine="rods")
+    lanes = lanes_for(m, args.lanes)
+    batch = lanes // m
+    state = system.initial_state(batch)
+    v0, w0 = _initial(m)
+    state.rods.v[:] = v0
+    state.rods.w[:] = w0
+    system.run(state, 100, threads=1)
+    nn = N + 1
+    flat = batch * m
+
+    def chunk(a, rows, cols):
+        return to_lanes(a.reshape(flat, rows, cols), lanes, nn)[0]
+
+    x = chunk(state.rods.x, 3, nn)
+    v = chunk(state.rods.v, 3, nn)
+    q = chunk(state.rods.Q, 9, N)
+    w = chunk(state.rods.w, 3, N)
+    prm = to_lanes(np.tile(system.prm, (batch, 1, 1)), lanes, nn)[0]
+    ws = np.zeros((N_WS, nn * lanes))
+    intf, intt, extf, extt = (np.zeros((3, nn * lanes)) for _ in range(4))
+    L = np.uint64(lanes)
+    ne = np.uint64(N)
+    clamp = np.zeros(lanes, np.bool_)
+    cx = np.zeros((3, lanes))
+    cq = np.zeros((9, lanes))
+    LK.update_geometry(x, q, prm, ws, L, ne, False)
+    LK.internal_loads(x, v, q, w, prm, ws, intf, intt, L, ne, False)
+    pl, ct = system.plane, system.contact
+    rng = np.random.default_rng(0)
+    angles = rng.uniform(1e-5, 1e-3, N * lanes)
+    cosines = 1.0 - rng.uniform(1e-9, 1e-5, N * lanes)
+    out = np.zeros(N * lanes)
+    cases = [
+        ("half drift, rotation recomputed", _t_drift, (x, v, q, w, ws, L, ne, True)),
+        ("half drift, rotation cached", _t_drift, (x, v, q, w, ws, L, ne, False)),
+        ("geometry (lengths, strains, curvature)", _t_geometry, (x, q, prm, ws, L, ne)),
+        ("internal forces and torques", _t_internal, (x, v, q, w, prm, ws, intf, intt, L, ne)),
+        ("plane contact, normal part", _t_normal,
+         (x, v, q, w, prm, ws, intf, intt, extf, extt, pl, ct, L, ne)),
+        ("kinetic friction", _t_kinetic, (q, w, ws, pl, ct, L, ne)),
+        ("static friction", _t_static, (q, ws, intt, extt, pl, ct, L, ne)),
+        ("friction force spreading", _t_spread, (intf, extf, ws, L, ne)),
+        ("kick and damping", _t_kick, (v, w, intf, extf, intt, extt, prm, ws, L, ne, clamp)),
+    ]
+    reps = 300 if args.quick else 3000
+    figures: dict = {"lanes": lanes, "ns_per_element_step": {}}
+    print(f"lanes engine profile: {N}-element arms, {lanes} lanes per chunk, 1 thread")
+    total = 0.0
+    for name, fn, fargs in cases:
+        fn(1, *fargs)
+        t0 = time.perf_counter()
+        fn(reps, *fargs)
+        ns = (time.perf_counter() - t0) / (reps * N * lanes) * 1e9
+        total += ns
+        figures["ns_per_element_step"][name] = ns
+        print(f"  {name:40s} {ns:6.2f} ns")
+    _t_libm(1, angles, cosines, out)
+    t0 = time.perf_counter()
+    _t_libm(reps, angles, cosines, out)
+    libm = (time.perf_counter() - t0) / (reps * N * lanes) * 1e9
+    figures["libm_sin_cos_arccos_sin"] = libm
+    print(f"  {'(of which libm: sin, cos, arccos, sin)':40s} {libm:6.2f} ns")
+    print(f"  {'sum of the kernels':40s} {total:6.2f} ns")
+    args_step = (x, v, q, w, prm, ws, intf, intt, extf, extt, clamp, cx, cq, pl, ct,
+                 system.gravity, DT, L, ne)
+    _t_step(1, *args_step)
+    t0 = time.perf_counter()
+    _t_step(reps, *args_step)
+    step = (time.perf_counter() - t0) / (reps * N * lanes) * 1e9
+    figures["sum_of_kernels"] = total
+    figures["full_step"] = step
+    print(f"  {'full step (same chunk)':40s} {step:6.2f} ns = {1e9 / step:.3e} element-steps/s")
+    emit(figures, args.json)
+
+
+if __name__ == "__main__":
+    main()
