@@ -1,36 +1,63 @@
-"""Batch-innermost ("lane") kernels of the rod engine: the same PyElastica
-operations as :mod:`sim._rod_kernels`, vectorised across rods.
+"""The kernels of the Cosserat-rod engine (PyElastica 1.0.0's scheme), for L rods
+at once ("lanes"); with L = 1 the layout is PyElastica's own.
 
-Layout. A *chunk* holds L independent rods (lanes) of the same n. Every
-per-node, per-element or per-Voronoi quantity of a chunk is one row of
-``nn * L`` float64 (nn = n + 1), column ``j = k * L + l`` for node/element k
-of lane l, so that
+Every function is ``@njit(cache=True, error_model="numpy")`` (no division-by-
+zero checks; the bits are unchanged), writes into preallocated outputs and
+never allocates, so that a compiled loop can call it inside ``prange``. Both
+engines of :mod:`sim.rod_system` and the CyberOctopus loop compose them.
+
+Layout. A *chunk* holds L rods (lanes) of the same n. Every per-node,
+per-element or per-Voronoi quantity of a chunk is one row of ``nn * L``
+float64 (nn = n + 1), column ``j = k * L + l`` for node/element k of lane l:
 
 * the same operation on the L lanes of one element is L consecutive values,
   and a kernel's loop runs over ``j`` (elements × lanes) as one flat loop;
 * a neighbour (k + 1) of column j is column ``j + L``.
 
 State rows: x (3, nn L) [m], v (3, nn L) [m/s], Q (9, nn L) with director
-component (i, j) at row 3 i + j, ω (3, nn L) [rad/s, material frame];
-parameters ``prm`` (N_PRM, nn L) and workspace ``ws`` (N_WS, nn L) use the
-row numbers of :mod:`sim._rod_layout`.
+component (i, j) at row 3 i + j (director d_i in lab coordinates), ω (3, nn L)
+[rad/s, material frame]; parameters ``prm`` (N_PRM, nn L) and workspace
+``ws`` (N_WS, nn L) use the row numbers of :mod:`sim._rod_layout`; element
+rows may be ne L long. With L = 1 this is one rod in PyElastica's layout:
+x (3, n+1), Q (3, 3, n) viewed as (9, n), prm and ws (N, n+1).
 
-Why: the flat loops over consecutive lanes are what LLVM vectorises (one
-AVX instruction does the same operation for 4 lanes), while PyElastica's
-rod-major order keeps a rod's neighbour differences scalar. Two things make
-it happen, each measured (docs/engine.md): unsigned loop indices (numba's
-negative-index handling of signed ones blocks the vectoriser), and a larger
-budget for LLVM's runtime no-alias checks (``-runtime-memory-check-threshold``,
-set below through llvmlite's public ``set_option``): numba cannot tell LLVM
-that its array arguments do not overlap, so LLVM versions each loop on a
-run-time overlap test, and a kernel reading ~30 rows needs more tests than
-LLVM's default budget of 8 allows.
+One Position-Verlet step (PyElastica ``PositionVerlet``), in this order::
 
-Exactness: every lane performs the operations of the rod-major kernels in
-the same order (no fastmath, no FMA contraction); vector +, -, ×, ÷ and √
+    half_drift(x, v, Q, w, dt/2, ws, L, ne, recompute, fast)   # x += dt/2 v; Q <- R Q
+    (fix_base_values)
+    update_geometry(...)                  # l, t, r, e, ε, σ, κ
+    internal_loads(..., extra_n, extra_tau)
+    external loads in the model's fixed order, each adding into ext_f / ext_t:
+        add_loads, add_gravity, (joints, rod–rod contact), plane_contact
+    kick_and_damp(...)                    # kick, clamped rates, damping
+    half_drift(..., recompute=True); (fix_base_values); zero(ext_f); zero(ext_t)
+
+Contact kernels read the forces already present, so the order of external
+loads is part of the model. The second half drift of a step and the first of
+the next share ω, so the first drift of every step but the very first passes
+``recompute=False`` and reuses the cached rotation (same bits, one sin/cos
+fewer per element-step).
+
+Vectorisation: the flat loops over consecutive lanes are what LLVM
+vectorises (one AVX instruction does the same operation for 4 lanes), while
+PyElastica's rod-major order keeps a rod's neighbour differences scalar. Two
+things make it happen, each measured (docs/engine.md): unsigned loop indices
+(numba's negative-index handling of signed ones blocks the vectoriser), and
+a larger budget for LLVM's run-time no-alias checks
+(``-runtime-memory-check-threshold``, set below through llvmlite's public
+``set_option``): numba cannot tell LLVM that its array arguments do not
+overlap, so LLVM versions each loop on a run-time overlap test, and a kernel
+reading ~30 rows needs more tests than LLVM's default budget of 8 allows.
+
+Exactness: every lane performs PyElastica's floating-point operations in
+PyElastica's order (no fastmath, no FMA contraction); vector +, -, ×, ÷ and √
 are IEEE-exact per lane, and the libm calls (sin, cos, arccos, pow) stay
-scalar in loops of their own. So a lane's trajectory is the rod-major one,
-bit for bit, and hence PyElastica's (tests/sim/test_lanes.py).
+scalar in loops of their own. Products with the zero off-diagonals of the
+diagonal S, B, J, J⁻¹ are skipped (adding an exact zero keeps the sum). So
+trajectories agree with PyElastica bit for bit (tests/sim/test_rod_pyelastica.py,
+tests/sim/test_lanes.py). ``fast=True`` is the fast mode: series instead of
+libm calls and products with reciprocals instead of divisions, each within
+~1 ulp.
 
 Division. The divider is what bounds these kernels (about 50 divisions per
 element-step; a 4-wide vector division occupies it for 8 cycles). Where
@@ -54,13 +81,6 @@ from llvmlite import ir as _ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-from sim._rod_kernels import (
-    SERIES_MAX_ANGLE,
-    SERIES_MAX_ONE_MINUS_COS,
-    _arccos_near_one,
-    _one_minus_cos_series,
-    _sin_series,
-)
 from sim._rod_layout import (
     C_K,
     C_KIN_B,
@@ -134,6 +154,40 @@ _INV_PI = 1.0 / np.pi
 
 _JIT = dict(cache=True, error_model="numpy")
 
+# Fast-mode series (mode="fast"): below these bounds the truncated series are
+# within ~1 ulp of libm's sin, 1 - cos and arccos (docs/engine.md).
+SERIES_MAX_ANGLE = 0.2  # [rad]; first omitted terms ~θ¹⁵/15!, θ¹⁶/16!
+SERIES_MAX_ONE_MINUS_COS = 0.03  # y = 1 - cos θ; first omitted term ~0.012 (y/2)⁸
+
+# Taylor coefficients (Horner form; multiplications only, no divisions)
+_S3, _S5, _S7, _S9, _S11, _S13 = (-1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362880.0,
+                                  -1.0 / 39916800.0, 1.0 / 6227020800.0)
+_C2, _C4, _C6, _C8, _C10, _C12, _C14 = (0.5, -1.0 / 24.0, 1.0 / 720.0, -1.0 / 40320.0,
+                                        1.0 / 3628800.0, -1.0 / 479001600.0,
+                                        1.0 / 87178291200.0)
+
+
+@njit(**_JIT, inline="always")
+def _sin_series(t):
+    t2 = t * t
+    return t + t * t2 * (_S3 + t2 * (_S5 + t2 * (_S7 + t2 * (_S9 + t2 * (_S11 + t2 * _S13)))))
+
+
+@njit(**_JIT, inline="always")
+def _one_minus_cos_series(t):
+    t2 = t * t
+    return t2 * (_C2 + t2 * (_C4 + t2 * (_C6 + t2 * (_C8 + t2 * (_C10 + t2 * (_C12 + t2 * _C14))))))
+
+
+@njit(**_JIT, inline="always")
+def _arccos_near_one(y):
+    """arccos(1 - y) = sqrt(2y) Σ_k C(2k, k) / (4^k (2k+1)) (y/2)^k, for small y >= 0."""
+    h = 0.5 * y
+    poly = 1.0 + h * (1.0 / 6.0 + h * (3.0 / 40.0 + h * (5.0 / 112.0 + h * (35.0 / 1152.0 + h * (
+        63.0 / 2816.0 + h * (231.0 / 13312.0 + h * (143.0 / 10240.0)))))))
+    return np.sqrt(2.0 * y) * poly
+
+
 
 @intrinsic
 def fma(typingctx, a, b, c):
@@ -178,8 +232,10 @@ def _slip_function(speed, tol, rcp_tol):
 # ---------------------------------------------------------------------------
 @njit(**_JIT)
 def half_drift(x, v, Q, w, half_dt, ws, L, ne, recompute, fast):
-    """``x += half_dt v``; ``Q <- R(half_dt ω) Q`` for every lane (rod-major:
-    :func:`sim._rod_kernels.half_drift`). L, ne: uint64 lanes, elements."""
+    """Kinematic half step of every lane: ``x += half_dt v`` and
+    ``Q <- R(half_dt ω) Q`` (Rodrigues). half_dt [s]; ws rows W_ROT.. cache R;
+    ``recompute=False`` reuses the cached R (valid only when ω has not changed
+    since the last drift). L, ne: lanes and elements as np.uint64."""
     nnl = (ne + np.uint64(1)) * L
     nel = ne * L
     for i in range(3):
@@ -251,8 +307,11 @@ def half_drift(x, v, Q, w, half_dt, ws, L, ne, recompute, fast):
 
 @njit(**_JIT)
 def update_geometry(x, Q, prm, ws, L, ne, fast):
-    """Lengths, tangents, radius, dilatations, σ and κ (rod-major:
-    :func:`sim._rod_kernels.update_geometry`)."""
+    """Lengths, tangents, radius, dilatations, strains σ and κ of the current pose.
+
+    Writes ws rows W_LEN (l + PyElastica's 1e-14), W_TAN, W_RAD (volume
+    conserving, r = sqrt(V / (π l))), W_DIL, W_VDIL, W_SIGMA, W_KAPPA, and the
+    reciprocals W_RCP_LEN, W_RCP_DIL (W_INV_DIL in the fast mode)."""
     nel = ne * L
     nvl = nel - L
     for j in range(nel):
@@ -337,16 +396,29 @@ def update_geometry(x, Q, prm, ws, L, ne, fast):
 
 
 @njit(**_JIT)
-def internal_loads(x, v, Q, w, prm, ws, int_f, int_t, L, ne, fast):
+def internal_loads(x, v, Q, w, prm, ws, int_f, int_t, L, ne, fast, extra_n=None,
+                   extra_tau=None):
     """Internal node forces int_f (3, nn L) [N] and element torques int_t (3, nn L)
-    [N m, material frame] (rod-major: :func:`sim._rod_kernels.internal_loads`
-    without the extra_n / extra_tau terms)."""
+    [N m, material frame]; requires :func:`update_geometry` on the same (x, Q).
+    Writes ws rows W_STRESS, W_COUPLE, W_DILRATE, W_CSTRESS, W_TWIST2D, W_TWIST3D.
+
+    n = S(σ - σ0) + extra_n, F = Δʰ(Qᵀ n / e); τ = B(κ - κ0) + extra_tau,
+    torque = Δʰ(τ/ε³) + Aʰ((κ×τ) D̂/ε³) + (Q t × n) l̂ + (Jω/e)×ω + (Jω/e) ė/e.
+    extra_n (3, ≥ ne L) [N, material frame, elements] and extra_tau (3, ≥ nv L)
+    [N m, material frame, Voronoi points]: extra internal loads (muscles), both
+    or neither.
+    """
     nel = ne * L
     nvl = nel - L
+    has_extra = extra_n is not None
     for j in range(nel):
         n0 = prm[P_SHEAR + 0, j] * (ws[W_SIGMA + 0, j] - prm[P_REST_SIGMA + 0, j])
         n1 = prm[P_SHEAR + 1, j] * (ws[W_SIGMA + 1, j] - prm[P_REST_SIGMA + 1, j])
         n2 = prm[P_SHEAR + 2, j] * (ws[W_SIGMA + 2, j] - prm[P_REST_SIGMA + 2, j])
+        if has_extra:
+            n0 = n0 + extra_n[0, j]
+            n1 = n1 + extra_n[1, j]
+            n2 = n2 + extra_n[2, j]
         ws[W_STRESS + 0, j] = n0
         ws[W_STRESS + 1, j] = n1
         ws[W_STRESS + 2, j] = n2
@@ -375,6 +447,10 @@ def internal_loads(x, v, Q, w, prm, ws, int_f, int_t, L, ne, fast):
         c0 = prm[P_BEND + 0, j] * (k0 - prm[P_REST_KAPPA + 0, j])
         c1 = prm[P_BEND + 1, j] * (k1 - prm[P_REST_KAPPA + 1, j])
         c2 = prm[P_BEND + 2, j] * (k2 - prm[P_REST_KAPPA + 2, j])
+        if has_extra:
+            c0 = c0 + extra_tau[0, j]
+            c1 = c1 + extra_tau[1, j]
+            c2 = c2 + extra_tau[2, j]
         ws[W_COUPLE + 0, j] = c0
         ws[W_COUPLE + 1, j] = c1
         ws[W_COUPLE + 2, j] = c2
@@ -473,7 +549,8 @@ def add_loads(force, torque, ext_f, ext_t, L, ne):
 @njit(**_JIT)
 def kick_and_damp(v, w, int_f, ext_f, int_t, ext_t, prm, ws, dt, L, ne, clamp, damp_mode):
     """``v += dt F / m``; ``ω += dt J⁻¹ τ e``; clamped lanes' base rates set to 0;
-    then AnalyticalLinearDamper (rod-major: kick, fix_node_rates, damp)."""
+    then ``AnalyticalLinearDamper``: v *= c_v; ω *= c_ω (DAMP_UNIFORM) or
+    c_ω ** e (DAMP_PHYSICAL); nothing for DAMP_NONE. clamp (L,) bool."""
     nnl = (ne + np.uint64(1)) * L
     nel = ne * L
     for i in range(3):
@@ -527,7 +604,7 @@ def zero(a):
 @njit(**_JIT)
 def _elements_to_nodes(ws, row, ext_f, L, ne):
     """ext_f += half of element vector ws[row:row+3] on each of its two nodes, in
-    the rod-major kernel's order (node k: + half of element k-1, then of k)."""
+    PyElastica's order (node k: + half of element k-1, then of k)."""
     nel = ne * L
     for i in range(3):
         for j in range(L):
@@ -557,7 +634,12 @@ def _element_totals(int_f, ext_f, ws, row, L, ne):
 def plane_contact(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, plane, contact,
                   with_friction, L, ne):
     """Rod–plane contact and, with_friction, anisotropic Coulomb friction
-    (rod-major: :func:`sim._rod_contact.plane_contact`)."""
+    (PyElastica's ``RodPlaneContact`` / ``RodPlaneContactWithAnisotropicFriction``).
+
+    plane: (6,) origin [m] + unit normal; contact: (10,) packed (k, nu, slip
+    tol, kinetic μ forward/backward/sideways, static μ forward/backward/
+    sideways, surface tol); int_f, int_t: this step's internal loads; ext_f,
+    ext_t updated in place."""
     nel = ne * L
     o0 = plane[PL_ORIGIN]
     o1 = plane[PL_ORIGIN + 1]
@@ -795,7 +877,7 @@ def _add_arm_torques(Q, ws, row, ext_t, nx, ny, nz, L, ne):
 @njit(**_JIT)
 def divergence_codes(x, v, w, bound_m, L, ne, codes):
     """codes (L,) int8 = DIV_OK / DIV_NONFINITE / DIV_OUT_OF_BOUNDS per lane
-    (rod-major: :func:`sim._rod_kernels.divergence_code`)."""
+    (NaN/inf in x, v or ω; some |x_i| > bound_m [m])."""
     nn = ne + np.uint64(1)
     for l in range(L):
         codes[l] = DIV_OK

@@ -5,8 +5,8 @@ without friction, user loads, clamped bases; no sphere, joints or rod–rod
 contact, which couple rods). The B × R rods of a batch are dealt into chunks
 of L lanes (L a multiple of R, so that a candidate's rods share a chunk);
 ``prange`` runs over chunks and each chunk advances its lanes with the
-vectorised kernels of :mod:`sim._lane_kernels`. A lane runs the rod-major
-engine's operations in the same order, so the results are the same bits.
+vectorised kernels of :mod:`sim._lane_kernels`, which the rod-major engine
+runs with one lane, so the results are the same bits.
 
 Candidates of a partly filled last chunk are padded with copies of the first
 candidate (computed and discarded). A diverged candidate's state is saved at

@@ -8,14 +8,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim import _rod_kernels as K
+from sim import _lane_kernels as LK
 from sim._rod_layout import W_DIL, W_KAPPA, W_SIGMA
 from sim.rods import RodParams, new_workspace, pack_params
 
 
 def _strains(rod: RodParams, x: np.ndarray, Q: np.ndarray) -> np.ndarray:
     ws = new_workspace(rod.n)
-    K.update_geometry(np.ascontiguousarray(x), np.ascontiguousarray(Q), pack_params(rod), ws)
+    q = np.ascontiguousarray(Q).reshape(9, rod.n)
+    LK.update_geometry(np.ascontiguousarray(x), q, pack_params(rod), ws, np.uint64(1),
+                       np.uint64(rod.n), False)
     return ws
 
 

@@ -3,7 +3,7 @@
 The whole time loop runs inside one ``@njit(parallel=True)`` function with
 ``prange`` over the candidates; each candidate advances its R rods (and an
 optional rigid sphere) step by step with the building blocks of
-:mod:`sim._rod_kernels`. A candidate whose rods diverge (NaN/inf, or a node
+:mod:`sim._lane_kernels` (one lane per rod). A candidate whose rods diverge (NaN/inf, or a node
 beyond ``bound_m``) stops and is flagged; the others run on.
 
 Step order (PyElastica ``PositionVerlet`` with the features registered in
@@ -26,8 +26,10 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from sim import _rod_kernels as K
+from sim import _lane_kernels as LK
 from sim._lane_system import DEFAULT_MIN_LANES, from_lanes, lanes_for, run_lanes, to_lanes
+from sim._rod_contact import rod_rod_contact
+from sim._rod_joint import fixed_joint, sphere_gravity, sphere_half_drift, sphere_kick
 from sim._rod_layout import (
     C_K,
     C_KIN_B,
@@ -60,7 +62,7 @@ LANES_MIN_RODS = 4
 
 MODES = ("exact", "fast")
 """exact: PyElastica's operations bit for bit; fast: small-angle series instead of
-sin/cos/arccos and reciprocals instead of divisions (sim._rod_kernels.*_fast),
+sin/cos/arccos and reciprocals instead of divisions (sim._lane_kernels, fast=True),
 each within ~1 ulp; ~1e-11 from exact on smooth dynamics over 2,000 steps."""
 
 
@@ -425,45 +427,46 @@ class RodSystem:
 
 @njit(cache=True)
 def _candidate_step(
-    x, v, Q, w, prm, ws, intf, intt, extf, extt, zn, zt, uf, ut, has_loads, sx, sv, sQ, sw, sf,
+    x, v, Q, w, prm, ws, intf, intt, extf, extt, uf, ut, has_loads, sx, sv, sQ, sw, sf,
     st, sprm, has_sphere, joint_rod, joint_node, joint_elem, joint_par, joint_rest, pair_ab,
     pair_kn, plane, contact, has_plane, friction, gravity, has_gravity, damp_mode, clamp,
     clamp_x, clamp_Q, dt, recompute, fast,
 ):
-    """One Position-Verlet step of one candidate (all its rods and the sphere)."""
+    """One Position-Verlet step of one candidate (all its rods and the sphere).
+
+    Each rod runs the kernels of sim._lane_kernels with one lane: in that case
+    their layout is PyElastica's (column k = element k; Q (3, 3, n) viewed as
+    (9, n)), so one set of kernels serves both engines.
+    """
     r = x.shape[0]
+    ne = Q.shape[3]
+    L = np.uint64(1)
+    une = np.uint64(ne)
     half = 0.5 * dt
     for m in range(r):
-        if fast:
-            K.half_drift_fast(x[m], v[m], Q[m], w[m], half, ws[m], recompute)
-        else:
-            K.half_drift(x[m], v[m], Q[m], w[m], half, ws[m], recompute)
-        if clamp[m]:
-            K.fix_node_values(x[m], Q[m], 0, 0, clamp_x[m], clamp_Q[m])
+        LK.half_drift(x[m], v[m], Q[m].reshape(9, ne), w[m], half, ws[m], L, une, recompute,
+                      fast)
+        LK.fix_base_values(x[m], Q[m].reshape(9, ne), clamp[m:m + 1], clamp_x[m].reshape(3, 1),
+                           clamp_Q[m].reshape(9, 1), L)
     if has_sphere:
-        K.sphere_half_drift(sx, sv, sQ, sw, half)
+        sphere_half_drift(sx, sv, sQ, sw, half)
     for m in range(r):
-        if fast:
-            K.update_geometry_fast(x[m], Q[m], prm[m], ws[m])
-        else:
-            K.update_geometry(x[m], Q[m], prm[m], ws[m])
-        if fast:
-            K.internal_loads_fast(x[m], v[m], Q[m], w[m], prm[m], ws[m], zn, zt, intf[m], intt[m])
-        else:
-            K.internal_loads(x[m], v[m], Q[m], w[m], prm[m], ws[m], zn, zt, intf[m], intt[m])
+        q = Q[m].reshape(9, ne)
+        LK.update_geometry(x[m], q, prm[m], ws[m], L, une, fast)
+        LK.internal_loads(x[m], v[m], q, w[m], prm[m], ws[m], intf[m], intt[m], L, une, fast)
     if has_loads:
         for m in range(r):
-            K.add_loads(uf[m], ut[m], extf[m], extt[m])
+            LK.add_loads(uf[m], ut[m], extf[m], extt[m], L, une)
     if has_gravity:
         for m in range(r):
-            K.add_gravity(prm[m], gravity, extf[m])
+            LK.add_gravity(prm[m], gravity, extf[m], L, une)
         if has_sphere:
-            K.sphere_gravity(sprm, gravity, sf)
+            sphere_gravity(sprm, gravity, sf)
     for j in range(joint_rod.shape[0]):
         m = joint_rod[j]
         a = joint_node[j]
         e = joint_elem[j]
-        K.fixed_joint(
+        fixed_joint(
             sx, sv, sQ, sw, sf, st,
             x[m][:, a], v[m][:, a], Q[m][:, :, e], w[m][:, e], extf[m][:, a], extt[m][:, e],
             joint_par[j], joint_rest[j],
@@ -471,33 +474,27 @@ def _candidate_step(
     for p in range(pair_ab.shape[0]):
         a = pair_ab[p, 0]
         c = pair_ab[p, 1]
-        K.rod_rod_contact(
+        rod_rod_contact(
             x[a], v[a], intf[a], extf[a], ws[a], x[c], v[c], intf[c], extf[c], ws[c],
             pair_kn[p, 0], pair_kn[p, 1],
         )
     if has_plane:
         for m in range(r):
-            K.plane_contact(
-                x[m], v[m], Q[m], w[m], prm[m], ws[m], intf[m], intt[m], extf[m], extt[m],
-                plane, contact, friction,
-            )
+            LK.plane_contact(x[m], v[m], Q[m].reshape(9, ne), w[m], prm[m], ws[m], intf[m],
+                             intt[m], extf[m], extt[m], plane, contact, friction, L, une)
     for m in range(r):
-        K.kick(v[m], w[m], intf[m], extf[m], intt[m], extt[m], prm[m], ws[m], dt)
-        if clamp[m]:
-            K.fix_node_rates(v[m], w[m], 0, 0)
-        K.damp(v[m], w[m], prm[m], ws[m], damp_mode)
+        LK.kick_and_damp(v[m], w[m], intf[m], extf[m], intt[m], extt[m], prm[m], ws[m], dt, L,
+                         une, clamp[m:m + 1], damp_mode)
     if has_sphere:
-        K.sphere_kick(sv, sw, sf, st, sprm, dt)
+        sphere_kick(sv, sw, sf, st, sprm, dt)
     for m in range(r):
-        if fast:
-            K.half_drift_fast(x[m], v[m], Q[m], w[m], half, ws[m], True)
-        else:
-            K.half_drift(x[m], v[m], Q[m], w[m], half, ws[m], True)
-        if clamp[m]:
-            K.fix_node_values(x[m], Q[m], 0, 0, clamp_x[m], clamp_Q[m])
-        K.zero_loads(extf[m], extt[m])
+        LK.half_drift(x[m], v[m], Q[m].reshape(9, ne), w[m], half, ws[m], L, une, True, fast)
+        LK.fix_base_values(x[m], Q[m].reshape(9, ne), clamp[m:m + 1], clamp_x[m].reshape(3, 1),
+                           clamp_Q[m].reshape(9, 1), L)
+        LK.zero(extf[m])
+        LK.zero(extt[m])
     if has_sphere:
-        K.sphere_half_drift(sx, sv, sQ, sw, half)
+        sphere_half_drift(sx, sv, sQ, sw, half)
         for i in range(3):
             sf[i] = 0.0
             st[i] = 0.0
@@ -519,14 +516,13 @@ def _run_batch(
         extf = np.zeros((r, 3, n + 1))
         intt = np.zeros((r, 3, n))
         extt = np.zeros((r, 3, n))
-        zn = np.zeros((3, n))
-        zt = np.zeros((3, n - 1))
         sf = np.zeros(3)
         st = np.zeros(3)
+        code = np.zeros(1, np.int8)
         done = 0
         for s in range(n_steps):
             _candidate_step(
-                x[ib], v[ib], Q[ib], w[ib], prm, ws[ib], intf, intt, extf, extt, zn, zt,
+                x[ib], v[ib], Q[ib], w[ib], prm, ws[ib], intf, intt, extf, extt,
                 uf[ib], ut[ib], has_loads, sx[ib], sv[ib], sQ[ib], sw[ib], sf, st, sprm,
                 has_sphere, joint_rod, joint_node, joint_elem, joint_par, joint_rest, pair_ab,
                 pair_kn, plane, contact, has_plane, friction, gravity, has_gravity, damp_mode,
@@ -536,9 +532,10 @@ def _run_batch(
             if done % check_every == 0 or done == n_steps:
                 bad = False
                 for m in range(r):
-                    code = K.divergence_code(x[ib, m], v[ib, m], w[ib, m], bound)
-                    if code != DIV_OK:
-                        status[ib, m] = code
+                    LK.divergence_codes(x[ib, m], v[ib, m], w[ib, m], bound, np.uint64(1),
+                                        np.uint64(n), code)
+                    if code[0] != DIV_OK:
+                        status[ib, m] = code[0]
                         bad = True
                 if bad:
                     break

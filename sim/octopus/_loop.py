@@ -1,6 +1,6 @@
 """The compiled CyberOctopus time loop: ``prange`` over candidates, 8 arms + a body each.
 
-Composed from the rod engine's per-rod building blocks (:mod:`sim._rod_kernels`)
+Composed from the rod engine's kernels (:mod:`sim._lane_kernels`, one lane per arm)
 in PyElastica's Position-Verlet order. One step of one candidate::
 
     half drift (arms, body)
@@ -28,18 +28,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from sim._rod_contact import plane_contact, rod_rod_contact
+from sim import _lane_kernels as LK
+from sim._rod_contact import rod_rod_contact
 from sim._rod_joint import sphere_gravity, sphere_half_drift, sphere_kick
-from sim._rod_kernels import (
-    add_gravity,
-    damp,
-    divergence_code,
-    half_drift,
-    internal_loads,
-    kick,
-    update_geometry,
-    zero_loads,
-)
 from sim._rod_layout import DAMP_UNIFORM, DIV_NONFINITE, DIV_OK, DIV_OUT_OF_BOUNDS, W_LEN, W_RAD
 from sim.octopus.body import arm_body_joint, body_floor_contact
 from sim.octopus.muscles import muscle_loads
@@ -155,10 +146,12 @@ def _record(f, x, act, sx, sQ, tr_x, tr_act, tr_body):
 @njit(cache=True, error_model="numpy")
 def _check(x, v, w, sx, sv, bound):
     """(code, arm) of the first diverged arm, arm = -1 for the body."""
+    code = np.zeros(1, np.int8)
+    ne = np.uint64(w.shape[2])
     for m in range(x.shape[0]):
-        c = divergence_code(x[m], v[m], w[m], bound)
-        if c != DIV_OK:
-            return c, m
+        LK.divergence_codes(x[m], v[m], w[m], bound, np.uint64(1), ne, code)
+        if code[0] != DIV_OK:
+            return code[0], m
     for i in range(3):
         if not (np.isfinite(sx[i]) and np.isfinite(sv[i])):
             return DIV_NONFINITE, -1
@@ -240,6 +233,11 @@ def run_batch(
     t0 = cst[K_T0]
     cycle = cst[K_CYCLE]
     n_frames = tr_x.shape[1]
+    # the kernels of sim._lane_kernels with one lane: PyElastica's layout
+    ne = Q.shape[4]
+    L1 = np.uint64(1)
+    une = np.uint64(ne)
+    no_clamp = np.zeros(1, np.bool_)
     for b in prange(nb):
         if status[b] != DIV_OK:
             continue
@@ -251,10 +249,11 @@ def run_batch(
                     step // rec_every, x[b], act[b], sx[b], sQ[b], tr_x[b], tr_act[b], tr_body[b]
                 )
             for m in range(na):
-                half_drift(x[b, m], v[b, m], Q[b, m], w[b, m], half, ws[b, m], step == 0)
+                LK.half_drift(x[b, m], v[b, m], Q[b, m].reshape(9, ne), w[b, m], half, ws[b, m],
+                              L1, une, step == 0, False)
             sphere_half_drift(sx[b], sv[b], sQ[b], sw[b], half)
             for m in range(na):
-                update_geometry(x[b, m], Q[b, m], prm, ws[b, m])
+                LK.update_geometry(x[b, m], Q[b, m].reshape(9, ne), prm, ws[b, m], L1, une, False)
                 muscle_loads(
                     ws[b, m],
                     geom,
@@ -265,22 +264,25 @@ def run_batch(
                     extra_n[b, m],
                     extra_tau[b, m],
                 )
-                internal_loads(
+                LK.internal_loads(
                     x[b, m],
                     v[b, m],
-                    Q[b, m],
+                    Q[b, m].reshape(9, ne),
                     w[b, m],
                     prm,
                     ws[b, m],
-                    extra_n[b, m],
-                    extra_tau[b, m],
                     int_f[b, m],
                     int_t[b, m],
+                    L1,
+                    une,
+                    False,
+                    extra_n[b, m],
+                    extra_tau[b, m],
                 )
             # 1. gravity
             sphere_gravity(sprm, gravity, sf[b])
             for m in range(na):
-                add_gravity(prm, gravity, ext_f[b, m])
+                LK.add_gravity(prm, gravity, ext_f[b, m], L1, une)
             # 2. suckers, 3. joints
             for m in range(na):
                 sucker_loads(
@@ -346,10 +348,10 @@ def run_batch(
                     )
             # 5. floor under the arms, 6. floor under the body
             for m in range(na):
-                plane_contact(
+                LK.plane_contact(
                     x[b, m],
                     v[b, m],
-                    Q[b, m],
+                    Q[b, m].reshape(9, ne),
                     w[b, m],
                     prm,
                     ws[b, m],
@@ -360,6 +362,8 @@ def run_batch(
                     plane,
                     contact,
                     True,
+                    L1,
+                    une,
                 )
             body_floor_contact(
                 sx[b],
@@ -374,7 +378,7 @@ def run_batch(
                 cst[K_BODY_MU],
             )
             for m in range(na):
-                kick(
+                LK.kick_and_damp(
                     v[b, m],
                     w[b, m],
                     int_f[b, m],
@@ -384,10 +388,15 @@ def run_batch(
                     prm,
                     ws[b, m],
                     dt,
+                    L1,
+                    une,
+                    no_clamp,
+                    DAMP_UNIFORM,
                 )
-                damp(v[b, m], w[b, m], prm, ws[b, m], DAMP_UNIFORM)
-                half_drift(x[b, m], v[b, m], Q[b, m], w[b, m], half, ws[b, m], True)
-                zero_loads(ext_f[b, m], ext_t[b, m])
+                LK.half_drift(x[b, m], v[b, m], Q[b, m].reshape(9, ne), w[b, m], half, ws[b, m],
+                              L1, une, True, False)
+                LK.zero(ext_f[b, m])
+                LK.zero(ext_t[b, m])
             sphere_kick(sv[b], sw[b], sf[b], st[b], sprm, dt)
             for i in range(3):
                 sv[b, i] *= cst[K_BODY_DAMP_V]

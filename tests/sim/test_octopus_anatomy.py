@@ -10,7 +10,7 @@ bending direction of the proximal 60 % is ``(kappa_2, -kappa_1)`` in the
 import numpy as np
 import pytest
 
-from sim._rod_kernels import update_geometry
+from sim._lane_kernels import update_geometry
 from sim._rod_layout import W_KAPPA, W_LEN
 from sim.control import DIM, channel_index
 from sim.octopus import get_preset, initial_state, run_cycles
@@ -45,7 +45,9 @@ def arm1():
     out = {}
     for b, case in enumerate(CASES):
         ws = new_workspace(n)
-        update_geometry(state.x[b, 0], state.Q[b, 0], model.prm, ws)
+        n = state.Q.shape[-1]
+        update_geometry(state.x[b, 0], state.Q[b, 0].reshape(9, n), model.prm, ws, np.uint64(1),
+                        np.uint64(n), False)
         kappa = ws[W_KAPPA : W_KAPPA + 3, : n - 1]
         prox = slice(0, int(0.6 * (n - 1)))
         bend = np.array([kappa[1, prox].mean(), -kappa[0, prox].mean()])
