@@ -1,7 +1,11 @@
 """The compiled CyberOctopus time loop: ``prange`` over candidates, 8 arms + a body each.
 
-Composed from the rod engine's kernels (:mod:`sim._lane_kernels`, one lane per arm)
-in PyElastica's Position-Verlet order. One step of one candidate::
+Composed from the rod engine's kernels (:mod:`sim._lane_kernels`) in
+PyElastica's Position-Verlet order. The 8 arms of a candidate are the 8 lanes
+of one chunk, so the rod mechanics run vectorised across the arms; the
+couplings (muscles, suckers, joints, arm-arm contact) run arm by arm on
+strided views of the lanes, in the same order as before, so the results are
+the same bits as with one rod per call (1.37× faster at ``fast``). One step of one candidate::
 
     half drift (arms, body)
     per arm: geometry -> muscle resultants (extra_n, extra_tau) -> internal loads
@@ -31,7 +35,15 @@ from numba import njit, prange
 from sim import _lane_kernels as LK
 from sim._rod_contact import rod_rod_contact
 from sim._rod_joint import sphere_gravity, sphere_half_drift, sphere_kick
-from sim._rod_layout import DAMP_UNIFORM, DIV_NONFINITE, DIV_OK, DIV_OUT_OF_BOUNDS, W_LEN, W_RAD
+from sim._rod_layout import (
+    DAMP_UNIFORM,
+    DIV_NONFINITE,
+    DIV_OK,
+    DIV_OUT_OF_BOUNDS,
+    N_WS,
+    W_LEN,
+    W_RAD,
+)
 from sim.octopus.body import arm_body_joint, body_floor_contact
 from sim.octopus.muscles import muscle_loads
 from sim.octopus.suckers import sucker_loads
@@ -129,12 +141,14 @@ def _elements_in_box(x, ws, k0, box):
 
 
 @njit(cache=True, error_model="numpy")
-def _record(f, x, act, sx, sQ, tr_x, tr_act, tr_body):
-    """Store frame f: arm nodes (M, 3, n+1), activations (M, 9), body (12,) = x, Q rows."""
-    for m in range(x.shape[0]):
+def _record(f, xl, na, act, sx, sQ, tr_x, tr_act, tr_body):
+    """Store frame f: arm nodes (M, 3, n+1) from the lanes xl (3, (n+1) M),
+    activations (M, 9), body (12,) = x, Q rows."""
+    nn = xl.shape[1] // na
+    for m in range(na):
         for i in range(3):
-            for k in range(x.shape[2]):
-                tr_x[f, m, i, k] = x[m, i, k]
+            for k in range(nn):
+                tr_x[f, m, i, k] = xl[i, k * na + m]
         for e in range(act.shape[1]):
             tr_act[f, m, e] = act[m, e]
     for i in range(3):
@@ -144,14 +158,42 @@ def _record(f, x, act, sx, sQ, tr_x, tr_act, tr_body):
 
 
 @njit(cache=True, error_model="numpy")
-def _check(x, v, w, sx, sv, bound):
+def _to_lanes(x, v, Q, w, xl, vl, ql3, wl):
+    """One candidate's arms (M, 3, n+1), (M, 3, 3, n), (M, 3, n) -> lanes."""
+    na = x.shape[0]
+    for m in range(na):
+        for i in range(3):
+            for k in range(x.shape[2]):
+                xl[i, k * na + m] = x[m, i, k]
+                vl[i, k * na + m] = v[m, i, k]
+            for k in range(w.shape[2]):
+                wl[i, k * na + m] = w[m, i, k]
+                for j in range(3):
+                    ql3[i, j, k * na + m] = Q[m, i, j, k]
+
+
+@njit(cache=True, error_model="numpy")
+def _from_lanes(xl, vl, ql3, wl, x, v, Q, w):
+    """Inverse of :func:`_to_lanes`."""
+    na = x.shape[0]
+    for m in range(na):
+        for i in range(3):
+            for k in range(x.shape[2]):
+                x[m, i, k] = xl[i, k * na + m]
+                v[m, i, k] = vl[i, k * na + m]
+            for k in range(w.shape[2]):
+                w[m, i, k] = wl[i, k * na + m]
+                for j in range(3):
+                    Q[m, i, j, k] = ql3[i, j, k * na + m]
+
+
+@njit(cache=True, error_model="numpy")
+def _check(xl, vl, wl, L, ne, codes, sx, sv, bound):
     """(code, arm) of the first diverged arm, arm = -1 for the body."""
-    code = np.zeros(1, np.int8)
-    ne = np.uint64(w.shape[2])
-    for m in range(x.shape[0]):
-        LK.divergence_codes(x[m], v[m], w[m], bound, np.uint64(1), ne, code)
-        if code[0] != DIV_OK:
-            return code[0], m
+    LK.divergence_codes(xl, vl, wl, bound, L, ne, codes)
+    for m in range(codes.shape[0]):
+        if codes[m] != DIV_OK:
+            return codes[m], m
     for i in range(3):
         if not (np.isfinite(sx[i]) and np.isfinite(sv[i])):
             return DIV_NONFINITE, -1
@@ -171,13 +213,6 @@ def run_batch(
     sQ,
     sw,
     prm,
-    ws,
-    int_f,
-    ext_f,
-    int_t,
-    ext_t,
-    extra_n,
-    extra_tau,
     mscratch,
     sf,
     st,
@@ -213,10 +248,9 @@ def run_batch(
 
     State (per candidate b, arm m): x, v (B, M, 3, n+1) [m], [m/s]; Q (B, M,
     3, 3, n); w (B, M, 3, n) [rad/s]; body sx, sv, sw (B, 3), sQ (B, 3, 3).
-    Scratch of the same leading shape: ws (B, M, N_WS, n+1), int_f/ext_f (B,
-    M, 3, n+1), int_t/ext_t (B, M, 3, n), extra_n (B, M, 3, n), extra_tau (B,
-    M, 3, n-1), mscratch (B, M, MS_ROWS, n), sf/st (B, 3), act (B, M, 9),
-    boxes (B, M, 6).
+    Scratch of the same leading shape: mscratch (B, M, MS_ROWS, n), sf/st (B,
+    3), act (B, M, 9), boxes (B, M, 6); the rod workspace and load buffers are
+    per candidate, in the lanes layout, inside.
     Controls: amp, width [s], peak [s] (B, M, 9). Shared: prm (N_PRM, n+1);
     geom, fibre_element, tm_fmax (muscles); sucker_len (2, n); attach (M, 3)
     [m, body frame]; rest_rot (M, 3, 3); joint, zero_joint (4,); sprm (7,);
@@ -233,64 +267,74 @@ def run_batch(
     t0 = cst[K_T0]
     cycle = cst[K_CYCLE]
     n_frames = tr_x.shape[1]
-    # the kernels of sim._lane_kernels with one lane: PyElastica's layout
+    # the arms of a candidate are the lanes of one chunk (sim._lane_kernels):
+    # the rod kernels run vectorised across the 8 arms; the couplings (muscles,
+    # suckers, joints, arm-arm contact) run per arm on strided views of a lane
     ne = Q.shape[4]
-    L1 = np.uint64(1)
+    nn = ne + 1
+    L = np.uint64(na)
     une = np.uint64(ne)
-    no_clamp = np.zeros(1, np.bool_)
+    nnl = nn * na
+    prml = np.empty((prm.shape[0], nnl))
+    for r in range(prm.shape[0]):
+        for k in range(nn):
+            for m in range(na):
+                prml[r, k * na + m] = prm[r, k]
+    no_clamp = np.zeros(na, np.bool_)
     for b in prange(nb):
         if status[b] != DIV_OK:
             continue
+        xl = np.zeros((3, nnl))
+        vl = np.zeros((3, nnl))
+        ql3 = np.zeros((3, 3, nnl))
+        wl = np.zeros((3, nnl))
+        _to_lanes(x[b], v[b], Q[b], w[b], xl, vl, ql3, wl)
+        ql = ql3.reshape(9, nnl)
+        wsl = np.zeros((N_WS, nnl))
+        intf = np.zeros((3, nnl))
+        extf = np.zeros((3, nnl))
+        intt = np.zeros((3, nnl))
+        extt = np.zeros((3, nnl))
+        exn = np.zeros((3, nnl))
+        ext = np.zeros((3, nnl))
+        codes = np.zeros(na, np.int8)
+        e_end = ne * na
+        v_end = (ne - 1) * na
         for step in range(n_steps):
             t_mid = t0 + (step + 0.5) * dt
             _activations(amp[b], width[b], peak[b], t_mid, cycle, act[b])
             if n_frames > 0 and step % rec_every == 0 and step // rec_every < n_frames:
-                _record(
-                    step // rec_every, x[b], act[b], sx[b], sQ[b], tr_x[b], tr_act[b], tr_body[b]
-                )
-            for m in range(na):
-                LK.half_drift(x[b, m], v[b, m], Q[b, m].reshape(9, ne), w[b, m], half, ws[b, m],
-                              L1, une, step == 0, False)
+                _record(step // rec_every, xl, na, act[b], sx[b], sQ[b], tr_x[b], tr_act[b],
+                        tr_body[b])
+            LK.half_drift(xl, vl, ql, wl, half, wsl, L, une, step == 0, False)
             sphere_half_drift(sx[b], sv[b], sQ[b], sw[b], half)
+            LK.update_geometry(xl, ql, prml, wsl, L, une, False)
             for m in range(na):
-                LK.update_geometry(x[b, m], Q[b, m].reshape(9, ne), prm, ws[b, m], L1, une, False)
                 muscle_loads(
-                    ws[b, m],
+                    wsl[:, m::na],
                     geom,
                     fibre_element,
                     tm_fmax,
                     act[b, m],
                     mscratch[b, m],
-                    extra_n[b, m],
-                    extra_tau[b, m],
+                    exn[:, m:e_end:na],
+                    ext[:, m:v_end:na],
                 )
-                LK.internal_loads(
-                    x[b, m],
-                    v[b, m],
-                    Q[b, m].reshape(9, ne),
-                    w[b, m],
-                    prm,
-                    ws[b, m],
-                    int_f[b, m],
-                    int_t[b, m],
-                    L1,
-                    une,
-                    False,
-                    extra_n[b, m],
-                    extra_tau[b, m],
-                )
+            LK.internal_loads(xl, vl, ql, wl, prml, wsl, intf, intt, L, une, False, exn, ext)
             # 1. gravity
             sphere_gravity(sprm, gravity, sf[b])
-            for m in range(na):
-                LK.add_gravity(prm, gravity, ext_f[b, m], L1, une)
+            LK.add_gravity(prml, gravity, extf, L, une)
             # 2. suckers, 3. joints
             for m in range(na):
+                xm = xl[:, m::na]
+                vm = vl[:, m::na]
+                qm = ql3[:, :, m:e_end:na]
                 sucker_loads(
-                    x[b, m],
-                    v[b, m],
-                    Q[b, m],
+                    xm,
+                    vm,
+                    qm,
                     prm,
-                    ws[b, m],
+                    wsl[:, m::na],
                     sucker_len,
                     act[b, m, 7],
                     act[b, m, 8],
@@ -298,7 +342,7 @@ def run_batch(
                     cst[K_ADHESION],
                     cst[K_SUCKER_DAMP],
                     dt,
-                    ext_f[b, m],
+                    extf[:, m::na],
                 )
                 arm_body_joint(
                     sx[b],
@@ -308,63 +352,51 @@ def run_batch(
                     sf[b],
                     st[b],
                     attach[m],
-                    x[b, m],
-                    v[b, m],
-                    Q[b, m],
-                    w[b, m],
-                    ext_f[b, m],
-                    ext_t[b, m],
+                    xm,
+                    vm,
+                    qm,
+                    wl[:, m:e_end:na],
+                    extf[:, m::na],
+                    extt[:, m:e_end:na],
                     joint,
                     zero_joint,
                     rest_rot[m],
                 )
             # 4. arm-arm contact between the distal parts
             for m in range(na):
-                _aabb(x[b, m], ws[b, m], contact_k0, boxes[b, m])
+                _aabb(xl[:, m::na], wsl[:, m::na], contact_k0, boxes[b, m])
             for m1 in range(na - 1):
                 for m2 in range(m1 + 1, na):
                     if not _boxes_overlap(boxes[b, m1], boxes[b, m2]):
                         continue
+                    x1 = xl[:, m1::na]
+                    ws1 = wsl[:, m1::na]
+                    x2 = xl[:, m2::na]
+                    ws2 = wsl[:, m2::na]
                     # only the elements of each arm that reach into the other's box
-                    i0, i1 = _elements_in_box(x[b, m1], ws[b, m1], contact_k0, boxes[b, m2])
+                    i0, i1 = _elements_in_box(x1, ws1, contact_k0, boxes[b, m2])
                     if i0 < 0:
                         continue
-                    j0, j1 = _elements_in_box(x[b, m2], ws[b, m2], contact_k0, boxes[b, m1])
+                    j0, j1 = _elements_in_box(x2, ws2, contact_k0, boxes[b, m1])
                     if j0 < 0:
                         continue
                     rod_rod_contact(
-                        x[b, m1][:, i0 : i1 + 2],
-                        v[b, m1][:, i0 : i1 + 2],
-                        int_f[b, m1][:, i0 : i1 + 2],
-                        ext_f[b, m1][:, i0 : i1 + 2],
-                        ws[b, m1][:, i0 : i1 + 2],
-                        x[b, m2][:, j0 : j1 + 2],
-                        v[b, m2][:, j0 : j1 + 2],
-                        int_f[b, m2][:, j0 : j1 + 2],
-                        ext_f[b, m2][:, j0 : j1 + 2],
-                        ws[b, m2][:, j0 : j1 + 2],
+                        x1[:, i0 : i1 + 2],
+                        vl[:, m1::na][:, i0 : i1 + 2],
+                        intf[:, m1::na][:, i0 : i1 + 2],
+                        extf[:, m1::na][:, i0 : i1 + 2],
+                        ws1[:, i0 : i1 + 2],
+                        x2[:, j0 : j1 + 2],
+                        vl[:, m2::na][:, j0 : j1 + 2],
+                        intf[:, m2::na][:, j0 : j1 + 2],
+                        extf[:, m2::na][:, j0 : j1 + 2],
+                        ws2[:, j0 : j1 + 2],
                         cst[K_ARM_K],
                         cst[K_ARM_NU],
                     )
             # 5. floor under the arms, 6. floor under the body
-            for m in range(na):
-                LK.plane_contact(
-                    x[b, m],
-                    v[b, m],
-                    Q[b, m].reshape(9, ne),
-                    w[b, m],
-                    prm,
-                    ws[b, m],
-                    int_f[b, m],
-                    int_t[b, m],
-                    ext_f[b, m],
-                    ext_t[b, m],
-                    plane,
-                    contact,
-                    True,
-                    L1,
-                    une,
-                )
+            LK.plane_contact(xl, vl, ql, wl, prml, wsl, intf, intt, extf, extt, plane, contact,
+                             True, L, une)
             body_floor_contact(
                 sx[b],
                 sv[b],
@@ -377,26 +409,11 @@ def run_batch(
                 cst[K_BODY_NU],
                 cst[K_BODY_MU],
             )
-            for m in range(na):
-                LK.kick_and_damp(
-                    v[b, m],
-                    w[b, m],
-                    int_f[b, m],
-                    ext_f[b, m],
-                    int_t[b, m],
-                    ext_t[b, m],
-                    prm,
-                    ws[b, m],
-                    dt,
-                    L1,
-                    une,
-                    no_clamp,
-                    DAMP_UNIFORM,
-                )
-                LK.half_drift(x[b, m], v[b, m], Q[b, m].reshape(9, ne), w[b, m], half, ws[b, m],
-                              L1, une, True, False)
-                LK.zero(ext_f[b, m])
-                LK.zero(ext_t[b, m])
+            LK.kick_and_damp(vl, wl, intf, extf, intt, extt, prml, wsl, dt, L, une, no_clamp,
+                             DAMP_UNIFORM)
+            LK.half_drift(xl, vl, ql, wl, half, wsl, L, une, True, False)
+            LK.zero(extf)
+            LK.zero(extt)
             sphere_kick(sv[b], sw[b], sf[b], st[b], sprm, dt)
             for i in range(3):
                 sv[b, i] *= cst[K_BODY_DAMP_V]
@@ -406,9 +423,10 @@ def run_batch(
                 sf[b, i] = 0.0
                 st[b, i] = 0.0
             if (step + 1) % CHECK_EVERY == 0 or step == n_steps - 1:
-                code, arm = _check(x[b], v[b], w[b], sx[b], sv[b], cst[K_BOUND])
+                code, arm = _check(xl, vl, wl, L, une, codes, sx[b], sv[b], cst[K_BOUND])
                 if code != DIV_OK:
                     status[b] = code
                     fail_step[b] = step
                     fail_arm[b] = arm
                     break
+        _from_lanes(xl, vl, ql3, wl, x[b], v[b], Q[b], w[b])

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim._rod_layout import DIV_NONFINITE, DIV_OK, N_WS
+from sim._rod_layout import DIV_NONFINITE, DIV_OK
 from sim.control import DIM, N_ARMS, N_ELEMENTS, pulse_parameters
 from sim.octopus import _loop as L
 from sim.octopus.model import OctopusModel, model_for
@@ -147,9 +147,6 @@ def _advance(model, state, amp, width, peak, n_steps, t0, frames=None, rec_every
     """Run the kernel on ``state`` in place; returns (status, fail_step, fail_arm)."""
     b = len(state)
     n = model.n
-    ws = np.zeros((b, N_ARMS, N_WS, n + 1))
-    f_nodes = np.zeros((b, N_ARMS, 3, n + 1))
-    f_elems = np.zeros((b, N_ARMS, 3, n))
     status = np.zeros(b, dtype=np.int64)
     fail_step = np.full(b, -1, dtype=np.int64)
     fail_arm = np.zeros(b, dtype=np.int64)
@@ -172,13 +169,6 @@ def _advance(model, state, amp, width, peak, n_steps, t0, frames=None, rec_every
             state.sQ,
             state.sw,
             model.prm,
-            ws,
-            f_nodes,
-            f_nodes.copy(),
-            f_elems,
-            f_elems.copy(),
-            f_elems.copy(),
-            np.zeros((b, N_ARMS, 3, n - 1)),
             np.zeros((b, N_ARMS, MS_ROWS, n)),
             np.zeros((b, 3)),
             np.zeros((b, 3)),
