@@ -132,7 +132,11 @@ def main() -> None:
     # agreement in the same run: 1 and 8 rods, same steps
     for m in (1, 8):
         steps = pe_steps[m]
-        wall, cpu, x_ref = _pyelastica(m, steps)
+        # best of 3 (as ours is best of 2): one short run is easily disturbed
+        runs = [_pyelastica(m, steps) for _ in range(2 if args.quick else 3)]
+        wall = min(r[0] for r in runs)
+        cpu = min(r[1] for r in runs)
+        x_ref = runs[0][2]
         eps = m * N * steps / wall
         figures["pyelastica"][f"{m}_rods"] = eps
         figures["pyelastica"][f"{m}_rods_cpu_time"] = m * N * steps / cpu

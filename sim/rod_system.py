@@ -1,10 +1,11 @@
 """A generic batched rod system: B candidates × R rods, advanced in one compiled call.
 
 The whole time loop runs inside one ``@njit(parallel=True)`` function with
-``prange`` over the candidates; each candidate advances its R rods (and an
-optional rigid sphere) step by step with the building blocks of
-:mod:`sim._lane_kernels` (one lane per rod). A candidate whose rods diverge (NaN/inf, or a node
-beyond ``bound_m``) stops and is flagged; the others run on.
+``prange`` over chunks of rods; each chunk advances its rods (and, with
+``engine="rods"``, its candidate's optional rigid sphere) step by step with the
+building blocks of :mod:`sim._lane_kernels`, vectorised across the rods of the
+chunk. A candidate whose rods diverge (NaN/inf, or a node beyond ``bound_m``)
+stops and is flagged; the others run on.
 
 Step order (PyElastica ``PositionVerlet`` with the features registered in
 this order: user loads, gravity, joints, rod–rod contacts, plane contact)::
@@ -47,17 +48,20 @@ from sim._rod_layout import (
     DIV_OK,
     N_CONTACT,
     N_SPHERE,
+    N_WS,
     S_J,
     S_JINV,
     S_MASS,
 )
-from sim.rods import RodBatchState, RodParams, damping_factors, new_workspace, pack_params
+from sim.rods import RodBatchState, RodParams, damping_factors, pack_params
 
 ENGINES = ("auto", "rods", "lanes")
-"""rods: PyElastica's rod-major layout, every feature; lanes: batch-innermost and
-vectorised across rods (sim._lane_system), for systems without a sphere,
-joints or rod–rod contact; auto: lanes where they apply and the batch has at
-least LANES_MIN_RODS rods, else rods. Both give the same bits."""
+"""rods: one chunk per candidate, its R rods the lanes (every feature: the sphere,
+joints and rod–rod contacts work on one rod's lane); lanes: chunks of L lanes
+across candidates (sim._lane_system), for systems without a sphere, joints or
+rod–rod contact, vectorised even when R is small; auto: lanes where they apply
+and the batch has at least LANES_MIN_RODS rods, else rods. Both give the same
+bits."""
 LANES_MIN_RODS = 4
 
 MODES = ("exact", "fast")
@@ -355,11 +359,10 @@ class RodSystem:
             if self.engine_for(b) == "lanes":
                 status, steps = self._run_lanes(state, int(n_steps), uf, ut, has_loads)
                 return RunResult(status=status, steps=steps, wall_s=time.perf_counter() - t0)
-            ws = new_workspace(n, (b, r))
             status = np.zeros((b, r), np.int8)
             steps = np.zeros(b, np.int64)
             _run_batch(
-                state.rods.x, state.rods.v, state.rods.Q, state.rods.w, self.prm, ws, uf, ut,
+                state.rods.x, state.rods.v, state.rods.Q, state.rods.w, self.prm, uf, ut,
                 has_loads, state.sphere_x, state.sphere_v, state.sphere_Q, state.sphere_w,
                 self.sprm, self.has_sphere, self.joint_rod, self.joint_node, self.joint_elem,
                 self.joint_par, self.joint_rest, self.pair_ab, self.pair_kn, self.plane,
@@ -425,118 +428,139 @@ class RodSystem:
         return status.copy(), steps.reshape(-1)[:b].copy()
 
 
-@njit(cache=True)
-def _candidate_step(
-    x, v, Q, w, prm, ws, intf, intt, extf, extt, uf, ut, has_loads, sx, sv, sQ, sw, sf,
-    st, sprm, has_sphere, joint_rod, joint_node, joint_elem, joint_par, joint_rest, pair_ab,
-    pair_kn, plane, contact, has_plane, friction, gravity, has_gravity, damp_mode, clamp,
-    clamp_x, clamp_Q, dt, recompute, fast,
-):
-    """One Position-Verlet step of one candidate (all its rods and the sphere).
-
-    Each rod runs the kernels of sim._lane_kernels with one lane: in that case
-    their layout is PyElastica's (column k = element k; Q (3, 3, n) viewed as
-    (9, n)), so one set of kernels serves both engines.
-    """
-    r = x.shape[0]
-    ne = Q.shape[3]
-    L = np.uint64(1)
-    une = np.uint64(ne)
-    half = 0.5 * dt
-    for m in range(r):
-        LK.half_drift(x[m], v[m], Q[m].reshape(9, ne), w[m], half, ws[m], L, une, recompute,
-                      fast)
-        LK.fix_base_values(x[m], Q[m].reshape(9, ne), clamp[m:m + 1], clamp_x[m].reshape(3, 1),
-                           clamp_Q[m].reshape(9, 1), L)
-    if has_sphere:
-        sphere_half_drift(sx, sv, sQ, sw, half)
-    for m in range(r):
-        q = Q[m].reshape(9, ne)
-        LK.update_geometry(x[m], q, prm[m], ws[m], L, une, fast)
-        LK.internal_loads(x[m], v[m], q, w[m], prm[m], ws[m], intf[m], intt[m], L, une, fast)
-    if has_loads:
-        for m in range(r):
-            LK.add_loads(uf[m], ut[m], extf[m], extt[m], L, une)
-    if has_gravity:
-        for m in range(r):
-            LK.add_gravity(prm[m], gravity, extf[m], L, une)
-        if has_sphere:
-            sphere_gravity(sprm, gravity, sf)
-    for j in range(joint_rod.shape[0]):
-        m = joint_rod[j]
-        a = joint_node[j]
-        e = joint_elem[j]
-        fixed_joint(
-            sx, sv, sQ, sw, sf, st,
-            x[m][:, a], v[m][:, a], Q[m][:, :, e], w[m][:, e], extf[m][:, a], extt[m][:, e],
-            joint_par[j], joint_rest[j],
-        )
-    for p in range(pair_ab.shape[0]):
-        a = pair_ab[p, 0]
-        c = pair_ab[p, 1]
-        rod_rod_contact(
-            x[a], v[a], intf[a], extf[a], ws[a], x[c], v[c], intf[c], extf[c], ws[c],
-            pair_kn[p, 0], pair_kn[p, 1],
-        )
-    if has_plane:
-        for m in range(r):
-            LK.plane_contact(x[m], v[m], Q[m].reshape(9, ne), w[m], prm[m], ws[m], intf[m],
-                             intt[m], extf[m], extt[m], plane, contact, friction, L, une)
-    for m in range(r):
-        LK.kick_and_damp(v[m], w[m], intf[m], extf[m], intt[m], extt[m], prm[m], ws[m], dt, L,
-                         une, clamp[m:m + 1], damp_mode)
-    if has_sphere:
-        sphere_kick(sv, sw, sf, st, sprm, dt)
-    for m in range(r):
-        LK.half_drift(x[m], v[m], Q[m].reshape(9, ne), w[m], half, ws[m], L, une, True, fast)
-        LK.fix_base_values(x[m], Q[m].reshape(9, ne), clamp[m:m + 1], clamp_x[m].reshape(3, 1),
-                           clamp_Q[m].reshape(9, 1), L)
-        LK.zero(extf[m])
-        LK.zero(extt[m])
-    if has_sphere:
-        sphere_half_drift(sx, sv, sQ, sw, half)
-        for i in range(3):
-            sf[i] = 0.0
-            st[i] = 0.0
+@njit(cache=True, error_model="numpy")
+def _to_chunk(a, out, R):
+    """Rod-major (R, rows, cols) -> lanes rows (rows, nn R), column k R + m."""
+    for m in range(a.shape[0]):
+        for i in range(a.shape[1]):
+            for k in range(a.shape[2]):
+                out[i, k * R + m] = a[m, i, k]
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy")
+def _from_chunk(chunk, a, R):
+    """Inverse of :func:`_to_chunk`."""
+    for m in range(a.shape[0]):
+        for i in range(a.shape[1]):
+            for k in range(a.shape[2]):
+                a[m, i, k] = chunk[i, k * R + m]
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
 def _run_batch(
-    x, v, Q, w, prm, ws, uf, ut, has_loads, sx, sv, sQ, sw, sprm, has_sphere, joint_rod,
+    x, v, Q, w, prm, uf, ut, has_loads, sx, sv, sQ, sw, sprm, has_sphere, joint_rod,
     joint_node, joint_elem, joint_par, joint_rest, pair_ab, pair_kn, plane, contact, has_plane,
     friction, gravity, has_gravity, damp_mode, clamp, clamp_x, clamp_Q, dt, n_steps, bound,
     check_every, fast, status, steps,
 ):
-    """prange over candidates; each runs n_steps or stops at its first divergence."""
-    b = x.shape[0]
+    """prange over candidates; each runs n_steps or stops at its first divergence.
+
+    The R rods of a candidate are the R lanes of one chunk of the kernels of
+    sim._lane_kernels (vectorised across the rods); the sphere, the joints and
+    the rod-rod contacts work on strided views of one rod's lane, in the
+    order of the module doc, so the result does not depend on the chunking.
+    """
+    nb = x.shape[0]
     r = x.shape[1]
-    n = Q.shape[4]
-    for ib in prange(b):
-        intf = np.zeros((r, 3, n + 1))
-        extf = np.zeros((r, 3, n + 1))
-        intt = np.zeros((r, 3, n))
-        extt = np.zeros((r, 3, n))
+    ne = Q.shape[4]
+    nn = ne + 1
+    nnl = nn * r
+    L = np.uint64(r)
+    une = np.uint64(ne)
+    e_end = ne * r
+    half = 0.5 * dt
+    prml = np.zeros((prm.shape[1], nnl))
+    _to_chunk(prm, prml, r)
+    cxl = np.zeros((3, r))
+    cql = np.zeros((9, r))
+    for m in range(r):
+        for i in range(3):
+            cxl[i, m] = clamp_x[m, i]
+            for j in range(3):
+                cql[3 * i + j, m] = clamp_Q[m, i, j]
+    for ib in prange(nb):
+        xl = np.zeros((3, nnl))
+        vl = np.zeros((3, nnl))
+        ql = np.zeros((9, nnl))
+        wl = np.zeros((3, nnl))
+        _to_chunk(x[ib], xl, r)
+        _to_chunk(v[ib], vl, r)
+        _to_chunk(Q[ib].reshape(r, 9, ne), ql, r)
+        _to_chunk(w[ib], wl, r)
+        ql3 = ql.reshape(3, 3, nnl)
+        ws = np.zeros((N_WS, nnl))
+        intf = np.zeros((3, nnl))
+        extf = np.zeros((3, nnl))
+        intt = np.zeros((3, nnl))
+        extt = np.zeros((3, nnl))
+        ufl = np.zeros((3, nnl))
+        utl = np.zeros((3, nnl))
+        if has_loads:
+            _to_chunk(uf[ib], ufl, r)
+            _to_chunk(ut[ib], utl, r)
         sf = np.zeros(3)
         st = np.zeros(3)
-        code = np.zeros(1, np.int8)
+        codes = np.zeros(r, np.int8)
         done = 0
         for s in range(n_steps):
-            _candidate_step(
-                x[ib], v[ib], Q[ib], w[ib], prm, ws[ib], intf, intt, extf, extt,
-                uf[ib], ut[ib], has_loads, sx[ib], sv[ib], sQ[ib], sw[ib], sf, st, sprm,
-                has_sphere, joint_rod, joint_node, joint_elem, joint_par, joint_rest, pair_ab,
-                pair_kn, plane, contact, has_plane, friction, gravity, has_gravity, damp_mode,
-                clamp, clamp_x, clamp_Q, dt, s == 0, fast,
-            )
+            LK.half_drift(xl, vl, ql, wl, half, ws, L, une, s == 0, fast)
+            LK.fix_base_values(xl, ql, clamp, cxl, cql, L)
+            if has_sphere:
+                sphere_half_drift(sx[ib], sv[ib], sQ[ib], sw[ib], half)
+            LK.update_geometry(xl, ql, prml, ws, L, une, fast)
+            LK.internal_loads(xl, vl, ql, wl, prml, ws, intf, intt, L, une, fast)
+            if has_loads:
+                LK.add_loads(ufl, utl, extf, extt, L, une)
+            if has_gravity:
+                LK.add_gravity(prml, gravity, extf, L, une)
+                if has_sphere:
+                    sphere_gravity(sprm, gravity, sf)
+            for j in range(joint_rod.shape[0]):
+                m = joint_rod[j]
+                a = joint_node[j]
+                e = joint_elem[j]
+                fixed_joint(
+                    sx[ib], sv[ib], sQ[ib], sw[ib], sf, st,
+                    xl[:, m::r][:, a], vl[:, m::r][:, a], ql3[:, :, m:e_end:r][:, :, e],
+                    wl[:, m:e_end:r][:, e], extf[:, m::r][:, a], extt[:, m:e_end:r][:, e],
+                    joint_par[j], joint_rest[j],
+                )
+            for p in range(pair_ab.shape[0]):
+                a = pair_ab[p, 0]
+                c = pair_ab[p, 1]
+                rod_rod_contact(
+                    xl[:, a::r], vl[:, a::r], intf[:, a::r], extf[:, a::r], ws[:, a::r],
+                    xl[:, c::r], vl[:, c::r], intf[:, c::r], extf[:, c::r], ws[:, c::r],
+                    pair_kn[p, 0], pair_kn[p, 1],
+                )
+            if has_plane:
+                LK.plane_contact(xl, vl, ql, wl, prml, ws, intf, intt, extf, extt, plane,
+                                 contact, friction, L, une)
+            LK.kick_and_damp(vl, wl, intf, extf, intt, extt, prml, ws, dt, L, une, clamp,
+                             damp_mode)
+            if has_sphere:
+                sphere_kick(sv[ib], sw[ib], sf, st, sprm, dt)
+            LK.half_drift(xl, vl, ql, wl, half, ws, L, une, True, fast)
+            LK.fix_base_values(xl, ql, clamp, cxl, cql, L)
+            LK.zero(extf)
+            LK.zero(extt)
+            if has_sphere:
+                sphere_half_drift(sx[ib], sv[ib], sQ[ib], sw[ib], half)
+                for i in range(3):
+                    sf[i] = 0.0
+                    st[i] = 0.0
             done = s + 1
             if done % check_every == 0 or done == n_steps:
+                LK.divergence_codes(xl, vl, wl, bound, L, une, codes)
                 bad = False
                 for m in range(r):
-                    LK.divergence_codes(x[ib, m], v[ib, m], w[ib, m], bound, np.uint64(1),
-                                        np.uint64(n), code)
-                    if code[0] != DIV_OK:
-                        status[ib, m] = code[0]
+                    if codes[m] != DIV_OK:
+                        status[ib, m] = codes[m]
                         bad = True
                 if bad:
                     break
         steps[ib] = done
+        _from_chunk(xl, x[ib], r)
+        _from_chunk(vl, v[ib], r)
+        _from_chunk(ql, Q[ib].reshape(r, 9, ne), r)
+        _from_chunk(wl, w[ib], r)
