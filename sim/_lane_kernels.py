@@ -802,18 +802,10 @@ def _static_friction(Q, ws, int_t, ext_t, nx, ny, nz, contact, L, ne):
         q10, q11, q12 = Q[3, j], Q[4, j], Q[5, j]
         q20, q21, q22 = Q[6, j], Q[7, j], Q[8, j]
         rad = ws[W_RAD, j]
-        arm0 = -nx * rad
-        arm1 = -ny * rad
-        arm2 = -nz * rad
-        g0 = ws[W_C_FD + 0, j]
-        g1 = ws[W_C_FD + 1, j]
-        g2 = ws[W_C_FD + 2, j]
-        c0 = arm1 * g2 - arm2 * g1
-        c1 = arm2 * g0 - arm0 * g2
-        c2 = arm0 * g1 - arm1 * g0
-        e0 = ext_t[0, j] + (q00 * c0 + q01 * c1 + q02 * c2)
-        e1 = ext_t[1, j] + (q10 * c0 + q11 * c1 + q12 * c2)
-        e2 = ext_t[2, j] + (q20 * c0 + q21 * c1 + q22 * c2)
+        g0, g1, g2 = _arm_torque(Q, ws, W_C_FD, nx, ny, nz, j)
+        e0 = ext_t[0, j] + g0
+        e1 = ext_t[1, j] + g1
+        e2 = ext_t[2, j] + g2
         ext_t[0, j] = e0
         ext_t[1, j] = e1
         ext_t[2, j] = e2
@@ -852,23 +844,53 @@ def _static_friction(Q, ws, int_t, ext_t, nx, ny, nz, contact, L, ne):
         ws[W_C_FB + 2, j] = 0.0 if off else mag_r * rd2
 
 
+@njit(**_JIT, inline="always")
+def _arm_torque(Q, ws, row, nx, ny, nz, j):
+    """Q (arm × F) at column j for the element force F in ws[row:row+3], with the
+    contact point arm = -normal · radius (material frame, 3-tuple)."""
+    rad = ws[W_RAD, j]
+    arm0 = -nx * rad
+    arm1 = -ny * rad
+    arm2 = -nz * rad
+    f0 = ws[row + 0, j]
+    f1 = ws[row + 1, j]
+    f2 = ws[row + 2, j]
+    c0 = arm1 * f2 - arm2 * f1
+    c1 = arm2 * f0 - arm0 * f2
+    c2 = arm0 * f1 - arm1 * f0
+    return (Q[0, j] * c0 + Q[1, j] * c1 + Q[2, j] * c2,
+            Q[3, j] * c0 + Q[4, j] * c1 + Q[5, j] * c2,
+            Q[6, j] * c0 + Q[7, j] * c1 + Q[8, j] * c2)
+
+
 @njit(**_JIT)
 def _add_arm_torques(Q, ws, row, ext_t, nx, ny, nz, L, ne):
-    """ext_t += Q (arm × F) for the element force F in ws[row:row+3], arm = -normal r."""
+    """ext_t += Q (arm × F) for the element force F in ws[row:row+3]."""
     nel = ne * L
     for j in range(nel):
-        rad = ws[W_RAD, j]
-        arm0 = -nx * rad
-        arm1 = -ny * rad
-        arm2 = -nz * rad
-        f0 = ws[row + 0, j]
-        f1 = ws[row + 1, j]
-        f2 = ws[row + 2, j]
-        c0 = arm1 * f2 - arm2 * f1
-        c1 = arm2 * f0 - arm0 * f2
-        c2 = arm0 * f1 - arm1 * f0
-        for i in range(3):
-            ext_t[i, j] += Q[3 * i, j] * c0 + Q[3 * i + 1, j] * c1 + Q[3 * i + 2, j] * c2
+        t0, t1, t2 = _arm_torque(Q, ws, row, nx, ny, nz, j)
+        ext_t[0, j] += t0
+        ext_t[1, j] += t1
+        ext_t[2, j] += t2
+
+
+@njit(**_JIT)
+def to_chunk(a, out, L):
+    """Per-rod arrays a (L, rows, cols) -> chunk rows out (rows, ≥ cols L), column
+    k L + l for column k of rod l (the lanes layout of the module doc)."""
+    for m in range(a.shape[0]):
+        for i in range(a.shape[1]):
+            for k in range(a.shape[2]):
+                out[i, k * L + m] = a[m, i, k]
+
+
+@njit(**_JIT)
+def from_chunk(chunk, a, L):
+    """Inverse of :func:`to_chunk`: chunk rows -> a (L, rows, cols)."""
+    for m in range(a.shape[0]):
+        for i in range(a.shape[1]):
+            for k in range(a.shape[2]):
+                a[m, i, k] = chunk[i, k * L + m]
 
 
 # ---------------------------------------------------------------------------

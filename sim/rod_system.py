@@ -428,24 +428,6 @@ class RodSystem:
         return status.copy(), steps.reshape(-1)[:b].copy()
 
 
-@njit(cache=True, error_model="numpy")
-def _to_chunk(a, out, R):
-    """Rod-major (R, rows, cols) -> lanes rows (rows, nn R), column k R + m."""
-    for m in range(a.shape[0]):
-        for i in range(a.shape[1]):
-            for k in range(a.shape[2]):
-                out[i, k * R + m] = a[m, i, k]
-
-
-@njit(cache=True, error_model="numpy")
-def _from_chunk(chunk, a, R):
-    """Inverse of :func:`_to_chunk`."""
-    for m in range(a.shape[0]):
-        for i in range(a.shape[1]):
-            for k in range(a.shape[2]):
-                a[m, i, k] = chunk[i, k * R + m]
-
-
 @njit(cache=True, parallel=True, error_model="numpy")
 def _run_batch(
     x, v, Q, w, prm, uf, ut, has_loads, sx, sv, sQ, sw, sprm, has_sphere, joint_rod,
@@ -470,23 +452,20 @@ def _run_batch(
     e_end = ne * r
     half = 0.5 * dt
     prml = np.zeros((prm.shape[1], nnl))
-    _to_chunk(prm, prml, r)
+    LK.to_chunk(prm, prml, r)
     cxl = np.zeros((3, r))
     cql = np.zeros((9, r))
-    for m in range(r):
-        for i in range(3):
-            cxl[i, m] = clamp_x[m, i]
-            for j in range(3):
-                cql[3 * i + j, m] = clamp_Q[m, i, j]
+    LK.to_chunk(clamp_x.reshape(r, 3, 1), cxl, r)
+    LK.to_chunk(clamp_Q.reshape(r, 9, 1), cql, r)
     for ib in prange(nb):
         xl = np.zeros((3, nnl))
         vl = np.zeros((3, nnl))
         ql = np.zeros((9, nnl))
         wl = np.zeros((3, nnl))
-        _to_chunk(x[ib], xl, r)
-        _to_chunk(v[ib], vl, r)
-        _to_chunk(Q[ib].reshape(r, 9, ne), ql, r)
-        _to_chunk(w[ib], wl, r)
+        LK.to_chunk(x[ib], xl, r)
+        LK.to_chunk(v[ib], vl, r)
+        LK.to_chunk(Q[ib].reshape(r, 9, ne), ql, r)
+        LK.to_chunk(w[ib], wl, r)
         ql3 = ql.reshape(3, 3, nnl)
         ws = np.zeros((N_WS, nnl))
         intf = np.zeros((3, nnl))
@@ -496,8 +475,8 @@ def _run_batch(
         ufl = np.zeros((3, nnl))
         utl = np.zeros((3, nnl))
         if has_loads:
-            _to_chunk(uf[ib], ufl, r)
-            _to_chunk(ut[ib], utl, r)
+            LK.to_chunk(uf[ib], ufl, r)
+            LK.to_chunk(ut[ib], utl, r)
         sf = np.zeros(3)
         st = np.zeros(3)
         codes = np.zeros(r, np.int8)
@@ -560,7 +539,7 @@ def _run_batch(
                 if bad:
                     break
         steps[ib] = done
-        _from_chunk(xl, x[ib], r)
-        _from_chunk(vl, v[ib], r)
-        _from_chunk(ql, Q[ib].reshape(r, 9, ne), r)
-        _from_chunk(wl, w[ib], r)
+        LK.from_chunk(xl, x[ib], r)
+        LK.from_chunk(vl, v[ib], r)
+        LK.from_chunk(ql, Q[ib].reshape(r, 9, ne), r)
+        LK.from_chunk(wl, w[ib], r)

@@ -158,36 +158,6 @@ def _record(f, xl, na, act, sx, sQ, tr_x, tr_act, tr_body):
 
 
 @njit(cache=True, error_model="numpy")
-def _to_lanes(x, v, Q, w, xl, vl, ql3, wl):
-    """One candidate's arms (M, 3, n+1), (M, 3, 3, n), (M, 3, n) -> lanes."""
-    na = x.shape[0]
-    for m in range(na):
-        for i in range(3):
-            for k in range(x.shape[2]):
-                xl[i, k * na + m] = x[m, i, k]
-                vl[i, k * na + m] = v[m, i, k]
-            for k in range(w.shape[2]):
-                wl[i, k * na + m] = w[m, i, k]
-                for j in range(3):
-                    ql3[i, j, k * na + m] = Q[m, i, j, k]
-
-
-@njit(cache=True, error_model="numpy")
-def _from_lanes(xl, vl, ql3, wl, x, v, Q, w):
-    """Inverse of :func:`_to_lanes`."""
-    na = x.shape[0]
-    for m in range(na):
-        for i in range(3):
-            for k in range(x.shape[2]):
-                x[m, i, k] = xl[i, k * na + m]
-                v[m, i, k] = vl[i, k * na + m]
-            for k in range(w.shape[2]):
-                w[m, i, k] = wl[i, k * na + m]
-                for j in range(3):
-                    Q[m, i, j, k] = ql3[i, j, k * na + m]
-
-
-@njit(cache=True, error_model="numpy")
 def _check(xl, vl, wl, L, ne, codes, sx, sv, bound):
     """(code, arm) of the first diverged arm, arm = -1 for the body."""
     LK.divergence_codes(xl, vl, wl, bound, L, ne, codes)
@@ -286,10 +256,13 @@ def run_batch(
             continue
         xl = np.zeros((3, nnl))
         vl = np.zeros((3, nnl))
-        ql3 = np.zeros((3, 3, nnl))
+        ql = np.zeros((9, nnl))
         wl = np.zeros((3, nnl))
-        _to_lanes(x[b], v[b], Q[b], w[b], xl, vl, ql3, wl)
-        ql = ql3.reshape(9, nnl)
+        LK.to_chunk(x[b], xl, na)
+        LK.to_chunk(v[b], vl, na)
+        LK.to_chunk(Q[b].reshape(na, 9, ne), ql, na)
+        LK.to_chunk(w[b], wl, na)
+        ql3 = ql.reshape(3, 3, nnl)
         wsl = np.zeros((N_WS, nnl))
         intf = np.zeros((3, nnl))
         extf = np.zeros((3, nnl))
@@ -429,4 +402,7 @@ def run_batch(
                     fail_step[b] = step
                     fail_arm[b] = arm
                     break
-        _from_lanes(xl, vl, ql3, wl, x[b], v[b], Q[b], w[b])
+        LK.from_chunk(xl, x[b], na)
+        LK.from_chunk(vl, v[b], na)
+        LK.from_chunk(ql, Q[b].reshape(na, 9, ne), na)
+        LK.from_chunk(wl, w[b], na)
