@@ -14,7 +14,12 @@ median, and the fraction above the data's best so far, beside its spread
 (mean pairwise control distance / sqrt(d); independent uniform controls:
 0.816). Variants: ``base`` (the paper's minmax ȳ), ``rank`` (ȳ = quantile,
 targets the top tenth), ``weight`` (rank-weighted minibatches), both, and
-``shuffled`` (base fitted on permuted y: the control that must lose).
+``shuffled`` (base fitted on permuted y: the control that must lose); and
+the acquisition under the rank transform: ``rank-noctl`` (no surrogate
+ranking: the ``no_control_score`` ablation), ``rank-k0`` (κ = 0: the
+surrogate mean alone), ``rank-pr1.5`` (pool ratio 1.5: less selection
+pressure), ``rank-q97`` (targets the top 3 %), and ``diffbbo-rank``
+(Diff-BBO: every sample at the one UaE-chosen target, no surrogate).
 One proposal per cell: differences of a few 0.01 L0 are within its noise.
 """
 
@@ -33,6 +38,11 @@ VARIANTS = {
     "weight": {"y_transform": "minmax", "weighting": "rank"},
     "rank+weight": {"y_transform": "rank", "weighting": "rank"},
     "shuffled": {"y_transform": "minmax"},
+    "rank-noctl": {"y_transform": "rank", "ablation": "no_control_score"},
+    "rank-k0": {"y_transform": "rank", "kappa": 0.0},
+    "rank-pr1.5": {"y_transform": "rank", "proposal_ratio": 1.5},
+    "rank-q97": {"y_transform": "rank", "target_quantile": 0.97},
+    "diffbbo-rank": {"y_transform": "rank", "method": "diffbbo"},
 }
 
 
@@ -47,9 +57,10 @@ def main() -> None:
     from coordinator.read_api import evaluation_arrays, get_run, list_runs
     from coordinator.store import COMPLETE
     from duo import DUO, DUOConfig
+    from duo.diffbbo import DiffBBO
     from workers.objectives import build_objective
 
-    run_id = args.run or list_runs(args.run_dir)[0].run_id
+    run_id = args.run or list_runs(args.run_dir)[0].id
     run = get_run(args.run_dir, run_id)
     obj = build_objective(run.config.objective)
     arrays = evaluation_arrays(args.run_dir, run_id)
@@ -63,10 +74,12 @@ def main() -> None:
         print(f"N = {n}: data best {ok[-1]:+.4f}, best-10 mean {ok[-10:].mean():+.4f}", flush=True)
         for name in args.variants.split(","):
             t0 = time.perf_counter()
+            fields = dict(VARIANTS[name])
+            cls = DiffBBO if fields.pop("method", "duo") == "diffbbo" else DUO
             cfg = DUOConfig.preset("local", dim=u.shape[1], seed=0, threads=2,
                                    denoiser_steps=d_steps, surrogate_steps=s_steps,
-                                   **VARIANTS[name])
-            opt = DUO(cfg)
+                                   **fields)
+            opt = cls(cfg)
             told = np.random.default_rng(5).permutation(y) if name == "shuffled" else y
             opt.tell(u, told)
             opt.fit()

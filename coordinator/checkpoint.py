@@ -1,12 +1,21 @@
 """Optimizer checkpoints: atomic files, verified on load.
 
-A checkpoint is ``torch.save`` of ``{"format": 1, "run_id", "iteration",
+A checkpoint is ``torch.save`` of ``{"format": 2, "run_id", "iteration",
 "phase", "method", "state": optimizer.state_dict()}``. It is written to a
 temporary file in the same folder, fsynced and renamed over the final name
 (``os.replace`` is atomic on POSIX), so a crash never leaves a half-written
 checkpoint under the name the store points to. The store keeps each file's
 SHA-256; loading checks it, so a truncated or altered file is refused with a
 clear message instead of resuming from garbage.
+
+Checkpoints load with ``torch.load(weights_only=True)``: no pickled code runs
+while a file is read. So the state is stored in the types that loader
+accepts: numpy arrays become tagged tensors (``{"__ndarray__": tensor}``,
+numeric dtypes bit for bit; text arrays as lists of str) and come back as
+numpy arrays of the same dtype and shape. One residual: the CMA-ES methods
+keep pycma's own object as a pickled ``bytes`` field, which
+``duo.cma_es`` unpickles after the SHA-256 check (pycma has no other
+serialisation); every other method's state is plain data.
 """
 
 from __future__ import annotations
@@ -17,12 +26,55 @@ import os
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from coordinator.store import CheckpointRecord, StorageError
 from coordinator.store.store import now
 
-FORMAT = 1
+FORMAT = 2
+_NDARRAY = "__ndarray__"
+_TEXT = "__text_ndarray__"
+
+
+def _to_safe(obj: Any) -> Any:
+    """The state with every numpy array (and numpy scalar) in a weights-only type."""
+    if isinstance(obj, np.ndarray):
+        if obj.dtype.kind in "US":
+            return {_TEXT: [str(v) for v in obj.ravel().tolist()], "shape": list(obj.shape),
+                    "dtype": obj.dtype.str}
+        if obj.dtype.kind not in "biuf":
+            raise CheckpointError(f"checkpoint: cannot store a numpy array of dtype {obj.dtype}")
+        return {_NDARRAY: torch.from_numpy(np.ascontiguousarray(obj).copy())}
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, dict):
+        return {k: _to_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_to_safe(v) for v in obj]
+    if isinstance(obj, tuple):
+        return tuple(_to_safe(v) for v in obj)
+    if obj is None or isinstance(obj, (bool, int, float, str, bytes, torch.Tensor)):
+        return obj
+    raise CheckpointError(
+        f"checkpoint: a {type(obj).__module__}.{type(obj).__qualname__} cannot be stored "
+        "weights-only; an optimizer's state_dict must be plain data, arrays and tensors"
+    )
+
+
+def _from_safe(obj: Any) -> Any:
+    """Inverse of :func:`_to_safe`."""
+    if isinstance(obj, dict):
+        if set(obj) == {_NDARRAY}:
+            return obj[_NDARRAY].numpy()
+        if _TEXT in obj and set(obj) == {_TEXT, "shape", "dtype"}:
+            return np.array(obj[_TEXT], dtype=obj["dtype"]).reshape(obj["shape"])
+        return {k: _from_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_from_safe(v) for v in obj]
+    if isinstance(obj, tuple):
+        return tuple(_from_safe(v) for v in obj)
+    return obj
 
 
 class CheckpointError(StorageError):
@@ -49,7 +101,7 @@ def save_checkpoint(
             "iteration": iteration,
             "phase": phase,
             "method": method,
-            "state": state,
+            "state": _to_safe(state),
         },
         buf,
     )
@@ -105,9 +157,13 @@ def load_checkpoint(root: Path, record: CheckpointRecord) -> dict[str, Any]:
             "nothing was changed"
         )
     try:
-        payload = torch.load(io.BytesIO(data), map_location="cpu", weights_only=False)
+        payload = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except Exception as err:  # noqa: BLE001 - any unpickling failure means a bad file
-        raise CheckpointError(f"{where} cannot be read: {err}") from err
+        raise CheckpointError(
+            f"{where} cannot be read as a weights-only checkpoint ({str(err).splitlines()[0]}). "
+            "A checkpoint written before format 2 is a full pickle: if you trust the "
+            "store, `duo db upgrade-checkpoints RUN_DIR --trust` rewrites it"
+        ) from err
     if (
         payload.get("format") != FORMAT
         or payload.get("run_id") != record.run_id
@@ -117,7 +173,33 @@ def load_checkpoint(root: Path, record: CheckpointRecord) -> dict[str, Any]:
         raise CheckpointError(
             f"{where} does not match its store record (format/run/iteration/phase)"
         )
-    return payload["state"]
+    return _from_safe(payload["state"])
+
+
+def upgrade_checkpoint(root: Path, record: CheckpointRecord) -> CheckpointRecord | None:
+    """Rewrite a format-1 checkpoint (a full pickle) as format 2, in place.
+
+    Unpickles the file, so only for a store you trust. Verifies the recorded
+    SHA-256 first. Returns the new record (the caller stores its digest), or
+    None when the file is already format 2 or was pruned.
+    """
+    path = Path(root) / record.path
+    if record.deleted or not path.is_file():
+        return None
+    data = path.read_bytes()
+    if hashlib.sha256(data).hexdigest() != record.sha256:
+        raise CheckpointError(f"checkpoint {record.path} does not match its recorded SHA-256")
+    try:
+        torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+        return None  # already weights-only
+    except Exception:  # noqa: BLE001 - not weights-only: a legacy pickle
+        pass
+    payload = torch.load(io.BytesIO(data), map_location="cpu", weights_only=False)
+    if payload.get("format") != 1:
+        raise CheckpointError(f"checkpoint {record.path}: unknown format {payload.get('format')!r}")
+    return save_checkpoint(
+        root, record.run_id, record.iteration, record.phase, payload["method"], payload["state"]
+    )
 
 
 def delete_checkpoint_file(root: Path, record: CheckpointRecord) -> None:

@@ -388,6 +388,37 @@ def db_upgrade(path: Annotated[Path, typer.Argument(help="duo.sqlite or its fold
     typer.echo(f"{db}: now at schema revision {head_revision()}")
 
 
+@db_app.command("upgrade-checkpoints")
+def db_upgrade_checkpoints(
+    path: Annotated[Path, typer.Argument(help="duo.sqlite or its folder")],
+    trust: Annotated[
+        bool, typer.Option("--trust", help="confirm the store is trusted: old files are unpickled")
+    ] = False,
+) -> None:
+    """Rewrite checkpoints of format 1 (full pickles) as weights-only format 2."""
+    from coordinator.checkpoint import upgrade_checkpoint
+    from coordinator.store import Store
+
+    db = _db_file(path)
+    if not trust:
+        _fail(StorageError(
+            "upgrade-checkpoints unpickles the old files, which can run code: "
+            "pass --trust for a store you trust"
+        ), 2)
+    done = 0
+    with Store(db.parent) as store:
+        for run in store.list_runs():
+            for record in store.checkpoints(run.id):
+                try:
+                    new = upgrade_checkpoint(store.root, record)
+                except StorageError as err:
+                    _fail(err, 1)
+                if new is not None:
+                    store.replace_checkpoint_digest(new)
+                    done += 1
+    typer.echo(f"{db}: {done} checkpoint(s) rewritten as format 2")
+
+
 def register(app: typer.Typer) -> None:
     app.command("run")(run)
     app.add_typer(runs_app, name="runs")

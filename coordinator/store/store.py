@@ -432,6 +432,16 @@ class Store:
         rows = self.checkpoints(run_id, include_deleted=True)
         return rows[-1] if rows else None
 
+    def replace_checkpoint_digest(self, record: CheckpointRecord) -> None:
+        """Record a rewritten checkpoint file's new SHA-256 and size (same key)."""
+        self._writable()
+        with self.session() as s:
+            s.execute(
+                update(CheckpointRow)
+                .filter_by(run_id=record.run_id, iteration=record.iteration, phase=record.phase)
+                .values(sha256=record.sha256, size_bytes=record.size_bytes)
+            )
+
     def mark_checkpoints_deleted(self, run_id: str, keys: Sequence[tuple[int, str]]) -> None:
         self._writable()
         with self.session() as s:

@@ -58,6 +58,10 @@ def test_runs_list_show_and_report(finished_run):
     assert (root / run_id / "report" / "progress.png").is_file()
     res = _invoke("db", "check", str(root))
     assert res.exit_code == 0 and "(current)" in res.output
+    res = runner.invoke(app, ["db", "upgrade-checkpoints", str(root)])
+    assert res.exit_code == 2 and "--trust" in res.output
+    res = _invoke("db", "upgrade-checkpoints", str(root), "--trust")
+    assert res.exit_code == 0 and "0 checkpoint(s) rewritten" in res.output  # all format 2
 
 
 def test_unknown_run_and_missing_store_are_clear(finished_run, tmp_path):

@@ -8,6 +8,7 @@ import sqlite3
 
 import numpy as np
 import pytest
+import torch
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 
@@ -187,3 +188,57 @@ def test_checkpoint_round_trip_and_refusals(tmp_path):
     other = save_checkpoint(tmp_path, "r2", 3, PROPOSED, "random", state)
     with pytest.raises(CheckpointError, match="does not match its store record"):
         load_checkpoint(tmp_path, dataclasses.replace(other, run_id="r1"))
+
+
+def test_checkpoints_load_weights_only_and_keep_every_array_exact(tmp_path):
+    state = {
+        "u": np.random.default_rng(0).normal(size=(4, 3)),
+        "ints": np.arange(5, dtype=np.int32),
+        "mask": np.array([True, False]),
+        "labels": np.array(["COMPLETE", "FAILED"]),
+        "nested": [{"y": np.float64(2.5)}, (np.zeros(0),)],
+    }
+    rec = save_checkpoint(tmp_path, "r1", 1, TOLD, "duo", state)
+    raw = torch.load(tmp_path / rec.path, weights_only=True)  # no pickled code needed
+    assert raw["format"] == 2
+    back = load_checkpoint(tmp_path, rec)
+    for key in ("u", "ints", "mask", "labels"):
+        assert back[key].dtype == state[key].dtype
+        np.testing.assert_array_equal(back[key], state[key])
+    assert back["nested"][0]["y"] == 2.5 and back["nested"][1][0].shape == (0,)
+
+
+class _Opaque:
+    pass
+
+
+def test_a_state_that_is_not_plain_data_is_refused_before_writing(tmp_path):
+    with pytest.raises(CheckpointError, match="_Opaque cannot be stored weights-only"):
+        save_checkpoint(tmp_path, "r1", 1, TOLD, "duo", {"x": [_Opaque()]})
+    assert not (tmp_path / "r1" / "checkpoints" / "it0001-told.pt").exists()
+
+
+def test_a_legacy_pickle_checkpoint_is_refused_until_upgraded(tmp_path):
+    import io
+
+    from coordinator.checkpoint import upgrade_checkpoint
+
+    buf = io.BytesIO()
+    torch.save({"format": 1, "run_id": "r1", "iteration": 2, "phase": PROPOSED,
+                "method": "random", "state": {"u": np.ones((2, 2))}}, buf)  # numpy pickled: not weights-only
+    data = buf.getvalue()
+    path = tmp_path / "r1" / "checkpoints" / "it0002-proposed.pt"
+    path.parent.mkdir(parents=True)
+    path.write_bytes(data)
+    old = save_checkpoint(tmp_path, "rX", 2, PROPOSED, "random", {})  # a record to edit
+    rec = dataclasses.replace(old, run_id="r1", path="r1/checkpoints/it0002-proposed.pt",
+                              sha256=hashlib.sha256(data).hexdigest(), size_bytes=len(data))
+    with pytest.raises(CheckpointError, match="weights-only.*upgrade-checkpoints"):
+        load_checkpoint(tmp_path, rec)
+    with pytest.raises(CheckpointError, match="SHA-256"):
+        upgrade_checkpoint(tmp_path, dataclasses.replace(rec, sha256="0" * 64))
+    new = upgrade_checkpoint(tmp_path, rec)
+    assert new is not None and new.sha256 != rec.sha256
+    back = load_checkpoint(tmp_path, new)
+    np.testing.assert_array_equal(back["u"], np.ones((2, 2)))
+    assert upgrade_checkpoint(tmp_path, new) is None  # already format 2
