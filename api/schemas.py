@@ -40,6 +40,18 @@ ConstraintPreset = Literal[CONSTRAINT_PRESETS]  # type: ignore[valid-type]
 Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
 
 
+def _given(*names: str) -> dict:
+    """JSON Schema: every one of ``names`` is present and not null."""
+    return {"required": list(names), "properties": {n: {"not": {"type": "null"}} for n in names}}
+
+
+#: the cross-field rules of the request models, in their OpenAPI schema (issue
+#: 16: a client generated from the schema could send requests the validators
+#: below refuse). What JSON Schema cannot say, that ``lower`` <= ``upper``, is
+#: in the field's description.
+NOT_BOTH_TARGETS = {"not": _given("target", "target_fraction")}
+
+
 class Strict(BaseModel):
     # strict: no coercion (false is not a seed, "3" is not a count)
     model_config = ConfigDict(extra="forbid", strict=True)
@@ -121,6 +133,8 @@ class SampleRequest(Strict):
     seed: Seed | None = Field(None, description="seed of the sampler; same seed, same controls")
     run: str | None = Field(None, description="model to use; default: the first served run")
 
+    model_config = ConfigDict(json_schema_extra=NOT_BOTH_TARGETS)
+
     @model_validator(mode="after")
     def _one_target(self) -> SampleRequest:
         if self.target is not None and self.target_fraction is not None:
@@ -168,8 +182,15 @@ class ChannelConstraint(Strict):
     channels: Annotated[list[int | str], Field(min_length=1, max_length=DIM)]
     value: Unit | None = None
     scale: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
-    lower: Unit | None = None
-    upper: Unit | None = None
+    lower: Unit | None = Field(None, description="lower bound; not above upper")
+    upper: Unit | None = Field(None, description="upper bound; not below lower")
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "oneOf": [_given("value"), _given("scale"),
+                      {"anyOf": [_given("lower"), _given("upper")]}]
+        }
+    )
 
     @model_validator(mode="after")
     def _one_kind(self) -> ChannelConstraint:
@@ -213,6 +234,17 @@ class EditRequest(Strict):
     guidance_scale: Annotated[float, Field(ge=0.0, le=20.0)] | None = None
     seed: Seed | None = None
     run: str | None = None
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "allOf": [
+                NOT_BOTH_TARGETS,
+                {"anyOf": [_given("preset"),
+                           {"required": ["constraints"],
+                            "properties": {"constraints": {"type": "array", "minItems": 1}}}]},
+            ]
+        }
+    )
 
     @model_validator(mode="after")
     def _something_to_do(self) -> EditRequest:

@@ -67,9 +67,9 @@ def fuzz_server(real_run):
 def test_no_server_error_with_key(case, fuzz_server):
     # All of schemathesis' checks (no 5xx, documented status codes, content types
     # and response schemas, invalid data rejected) except "schema-valid data is
-    # accepted": the schema cannot express the cross-field rules (a preset or a
-    # constraint; target or target_fraction) or this server's lower limits, which
-    # answer a documented 422.
+    # accepted": the cross-field rules are in the schema now (test_schema_rules),
+    # but this server's deliberately lower limits (max_samples=16, ...) and
+    # lower <= upper are not, and answer a documented 422.
     case.call_and_validate(
         base_url=fuzz_server, headers={"X-API-Key": KEY}, excluded_checks=[positive_data_acceptance]
     )
