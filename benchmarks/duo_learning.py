@@ -23,7 +23,10 @@ finished run is written to the JSON at once, and a rerun with the same
 ``--objective ackley_dibo --dim 200 --n-init 200 --budget 10000`` runs the
 DiBO paper's protocol on Ackley-200 over [-5, 10]^d (our box [-1, 1]^d maps
 onto it; ``duo.benchmarks``); ``--methods`` adds ``diffbbo``; ``--duo-steps
-D,S`` sets DUO's Adam steps per fit.
+D,S`` sets DUO's Adam steps per fit. A method ``duo:NAME`` runs DUO with
+the fields of variant NAME of ``benchmarks.duo_variants`` (e.g.
+``duo:rank-q97``), stored under its own key. The summary and the rank tests
+cover every method and seed in the JSON, whatever ``--methods`` ran.
 ``--quick`` runs the same harness on shifted-rotated Ackley-20 (the
 objective of tests/duo/test_duo_vs_random.py) with 300 evaluations, in a few
 minutes, as a smoke test of the harness.
@@ -78,6 +81,21 @@ def run_duo(obj, seed: int, budget: int, batch: int, quick: bool, n_init: int | 
     cfg = DUOConfig.preset("test" if quick else "local", dim=obj.dim, seed=seed, threads=1,
                            **(overrides or {}))
     return _curve(cls(cfg), obj, seed, budget, batch, n_init)
+
+
+def _variant(method: str, obj, seed: int, budget: int, batch: int, quick: bool,
+             n_init: int | None, overrides: dict):
+    """The run of ``duo:NAME``: DUO (or Diff-BBO) with variant NAME's fields."""
+    from benchmarks.duo_variants import VARIANTS
+    from duo.diffbbo import DiffBBO
+
+    kind, _, name = method.partition(":")
+    if kind != "duo" or name not in VARIANTS:
+        raise SystemExit(f"unknown method {method!r}: use random, cma, duo, diffbbo, dibo "
+                         f"or duo:NAME with NAME of {sorted(VARIANTS)}")
+    fields = dict(VARIANTS[name])
+    cls = DiffBBO if fields.pop("method", "duo") == "diffbbo" else DUO
+    return lambda: run_duo(obj, seed, budget, batch, quick, n_init, {**overrides, **fields}, cls)
 
 
 def run_dibo(obj, seed: int, budget: int, batch: int, quick: bool,
@@ -174,7 +192,8 @@ def main() -> None:
                 obj, seed, budget, batch, quick, args.n_init),
         }
         for method in methods:
-            fn = table[method]
+            fn = table[method] if method in table else _variant(
+                method, obj, seed, budget, batch, quick, args.n_init, overrides)
             key = f"{method}/{seed}"
             if key in runs or args.summary_only:
                 continue
@@ -187,8 +206,9 @@ def main() -> None:
     from scipy.stats import mannwhitneyu
 
     summary = {}
-    for method in methods:
-        have = [s for s in seeds if f"{method}/{s}" in runs]
+    present = list(dict.fromkeys(k.split("/")[0] for k in runs))
+    for method in present:
+        have = sorted(int(k.split("/")[1]) for k in runs if k.split("/")[0] == method)
         if not have:
             continue
         finals = [runs[f"{method}/{s}"]["final"] for s in have]
@@ -200,6 +220,8 @@ def main() -> None:
     pairs = [(a, b) for a, b in (("duo", "cma"), ("duo", "random"), ("cma", "random"),
                                  ("duo", "diffbbo"), ("diffbbo", "random"), ("duo", "dibo"),
                                  ("dibo", "random"), ("dibo", "cma"))
+             + tuple((v, b) for v in summary if v.startswith("duo:")
+                     for b in ("cma", "duo", "diffbbo", "random"))
              if a in summary and b in summary and len(summary[a]["finals"]) > 1]
     for a, b in pairs:
         p = float(mannwhitneyu(summary[a]["finals"], summary[b]["finals"],
