@@ -83,7 +83,11 @@ head_node_type: head
 # changes without rebuilding, mount the checkout and reinstall it, e.g.
 # file_mounts: {"/home/ray/duo-src": "."} and a setup command
 # `pip install --no-deps /home/ray/duo-src`.)
-file_mounts: {}
+# Ray token authentication (RAY_AUTH_MODE=token in the start commands below):
+# the token file made on the launching machine by `ray get-auth-token --generate`
+# is copied to every node, where Ray reads it from its default path.
+file_mounts:
+  "~/.ray/auth_token": "~/.ray/auth_token"
 # On the host, before Docker starts: create the run directory as the login
 # user (uid 1000 on Ubuntu images, the image's `ray` user too); left to
 # Docker's -v it would be created root-owned and unwritable in the container.
@@ -102,10 +106,10 @@ head_start_ray_commands:
   - ray stop
   - >-
     ulimit -n 65536;
-    ray start --head --port=6379 --num-cpus=0 --dashboard-host=0.0.0.0
+    RAY_AUTH_MODE=token ray start --head --port=6379 --num-cpus=0 --dashboard-host=0.0.0.0
     --object-manager-port=8076 --autoscaling-config=~/ray_bootstrap_config.yaml
 worker_start_ray_commands:
   - ray stop
   - >-
     ulimit -n 65536;
-    ray start --address=$RAY_HEAD_IP:6379 --num-cpus=16 --object-manager-port=8076
+    RAY_AUTH_MODE=token ray start --address=$RAY_HEAD_IP:6379 --num-cpus=16 --object-manager-port=8076

@@ -38,8 +38,12 @@ auth:
 # directory `ray up` is run from) to every machine, and the setup commands
 # install it into a venv there. Ray, torch and the rest come from the pins in
 # pyproject.toml, so every machine runs the same versions as the head.
+# Ray token authentication (RAY_AUTH_MODE=token in the start commands below):
+# the token file made on the launching machine by `ray get-auth-token --generate`
+# is copied to every node, where Ray reads it from its default path.
 file_mounts:
   "~/duo-cyberoctopus": "."
+  "~/.ray/auth_token": "~/.ray/auth_token"
 rsync_exclude:
   - ".venv"
   - "runs"
@@ -69,7 +73,7 @@ head_start_ray_commands:
   - ray stop
   - >-
     ulimit -n 65536;
-    ray start --head --port=6379 --num-cpus=0 --dashboard-host=0.0.0.0
+    RAY_AUTH_MODE=token ray start --head --port=6379 --num-cpus=0 --dashboard-host=0.0.0.0
     --autoscaling-config=~/ray_bootstrap_config.yaml
 # One simulation actor per physical core: replace 16 with the machine's
 # physical core count (`lscpu -p=CORE | grep -v '^#' | sort -u | wc -l`).
@@ -77,4 +81,4 @@ worker_start_ray_commands:
   - ray stop
   - >-
     ulimit -n 65536;
-    ray start --address=$RAY_HEAD_IP:6379 --num-cpus=16
+    RAY_AUTH_MODE=token ray start --address=$RAY_HEAD_IP:6379 --num-cpus=16

@@ -49,6 +49,16 @@ spec:
               - containerPort: 10001
                 name: client
             env:
+              # Ray token authentication (Ray >= 2.52): every Ray process and client
+              # presents the token of the Secret `duo-ray-token` (create it first:
+              # docs/cluster.md, "Token"). KubeRay v1.4.2 has no authOptions, so set by hand.
+              - name: RAY_AUTH_MODE
+                value: token
+              - name: RAY_AUTH_TOKEN
+                valueFrom:
+                  secretKeyRef:
+                    name: duo-ray-token
+                    key: auth_token
               # The coordinator's torch threads = the head's CPU limit. Unset, Ray
               # gives the job's driver (a child of a 0-CPU actor) OMP_NUM_THREADS=1.
               - name: OMP_NUM_THREADS
@@ -96,6 +106,17 @@ spec:
             - name: ray-worker
               image: ghcr.io/your-org/duo-cyberoctopus:0.1.0
               imagePullPolicy: IfNotPresent
+              env:
+                # Ray token authentication (Ray >= 2.52): every Ray process and client
+                # presents the token of the Secret `duo-ray-token` (create it first:
+                # docs/cluster.md, "Token"). KubeRay v1.4.2 has no authOptions, so set by hand.
+                - name: RAY_AUTH_MODE
+                  value: token
+                - name: RAY_AUTH_TOKEN
+                  valueFrom:
+                    secretKeyRef:
+                      name: duo-ray-token
+                      key: auth_token
               # requests == limits, CPU equal to num-cpus above: each actor
               # gets a whole core, not a CFS-throttled share of one.
               resources:

@@ -149,6 +149,8 @@ def test_rehearsal_runs_as_written():
         "TMPDIR": str(base),  # `mktemp -d` in the doc lands here
         "PATH": f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}",
         "RAY_USAGE_STATS_ENABLED": "0",  # no network here
+        # the doc's block keeps a token already exported; so this test knows it
+        "RAY_AUTH_TOKEN": uuid.uuid4().hex + uuid.uuid4().hex,
     })
     try:
         # From the repository root, as the doc says (the job's entrypoint is
@@ -158,7 +160,12 @@ def test_rehearsal_runs_as_written():
         output = done.stdout + done.stderr
         tails = f"stdout:\n{done.stdout[-3000:]}\nstderr:\n{done.stderr[-5000:]}"
         assert done.returncode == 0, tails
-        assert _active_nodes(env) == 2
+        assert _active_nodes({**env, "RAY_AUTH_MODE": "token"}) == 2
+        # token authentication is on: a client with another token is refused
+        stranger = {**env, "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": "0" * 64}
+        refused = subprocess.run(["ray", "status", "--address=127.0.0.1:6400"], env=stranger,
+                                 capture_output=True, text=True, timeout=60)
+        assert refused.returncode != 0 and "uthenticat" in refused.stdout + refused.stderr
         assert "evaluations 24/24 (0 failed, 0 pending)" in output  # duo runs show
         (runs,) = base.glob("tmp.*/runs")
         first, second = list_runs(runs)

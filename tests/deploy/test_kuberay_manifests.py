@@ -102,6 +102,7 @@ def _containers(cluster_spec: dict) -> list[tuple[str, dict, dict]]:
 
 
 MANIFESTS = {
+    "networkpolicy.yaml": "NetworkPolicy",
     "pvc.yaml": "PersistentVolumeClaim",
     "raycluster.yaml": "RayCluster",
     "rayjob.yaml": "RayJob",
@@ -124,7 +125,8 @@ def test_schemas_are_the_pinned_kuberay_release(crd):
         assert source["file"] in readme and source["sha256"] in readme
 
 
-@pytest.mark.parametrize(("name", "kind"), sorted(MANIFESTS.items()))
+@pytest.mark.parametrize(("name", "kind"), sorted(
+    (n, k) for n, k in MANIFESTS.items() if k != "NetworkPolicy"))
 def test_manifest_matches_its_schema(crd, name, kind):
     document = _one(name)
     assert document["kind"] == kind
@@ -223,3 +225,85 @@ def test_simulations_stay_off_the_head_and_workers_advertise_their_cpu_limit(nam
         limit = container["resources"]["limits"]["cpu"]
         assert group["rayStartParams"]["num-cpus"] == limit
         assert container["resources"]["requests"]["cpu"] == limit
+
+
+# --- security: token authentication and the network policy (issue 16) --------
+
+LABEL = {"app.kubernetes.io/name": "duo-cyberoctopus"}
+
+
+def _ray_containers() -> list[tuple[str, dict]]:
+    """Every container that runs Ray or talks to it: head, workers, submitter."""
+    out = []
+    for name, spec in _cluster_specs():
+        out += [(f"{name}:{group}", c) for group, _, c in _containers(spec)]
+    job = _one("rayjob.yaml")["spec"]["submitterPodTemplate"]["spec"]["containers"]
+    out += [("rayjob.yaml:submitter", c) for c in job]
+    return out
+
+
+@pytest.mark.parametrize(("where", "container"), _ray_containers(),
+                         ids=[w for w, _ in _ray_containers()])
+def test_every_ray_container_uses_token_auth_from_one_secret(where, container):
+    env = {e["name"]: e for e in container.get("env", [])}
+    assert env["RAY_AUTH_MODE"]["value"] == "token", where
+    ref = env["RAY_AUTH_TOKEN"]["valueFrom"]["secretKeyRef"]
+    assert ref == {"name": "duo-ray-token", "key": "auth_token"}, where
+    assert "value" not in env["RAY_AUTH_TOKEN"]  # never a token in the manifest
+
+
+# The part of networking.k8s.io/v1 NetworkPolicy these manifests use, strict
+# (unknown fields rejected), after the Kubernetes API reference.
+_SELECTOR = {"type": "object", "additionalProperties": False, "properties": {
+    "matchLabels": {"type": "object", "additionalProperties": {"type": "string"}},
+    "matchExpressions": {"type": "array"}}}
+_PEER = {"type": "object", "additionalProperties": False, "minProperties": 1, "properties": {
+    "podSelector": _SELECTOR, "namespaceSelector": _SELECTOR,
+    "ipBlock": {"type": "object", "required": ["cidr"]}}}
+_PORT = {"type": "object", "additionalProperties": False, "properties": {
+    "protocol": {"enum": ["TCP", "UDP", "SCTP"]}, "port": {"type": ["integer", "string"]},
+    "endPort": {"type": "integer"}}}
+NETWORK_POLICY = {
+    "type": "object", "additionalProperties": False,
+    "required": ["apiVersion", "kind", "metadata", "spec"],
+    "properties": {
+        "apiVersion": {"const": "networking.k8s.io/v1"}, "kind": {"const": "NetworkPolicy"},
+        "metadata": OBJECT_META,
+        "spec": {"type": "object", "additionalProperties": False, "required": ["podSelector"],
+                 "properties": {
+                     "podSelector": _SELECTOR,
+                     "policyTypes": {"type": "array", "items": {"enum": ["Ingress", "Egress"]}},
+                     "ingress": {"type": "array", "items": {
+                         "type": "object", "additionalProperties": False, "properties": {
+                             "from": {"type": "array", "items": _PEER},
+                             "ports": {"type": "array", "items": _PORT}}}},
+                     "egress": {"type": "array"}}},
+    },
+}
+
+
+def test_network_policy_admits_only_this_deployment_and_the_operator():
+    policy = _one("networkpolicy.yaml")
+    assert not _errors(jsonschema.Draft202012Validator(NETWORK_POLICY), policy)
+    bad = copy.deepcopy(policy)
+    bad["spec"]["ingress"][0]["form"] = bad["spec"]["ingress"][0].pop("from")
+    assert _errors(jsonschema.Draft202012Validator(NETWORK_POLICY), bad)  # the schema bites
+    spec = policy["spec"]
+    assert spec["podSelector"]["matchLabels"] == LABEL and spec["policyTypes"] == ["Ingress"]
+    own, operator = spec["ingress"]
+    assert own["from"] == [{"podSelector": {"matchLabels": LABEL}}] and "ports" not in own
+    (peer,) = operator["from"]
+    assert peer["podSelector"]["matchLabels"] == {"app.kubernetes.io/name": "kuberay-operator"}
+    assert operator["ports"] == [{"protocol": "TCP", "port": 8265}]
+    for rule in spec["ingress"]:
+        assert all("ipBlock" not in p for p in rule["from"])
+
+
+def test_every_pod_that_talks_to_ray_carries_the_admitted_label():
+    pods = [spec["headGroupSpec"]["template"] for _, spec in _cluster_specs()]
+    pods += [g["template"] for _, spec in _cluster_specs() for g in spec["workerGroupSpecs"]]
+    pods.append(_one("rayjob.yaml")["spec"]["submitterPodTemplate"])
+    pods.append(_one("results-pod.yaml"))
+    for pod in pods:
+        labels = pod["metadata"]["labels"]
+        assert labels.items() >= LABEL.items(), labels

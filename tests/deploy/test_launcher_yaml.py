@@ -103,3 +103,12 @@ def test_local_installs_torch_cpu_first_then_the_synced_checkout():
     package_at = next(i for i, s in enumerate(steps) if install.search(s))
     assert torch_at < package_at
     assert config["file_mounts"][remote] == "."
+
+
+@pytest.mark.parametrize("path", LAUNCHER_YAMLS, ids=lambda p: p.name)
+def test_launcher_starts_ray_with_token_auth_and_ships_the_token(path):
+    doc = _load(path)
+    starts = [c for key in ("head_start_ray_commands", "worker_start_ray_commands")
+              for c in doc[key] if "ray start" in c]
+    assert len(starts) == 2 and all("RAY_AUTH_MODE=token ray start" in c for c in starts)
+    assert doc["file_mounts"]["~/.ray/auth_token"] == "~/.ray/auth_token"
