@@ -145,6 +145,17 @@ def check_limit(what: str, value: int, limit: int) -> None:
         raise InvalidRequest(f"{what} = {value} is above this server's limit of {limit}")
 
 
+def eval_cost(n_controls: int, sim_preset: str) -> float:
+    """Cost of evaluating ``n_controls`` at ``sim_preset``, in ``medium``-control
+    equivalents: the rod work per control scales with elements x time steps."""
+    from sim.octopus.presets import MEDIUM, get_preset
+
+    def work(p) -> int:
+        return p.n_elements * (p.settle_steps + p.cycle_steps + p.rest_steps)
+
+    return n_controls * work(get_preset(sim_preset)) / work(MEDIUM)
+
+
 def _seed(seed: int | None) -> int:
     return secrets.randbits(62) if seed is None else seed
 
@@ -319,6 +330,14 @@ class JobManager:
     ) -> schemas.Job:
         """Queue a job; ``base`` is the served model's objective spec (None = defaults)."""
         check_limit("controls", len(controls), self._settings.max_eval_controls)
+        cost = eval_cost(len(controls), sim_preset)
+        if cost > self._settings.max_eval_cost:
+            raise InvalidRequest(
+                f"this job costs {cost:.1f} medium-control equivalents ({len(controls)} "
+                f"controls at {sim_preset}: {cost / len(controls):.2f} each), above this "
+                f"server's limit of {self._settings.max_eval_cost:g} (DUO_API_MAX_EVAL_COST); "
+                "send fewer controls or a cheaper sim_preset"
+            )
         with self._lock:
             pending = sum(1 for s in self._jobs.values() if not s.done.is_set())
             if pending >= self._settings.max_pending_jobs:

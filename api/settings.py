@@ -83,11 +83,19 @@ class ApiSettings(BaseSettings):
     """Queued or running evaluation jobs beyond which new ones get 429."""
 
     keep_finished_jobs: int = Field(256, ge=1, le=100_000)
-    #: keys that may run ``paper``-preset evaluations (about 13 s of CPU per
-    #: control, 20x ``medium``); in production mode no other key may, in
-    #: development mode (loopback only) every accepted key may
-    paper_keys: Annotated[tuple[SecretStr, ...], NoDecode] = ()
     """Finished jobs kept for polling; the oldest are forgotten first."""
+
+    paper_keys: Annotated[tuple[SecretStr, ...], NoDecode] = ()
+    """Keys that may run ``paper``-preset evaluations (about 13 s of CPU per
+    control, 20x ``medium``); in production mode no other key may, in
+    development mode (loopback only) every accepted key may."""
+
+    max_eval_cost: float = Field(400.0, gt=0.0, le=1e6)
+    """Largest cost of one evaluation job, in ``medium``-control equivalents:
+    controls x (elements x time steps of the preset) / (those of ``medium``).
+    A ``paper`` control costs 20.8, a ``fast`` one 0.67; the default admits
+    64 ``medium`` controls (the count limit binds first) and 19 ``paper``
+    ones, about 4 minutes of CPU."""
 
     eval_workers: int = Field(1, ge=1, le=64)
     """Evaluation jobs run at the same time (threads of this process)."""

@@ -18,7 +18,8 @@ targets the top tenth), ``weight`` (rank-weighted minibatches), both, and
 the acquisition under the rank transform: ``rank-noctl`` (no surrogate
 ranking: the ``no_control_score`` ablation), ``rank-k0`` (κ = 0: the
 surrogate mean alone), ``rank-pr1.5`` (pool ratio 1.5: less selection
-pressure), ``rank-q97`` (targets the top 3 %), and ``diffbbo-rank``
+pressure), ``rank-pr6`` (more), ``rank-q97`` (targets the top 3 %),
+``rank-q97-pr6`` (both), and ``diffbbo-rank``
 (Diff-BBO: every sample at the one UaE-chosen target, no surrogate).
 One proposal per cell: differences of a few 0.01 L0 are within its noise.
 """
@@ -42,6 +43,8 @@ VARIANTS = {
     "rank-k0": {"y_transform": "rank", "kappa": 0.0},
     "rank-pr1.5": {"y_transform": "rank", "proposal_ratio": 1.5},
     "rank-q97": {"y_transform": "rank", "target_quantile": 0.97},
+    "rank-pr6": {"y_transform": "rank", "proposal_ratio": 6.0},
+    "rank-q97-pr6": {"y_transform": "rank", "target_quantile": 0.97, "proposal_ratio": 6.0},
     "diffbbo-rank": {"y_transform": "rank", "method": "diffbbo"},
 }
 

@@ -412,3 +412,27 @@ def test_paper_preset_evaluations_need_a_paper_key():
     services.jobs.shutdown()
     # development mode (loopback only): every key may
     assert ApiSettings(api_keys=(KEY,)).may_run_paper(KEY)
+
+
+def test_an_evaluation_job_above_the_cost_bound_is_refused_before_it_queues():
+    from api_fakes import KEY, fake_services
+    from fastapi.testclient import TestClient
+
+    from api.app import create_app
+    from api.settings import ApiSettings
+
+    s = ApiSettings(api_keys=(KEY,), max_eval_cost=100.0)
+    services = fake_services(s)
+    with TestClient(create_app(s, services)) as client:
+        # paper: 20.8 medium-control equivalents per control; 5 cost 104 > 100
+        big = {"controls": [_u()] * 5, "sim_preset": "paper"}
+        r = client.post("/v1/evaluations", json=big, headers={"X-API-Key": KEY})
+        assert r.status_code == 422 and r.headers["content-type"] == PROBLEM
+        assert "104.2 medium-control equivalents" in r.json()["detail"]
+        assert "DUO_API_MAX_EVAL_COST" in r.json()["detail"]
+        four = {"controls": [_u()] * 4, "sim_preset": "paper", "wait_s": 5}
+        assert client.post("/v1/evaluations", json=four, headers={"X-API-Key": KEY}).status_code == 200
+        medium = {"controls": [_u()] * 64, "sim_preset": "medium", "wait_s": 5}
+        assert client.post("/v1/evaluations", json=medium,
+                           headers={"X-API-Key": KEY}).status_code == 200
+    services.jobs.shutdown()
