@@ -71,6 +71,10 @@ def main() -> None:
     ap.add_argument("--top", type=int, default=64)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--png", type=Path, default=None)
+    ap.add_argument("--noise-levels", default=None,
+                    help="comma-separated k0 of the edit, in 1..K (default K/2)")
+    ap.add_argument("--constraints", default=None,
+                    help="comma-separated presets (default: all three)")
     args = ap.parse_args()
     if args.quick:
         args.top = min(args.top, 8)
@@ -99,48 +103,49 @@ def main() -> None:
         return np.asarray(obj.evaluate(u).values, dtype=np.float64)
 
     fresh = model.sample(len(u0), y_max, seed=args.seed)
-    figures: dict = {"model": served.name, "top": len(u0), "seed": args.seed,
-                     "initial": y0.tolist(), "constraints": {}}
-    for name in CONSTRAINT_PRESETS:
+    k = int(model.config.diffusion_steps)
+    levels = [int(v) for v in args.noise_levels.split(",")] if args.noise_levels else [k // 2]
+    if any(not 1 <= v <= k for v in levels):
+        raise SystemExit(f"--noise-levels must lie in 1..K = {k}, got {levels}")
+    names = args.constraints.split(",") if args.constraints else list(CONSTRAINT_PRESETS)
+    figures: dict = {"model": served.name, "top": len(u0), "seed": args.seed, "K": k,
+                     "noise_levels": levels, "initial": y0.tolist(), "constraints": {}}
+    for name in names:
         t0 = time.perf_counter()
-        mask, values = constraint_preset(name, u0)
-        uc = values
-        ue = model.edit(u0, mask, values=values, seed=args.seed)
-        ur = _random_move(uc, ue, mask, rng)
+        mask, uc = constraint_preset(name, u0)
         fmask, fvalues = constraint_preset(name, fresh)
         us = np.where(fmask, fvalues, fresh)
-        yc, ye, yr, ys = np.split(f(np.concatenate([uc, ue, ur, us])), 4)
-        per_e, of_means_e = recovery(y0, yc, ye)
-        per_r, of_means_r = recovery(y0, yc, yr)
-        moved = float(np.linalg.norm(ue - uc, axis=1).mean() / np.sqrt(u0.shape[1]))
-        cell = {
-            "constrained": yc.tolist(), "edited": ye.tolist(), "random_move": yr.tolist(),
-            "resampled": ys.tolist(),
-            "mean": {k: float(np.nanmean(v)) for k, v in
-                     (("initial", y0), ("constrained", yc), ("edited", ye),
-                      ("random_move", yr), ("resampled", ys))},
-            "recovery_edited": {"mean": float(np.nanmean(per_e)),
-                                "median": float(np.nanmedian(per_e)),
-                                "of_means": of_means_e},
-            "recovery_random_move": {"mean": float(np.nanmean(per_r)),
-                                     "median": float(np.nanmedian(per_r)),
-                                     "of_means": of_means_r},
-            "edit_rms_change": moved,
-            "tests": _tests(y0, yc, ye, yr, ys),
-            "wall_s": time.perf_counter() - t0,
-        }
+        yc, ys = np.split(f(np.concatenate([uc, us])), 2)
+        cell = {"constrained": yc.tolist(), "resampled": ys.tolist(), "levels": {}}
+        print(f"{name:>14}: initial {y0.mean():+.4f}  constrained {np.nanmean(yc):+.4f}  "
+              f"resampled {np.nanmean(ys):+.4f}", flush=True)
+        for k0 in levels:
+            ue = model.edit(u0, mask, values=uc, noise_level=k0, seed=args.seed)
+            ur = _random_move(uc, ue, mask, rng)
+            ye, yr = np.split(f(np.concatenate([ue, ur])), 2)
+            per_e, of_means_e = recovery(y0, yc, ye)
+            per_r, of_means_r = recovery(y0, yc, yr)
+            moved = float(np.linalg.norm(ue - uc, axis=1).mean() / np.sqrt(u0.shape[1]))
+            lv = {
+                "edited": ye.tolist(), "random_move": yr.tolist(),
+                "mean": {"edited": float(np.nanmean(ye)), "random_move": float(np.nanmean(yr))},
+                "recovery_edited": {"mean": float(np.nanmean(per_e)),
+                                    "median": float(np.nanmedian(per_e)),
+                                    "of_means": of_means_e},
+                "recovery_random_move": {"of_means": of_means_r},
+                "edit_rms_change": moved,
+                "tests": _tests(y0, yc, ye, yr, ys),
+            }
+            cell["levels"][str(k0)] = lv
+            rec = lv["recovery_edited"]
+            print(f"{'':>14}  k0 {k0:>3}/{k}: edited {lv['mean']['edited']:+.4f} (moved at random "
+                  f"{lv['mean']['random_move']:+.4f}); recovery mean {100 * rec['mean']:.0f} % / "
+                  f"median {100 * rec['median']:.0f} % / of means {100 * rec['of_means']:.0f} % "
+                  f"(at random {100 * of_means_r:.0f} %); rms change {moved:.3f}; p " + ", ".join(
+                      f"{t} {v:.2g}" for t, v in lv["tests"].items()), flush=True)
+            emit(figures | {"constraints": {**figures["constraints"], name: cell}}, args.json)
+        cell["wall_s"] = time.perf_counter() - t0
         figures["constraints"][name] = cell
-        m, rec = cell["mean"], cell["recovery_edited"]
-        print(f"{name:>14}: initial {m['initial']:+.4f}  constrained {m['constrained']:+.4f}  "
-              f"edited {m['edited']:+.4f}  moved at random {m['random_move']:+.4f}  "
-              f"resampled {m['resampled']:+.4f}", flush=True)
-        print(f"{'':>14}  recovery: edited mean {100 * rec['mean']:.1f} % / median "
-              f"{100 * rec['median']:.1f} % / of means {100 * rec['of_means']:.1f} %; "
-              f"moved at random of means {100 * cell['recovery_random_move']['of_means']:.1f} %; "
-              f"rms change {moved:.3f}", flush=True)
-        print(f"{'':>14}  one-sided p: " + ", ".join(
-            f"{k} {v:.2g}" for k, v in cell["tests"].items()) + f" ({cell['wall_s']:.0f} s)",
-            flush=True)
         emit(figures, args.json)
     if args.png is not None:
         _plot(figures, args.png)
@@ -154,24 +159,30 @@ def _plot(figures: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     names = list(figures["constraints"])
-    fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 4), sharey=True)
-    kinds = ("initial", "constrained", "edited", "random_move", "resampled")
-    labels = ("initial", "constrained", "edited", "moved\nat random", "resampled")
-    for ax, name in zip(np.atleast_1d(axes), names, strict=True):
+    levels = [str(v) for v in figures["noise_levels"]]
+    fig, axes = plt.subplots(1, len(names), figsize=(1.2 * (3 + 2 * len(levels)) * len(names), 4),
+                             sharey=True, squeeze=False)
+    for ax, name in zip(axes[0], names, strict=True):
         cell = figures["constraints"][name]
-        data = [np.asarray(figures["initial"] if k == "initial" else cell[k], dtype=float)
-                for k in kinds]
+        series = [("initial", figures["initial"], "C0"), ("constrained", cell["constrained"], "C7"),
+                  ("resampled", cell["resampled"], "C1")]
+        for k0 in levels:
+            lv = cell["levels"][k0]
+            series += [(f"edited\nk0={k0}", lv["edited"], "C3"),
+                       (f"at random\nk0={k0}", lv["random_move"], "C2")]
+        data = [np.asarray(v, dtype=float) for _, v, _ in series]
         data = [d[np.isfinite(d)] for d in data]
         parts = ax.violinplot(data, showmedians=True)
-        for body, colour in zip(parts["bodies"], ("C0", "C7", "C3", "C2", "C1"), strict=True):
+        for body, (_, _, colour) in zip(parts["bodies"], series, strict=True):
             body.set_facecolor(colour)
-        ax.set_xticks(range(1, len(kinds) + 1), labels, fontsize=8)
-        rec = cell["recovery_edited"]["of_means"]
-        ax.set_title(f"{name}: recovery {100 * rec:.0f} %", fontsize=10)
+        ax.set_xticks(range(1, len(series) + 1), [s for s, _, _ in series], fontsize=7)
+        recs = ", ".join(f"{100 * cell['levels'][k0]['recovery_edited']['of_means']:.0f} %"
+                         for k0 in levels)
+        ax.set_title(f"{name}: recovery {recs}", fontsize=9)
         ax.grid(alpha=0.3)
-    np.atleast_1d(axes)[0].set_ylabel("f (J_rad − λ·J_ang) [arm lengths]")
+    axes[0][0].set_ylabel("f (J_rad − λ·J_ang) [arm lengths]")
     fig.suptitle(f"editing under new actuator limits: {figures['model']}, "
-                 f"top {figures['top']} controls", fontsize=10)
+                 f"top {figures['top']} controls, K = {figures['K']}", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

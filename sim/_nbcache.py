@@ -12,16 +12,26 @@ would run silently; numba's documented remedy is to clear the cache.
 beside the cache, deletes the package's ``.nbi`` / ``.nbc`` files before
 anything is compiled, then stores the new digest. Once per source change it
 costs one recompilation; otherwise a few milliseconds at import.
+
+Processes that import the package together (a pool of Ray workers starting
+at once) serialise the check on an exclusive ``flock`` of a lock file beside
+the stamp (issue 15: unlocked, one worker could delete cache files another
+had just written after seeing the new stamp). The first to hold the lock
+clears and writes the stamp; the others then find the stamp current and
+touch nothing.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import os
 import tempfile
 from pathlib import Path
 
 STAMP_NAME = "numba-sources.sha256"
+LOCK_NAME = "numba-sources.lock"
 
 
 def sources_digest(package_dir: Path) -> str:
@@ -54,17 +64,36 @@ def clear_if_sources_changed(package_dir: str | Path) -> bool:
     try:
         digest = sources_digest(package_dir)
         if stamp.is_file() and stamp.read_text().strip() == digest:
-            return False
-        for folder in _cache_dirs(package_dir):
-            if folder.is_dir():
-                for f in folder.iterdir():
-                    if f.suffix in (".nbi", ".nbc"):
-                        f.unlink(missing_ok=True)
+            return False  # the common case: no lock needed
         stamp.parent.mkdir(exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=stamp.parent, prefix=STAMP_NAME)
-        with os.fdopen(fd, "w") as fh:
-            fh.write(digest + "\n")
-        os.replace(tmp, stamp)
-        return True
+        with _locked(stamp.parent / LOCK_NAME):
+            return _clear(package_dir, stamp, digest)
     except OSError:
         return False
+
+
+@contextlib.contextmanager
+def _locked(path: Path):
+    """An exclusive advisory lock on ``path`` (created), held for the block."""
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
+
+
+def _clear(package_dir: Path, stamp: Path, digest: str) -> bool:
+    """Under the lock: check again (another process may have cleared), clear, stamp."""
+    if stamp.is_file() and stamp.read_text().strip() == digest:
+        return False
+    for folder in _cache_dirs(package_dir):
+        if folder.is_dir():
+            for f in folder.iterdir():
+                if f.suffix in (".nbi", ".nbc"):
+                    f.unlink(missing_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=stamp.parent, prefix=STAMP_NAME)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(digest + "\n")
+    os.replace(tmp, stamp)
+    return True

@@ -22,3 +22,30 @@ def test_cache_cleared_once_per_source_change(tmp_path):
     (pkg / "a.py").write_text("x = 3\n")  # an edit in ANOTHER file than b's
     assert clear_if_sources_changed(pkg)
     assert not cached.exists()
+
+
+def test_processes_importing_together_clear_once(tmp_path):
+    """Eight processes started at once after a source change: one clears, and the
+    cache files written after its stamp are not deleted by the others."""
+    import subprocess
+    import sys
+
+    pkg = tmp_path / "pkg"
+    (pkg / "__pycache__").mkdir(parents=True)
+    (pkg / "a.py").write_text("x = 1\n")
+    code = (
+        "import sys, time; from pathlib import Path; from sim._nbcache import "
+        "clear_if_sources_changed as c; p = Path(sys.argv[1]); t = float(sys.argv[2]);\n"
+        "while time.time() < t: pass\n"
+        "cleared = c(p)\n"
+        "if cleared: (p / '__pycache__' / 'a.f-1.py311.1.nbc').write_bytes(b'new')\n"
+        "print(int(cleared))"
+    )
+    import time
+
+    start = time.time() + 2.0
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(pkg), str(start)],
+                              stdout=subprocess.PIPE, text=True) for _ in range(8)]
+    results = [int(p.communicate(timeout=60)[0].strip()) for p in procs]
+    assert sum(results) == 1, results
+    assert (pkg / "__pycache__" / "a.f-1.py311.1.nbc").read_bytes() == b"new"
