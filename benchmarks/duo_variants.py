@@ -16,7 +16,8 @@ median, and the fraction above the data's best so far, beside its spread
 targets the top tenth), ``weight`` (rank-weighted minibatches), both, and
 ``shuffled`` (base fitted on permuted y: the control that must lose); and
 the acquisition under the rank transform: ``rank-noctl`` (no surrogate
-ranking: the ``no_control_score`` ablation), ``rank-k0`` (κ = 0: the
+ranking: the ``no_control_score`` ablation), ``rank-notarget`` and
+``rank-ymax`` (the paper's other two ablations), ``rank-k0`` (κ = 0: the
 surrogate mean alone), ``rank-pr1.5`` (pool ratio 1.5: less selection
 pressure), ``rank-pr6`` (more), ``rank-q97`` (targets the top 3 %),
 ``rank-q97-pr6`` (both), and ``diffbbo-rank``
@@ -41,6 +42,8 @@ VARIANTS = {
     "shuffled": {"y_transform": "minmax"},
     "rank-noctl": {"y_transform": "rank", "ablation": "no_control_score"},
     "rank-k0": {"y_transform": "rank", "kappa": 0.0},
+    "rank-notarget": {"y_transform": "rank", "ablation": "no_target_score"},
+    "rank-ymax": {"y_transform": "rank", "ablation": "target_ymax"},
     "rank-pr1.5": {"y_transform": "rank", "proposal_ratio": 1.5},
     "rank-q97": {"y_transform": "rank", "target_quantile": 0.97},
     "rank-pr6": {"y_transform": "rank", "proposal_ratio": 6.0},
