@@ -54,7 +54,9 @@ def _to_safe(obj: Any) -> Any:
         return [_to_safe(v) for v in obj]
     if isinstance(obj, tuple):
         return tuple(_to_safe(v) for v in obj)
-    if obj is None or isinstance(obj, (bool, int, float, str, bytes, torch.Tensor)):
+    if isinstance(obj, str):
+        return str(obj)  # a StrEnum member (a state, a phase) as its plain value
+    if obj is None or isinstance(obj, (bool, int, float, bytes, torch.Tensor)):
         return obj
     raise CheckpointError(
         f"checkpoint: a {type(obj).__module__}.{type(obj).__qualname__} cannot be stored "
@@ -97,10 +99,10 @@ def save_checkpoint(
     torch.save(
         {
             "format": FORMAT,
-            "run_id": run_id,
-            "iteration": iteration,
-            "phase": phase,
-            "method": method,
+            "run_id": str(run_id),
+            "iteration": int(iteration),
+            "phase": str(phase),
+            "method": str(method),
             "state": _to_safe(state),
         },
         buf,

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from coordinator.config import ConfigError
-from coordinator.store import StorageError
+from coordinator.store import RunState, StorageError
 
 RunDir = Annotated[
     Path | None,
@@ -99,7 +99,7 @@ def run(
             from coordinator.read_api import get_run
 
             run_record = get_run(root, resume)
-            if run_record.status == "COMPLETE":
+            if run_record.status == RunState.COMPLETE:
                 # nothing to do is not an error (issue 16: it exited 2)
                 typer.echo(f"run {resume} is already complete; nothing to resume")
                 return

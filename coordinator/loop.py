@@ -41,7 +41,16 @@ from coordinator.config import (
 from coordinator.lock import RunLock
 from coordinator.optimizers import build_optimizer, objective_dim, restore_optimizer
 from coordinator.progress import RunProgress
-from coordinator.store import COMPLETE, PENDING, PROPOSED, TOLD, RunRecord, StorageError, Store
+from coordinator.store import (
+    COMPLETE,
+    FAILED,
+    PENDING,
+    PROPOSED,
+    TOLD,
+    RunRecord,
+    StorageError,
+    Store,
+)
 from coordinator.store.records import RUN_COMPLETE, RUN_FAILED, RUNNING
 from duo.base import Optimizer
 from workers import Evaluator, make_evaluator
@@ -245,7 +254,7 @@ def _drive(
     budget = config.budget
     counts = store.status_counts(run_id)
     progress = progress or RunProgress(
-        budget.total_evals, done_evals=counts[COMPLETE] + counts["FAILED"]
+        budget.total_evals, done_evals=counts[COMPLETE] + counts[FAILED]
     )
     progress.say(f"run [bold]{run_id}[/bold] → store {store.path}")
     progress.say(config.to_json(), markup=False)
@@ -306,8 +315,8 @@ def _drive(
         store.path,
         root / run_id,
         best,
-        counts[COMPLETE] + counts["FAILED"],
-        counts["FAILED"],
+        counts[COMPLETE] + counts[FAILED],
+        counts[FAILED],
     )
 
 

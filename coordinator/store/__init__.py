@@ -7,11 +7,15 @@ from coordinator.store.records import (
     PENDING,
     PROPOSED,
     TOLD,
+    CheckpointPhase,
     CheckpointRecord,
     EvaluationArrays,
     EvaluationRecord,
+    EvaluationState,
+    IterationPhase,
     IterationRecord,
     RunRecord,
+    RunState,
 )
 from coordinator.store.store import DB_NAME, NotFoundError, Store
 
@@ -22,7 +26,11 @@ __all__ = [
     "PENDING",
     "PROPOSED",
     "TOLD",
+    "CheckpointPhase",
     "CheckpointRecord",
+    "EvaluationState",
+    "IterationPhase",
+    "RunState",
     "EvaluationArrays",
     "EvaluationRecord",
     "IterationRecord",

@@ -5,18 +5,49 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from datetime import datetime
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
 
-#: evaluation states in the store
-PENDING, COMPLETE, FAILED = "PENDING", "COMPLETE", "FAILED"
-#: run states
-RUNNING, RUN_COMPLETE, RUN_FAILED = "RUNNING", "COMPLETE", "FAILED"
-#: iteration phases, in order
-TRAINING, DISPATCHING, ITERATION_COMPLETE = "TRAINING", "DISPATCHING", "COMPLETE"
-#: checkpoint phases: after ask (candidates fixed) and after tell (results absorbed)
-PROPOSED, TOLD = "PROPOSED", "TOLD"
+
+class EvaluationState(StrEnum):
+    """An evaluation row's state in the store."""
+
+    PENDING = "PENDING"  # proposed, result not stored yet (dispatched again on resume)
+    COMPLETE = "COMPLETE"  # the objective returned a value
+    FAILED = "FAILED"  # the objective failed this control (the optimizer sees it)
+
+
+class RunState(StrEnum):
+    """A run's state in the store (``STALE`` is derived from the heartbeat, not stored)."""
+
+    RUNNING = "RUNNING"
+    COMPLETE = "COMPLETE"
+    FAILED = "FAILED"
+
+
+class IterationPhase(StrEnum):
+    """An iteration's phase, in order."""
+
+    TRAINING = "TRAINING"
+    DISPATCHING = "DISPATCHING"
+    COMPLETE = "COMPLETE"
+
+
+class CheckpointPhase(StrEnum):
+    """When a checkpoint was taken: after ask (candidates fixed), after tell (results absorbed)."""
+
+    PROPOSED = "PROPOSED"
+    TOLD = "TOLD"
+
+
+# The members compare equal to their strings (StrEnum), which is what the
+# store's columns hold; the module-level names are the ones the code uses.
+PENDING, COMPLETE, FAILED = EvaluationState
+RUNNING, RUN_COMPLETE, RUN_FAILED = RunState
+TRAINING, DISPATCHING, ITERATION_COMPLETE = IterationPhase
+PROPOSED, TOLD = CheckpointPhase
 
 
 def control_to_bytes(u: np.ndarray) -> bytes:

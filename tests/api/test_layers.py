@@ -431,7 +431,8 @@ def test_an_evaluation_job_above_the_cost_bound_is_refused_before_it_queues():
         assert "104.2 medium-control equivalents" in r.json()["detail"]
         assert "DUO_API_MAX_EVAL_COST" in r.json()["detail"]
         four = {"controls": [_u()] * 4, "sim_preset": "paper", "wait_s": 5}
-        assert client.post("/v1/evaluations", json=four, headers={"X-API-Key": KEY}).status_code == 200
+        r = client.post("/v1/evaluations", json=four, headers={"X-API-Key": KEY})
+        assert r.status_code == 200
         medium = {"controls": [_u()] * 64, "sim_preset": "medium", "wait_s": 5}
         assert client.post("/v1/evaluations", json=medium,
                            headers={"X-API-Key": KEY}).status_code == 200

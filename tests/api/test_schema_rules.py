@@ -43,8 +43,10 @@ def _options(**fields):
 
 
 SAMPLE = list(_options(target=0.1, target_fraction=0.5))
-CONSTRAINT = [dict(b, channels=[3]) for b in _options(value=0.2, scale=0.5, lower=-0.5, upper=0.5)]
-EDIT = [dict(b, controls=[U]) for b in _options(target=0.1, target_fraction=0.5, preset="muscles_x0.75")]
+CONSTRAINT = [dict(b, channels=[3])
+              for b in _options(value=0.2, scale=0.5, lower=-0.5, upper=0.5)]
+EDIT = [dict(b, controls=[U])
+        for b in _options(target=0.1, target_fraction=0.5, preset="muscles_x0.75")]
 EDIT += [{"controls": [U], "constraints": []}, {"controls": [U], "constraints": None},
          {"controls": [U], "constraints": [{"channels": [0], "value": 0.0}]},
          {"controls": [U], "constraints": [{"channels": [0], "value": 0.0}], "target": 0.1,
@@ -66,8 +68,8 @@ def test_the_rules_are_not_vacuous():
     for model, cls, bodies in (("SampleRequest", SampleRequest, SAMPLE),
                                ("ChannelConstraint", ChannelConstraint, CONSTRAINT),
                                ("EditRequest", EditRequest, EDIT)):
-        verdicts = {_schema_says(model, b) for b in bodies}
-        assert verdicts == {True, False}, model
+        assert {_schema_says(model, b) for b in bodies} == {True, False}, model
+        assert {_server_says(cls, b) for b in bodies} == {True, False}, model
     # the one rule JSON Schema cannot state is documented on the fields
     props = OPENAPI["components"]["schemas"]["ChannelConstraint"]["properties"]
     assert "not above upper" in props["lower"]["description"]

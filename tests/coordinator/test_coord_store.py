@@ -225,7 +225,7 @@ def test_a_legacy_pickle_checkpoint_is_refused_until_upgraded(tmp_path):
 
     buf = io.BytesIO()
     torch.save({"format": 1, "run_id": "r1", "iteration": 2, "phase": PROPOSED,
-                "method": "random", "state": {"u": np.ones((2, 2))}}, buf)  # numpy pickled: not weights-only
+                "method": "random", "state": {"u": np.ones((2, 2))}}, buf)  # a pickled ndarray
     data = buf.getvalue()
     path = tmp_path / "r1" / "checkpoints" / "it0002-proposed.pt"
     path.parent.mkdir(parents=True)
