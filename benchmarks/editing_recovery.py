@@ -4,7 +4,9 @@
         [--model BUNDLE] [--top 64] [--seed 0] [--json PATH] [--png PATH]
 
 The model's ``--top`` best evaluated controls (their stored values are the
-"initial" ones: the simulator is deterministic) are put under each of the
+"initial" ones: the simulator is deterministic), or with ``--start
+generated`` as many fresh samples of the model at y_max (the paper's
+"generated controls", simulated first), are put under each of the
 paper's three constraints (``sim.control.constraint_preset``: muscle
 amplitudes × 0.75, sucker amplitudes × 0.25, arms 1, 3, 5, 7 off). Each
 constrained control is then
@@ -73,6 +75,9 @@ def main() -> None:
     ap.add_argument("--png", type=Path, default=None)
     ap.add_argument("--noise-levels", default=None,
                     help="comma-separated k0 of the edit, in 1..K (default K/2)")
+    ap.add_argument("--start", choices=("best", "generated"), default="best",
+                    help="edit the model's best evaluated controls, or TOP fresh samples of "
+                         "it at y_max (the paper's 'generated controls'; evaluated first)")
     ap.add_argument("--constraints", default=None,
                     help="comma-separated presets (default: all three)")
     args = ap.parse_args()
@@ -93,14 +98,19 @@ def main() -> None:
         run = list_runs(args.run_dir)[0].id
     served = resolve(args.model, run, args.run_dir)
     model, obj = served.model, build_objective(served.objective)
-    u0, y0 = model.best_u[: args.top], np.asarray(model.best_y[: args.top], dtype=np.float64)
     y_max = float(model.y_range[1])
     rng = np.random.default_rng(args.seed)
-    print(f"model {served.name}: {len(u0)} best controls, mean f {y0.mean():+.4f} "
-          f"(y_max {y_max:+.4f}); objective {obj}", flush=True)
+    if args.start == "best":
+        u0, y0 = model.best_u[: args.top], np.asarray(model.best_y[: args.top], dtype=np.float64)
 
     def f(u):
         return np.asarray(obj.evaluate(u).values, dtype=np.float64)
+
+    if args.start == "generated":
+        u0 = model.sample(args.top, y_max, seed=args.seed + 1)
+        y0 = f(u0)
+    print(f"model {served.name}: {len(u0)} {args.start} controls, mean f {np.nanmean(y0):+.4f} "
+          f"(y_max {y_max:+.4f}); objective {obj}", flush=True)
 
     fresh = model.sample(len(u0), y_max, seed=args.seed)
     k = int(model.config.diffusion_steps)
@@ -108,7 +118,8 @@ def main() -> None:
     if any(not 1 <= v <= k for v in levels):
         raise SystemExit(f"--noise-levels must lie in 1..K = {k}, got {levels}")
     names = args.constraints.split(",") if args.constraints else list(CONSTRAINT_PRESETS)
-    figures: dict = {"model": served.name, "top": len(u0), "seed": args.seed, "K": k,
+    figures: dict = {"model": served.name, "top": len(u0), "start": args.start,
+                     "seed": args.seed, "K": k,
                      "noise_levels": levels, "initial": y0.tolist(), "constraints": {}}
     for name in names:
         t0 = time.perf_counter()
@@ -182,7 +193,8 @@ def _plot(figures: dict, path: Path) -> None:
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("f (J_rad − λ·J_ang) [arm lengths]")
     fig.suptitle(f"editing under new actuator limits: {figures['model']}, "
-                 f"top {figures['top']} controls, K = {figures['K']}", fontsize=10)
+                 f"{figures['top']} {figures.get('start', 'best')} controls, K = {figures['K']}",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
