@@ -112,6 +112,8 @@ def _assert_identical(root: Path, run_id: str, ref) -> None:
         np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
 
 
+@pytest.mark.slow  # 80 s; the in-process SIGKILL below and tests/coordinator/test_coord_ray.py
+# (a killed worker, infrastructure failures left pending and resumed) stay in the default suite
 @pytest.mark.timeout(420)
 def test_sigkill_during_dispatch_with_ray_then_resume(tmp_path, reference):
     cfg = _write(tmp_path, "ray", 0.25)

@@ -74,6 +74,7 @@ def test_config_validation():
         DiBOConfig.preset("test", dim=4, width=3)
 
 
+@pytest.mark.slow  # 30 s; its mechanism (posterior, local search) is tested above
 @pytest.mark.timeout(600)
 def test_dibo_beats_random_search():
     ok, gain, p = learns("ackley_sr", "dibo")

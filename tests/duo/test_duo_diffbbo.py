@@ -45,6 +45,7 @@ def test_diffbbo_resumes_exactly():
         again.load_state_dict({**state, "method": "duo"})
 
 
+@pytest.mark.slow  # 50 s; its mechanism (the target choice) is tested above
 @pytest.mark.timeout(600)
 def test_diffbbo_beats_random_search_on_shifted_ackley():
     ok, gain, p = learns("ackley_sr", "diffbbo")

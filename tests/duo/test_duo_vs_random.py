@@ -92,7 +92,12 @@ def test_benchmark_optima_are_off_centre_and_inside():
 
 
 @pytest.mark.timeout(600)
-@pytest.mark.parametrize("name", ["ackley_sr", "rastrigin_sr"])
+@pytest.mark.parametrize("name", [
+    "ackley_sr",
+    # slow (75 s): Rastrigin with both controls stays in the default suite
+    # through test_duo_rank_transform's rank-conditioned learning test
+    pytest.param("rastrigin_sr", marks=pytest.mark.slow),
+])
 def test_duo_beats_random_and_the_controls_do_not(name):
     ok, gain, p = learns(name, "duo")
     assert ok, f"DUO: mean gain {gain:.2f} (margin {MARGIN[name]}), p = {p:.3f}"
