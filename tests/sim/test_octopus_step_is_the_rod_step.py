@@ -1,0 +1,106 @@
+"""The octopus's compiled time loop, with its couplings switched off, is the rod engine.
+
+``sim.octopus._loop.run_batch`` (what every CyberOctopus evaluation runs) and
+``sim.rod_system.RodSystem`` (what the PyElastica agreement tests of
+tests/sim/test_pyelastica_*.py hold bitwise to PyElastica) are separate
+compiled loops composed of the same kernels (issue 15: "the bitwise
+PyElastica tests cover an engine that the robot does not run"). This test
+runs one tapered arm of the octopus through the octopus's own loop with
+every hook off — no activation (muscles and suckers idle), no water drag, a
+joint of zero stiffness to the body, no second arm to touch — and the same
+rod through RodSystem with the same gravity, uniform damping and frictional
+floor, from the same perturbed start, and asks for the same bits after 2,000
+steps. So the rod mechanics the robot runs are the ones held to PyElastica;
+what the octopus adds (muscles, suckers, drag, joints, arm contact, the
+body) is tested in its own files.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim._rod_layout import (
+    C_K,
+    C_KIN_B,
+    C_KIN_F,
+    C_KIN_S,
+    C_NU,
+    C_SLIP_TOL,
+    C_ST_B,
+    C_ST_F,
+    C_ST_S,
+    C_SURF_TOL,
+)
+from sim.octopus import _loop as L
+from sim.octopus.model import build_model
+from sim.octopus.muscles import MS_ROWS
+from sim.octopus.presets import FAST
+from sim.rod_system import DampingSpec, PlaneSpec, RodSystem
+
+STEPS = 2000
+
+
+def _octopus_one_arm(model, x, v, Q, w, n_steps, drag=0.0):
+    """Run arm 0 alone through the octopus loop, hooks off (``drag`` > 0: water drag
+    on, rho C_n / 2 = rho C_t / 2 = drag [kg/m³]); arrays (1, 1, ...) in place."""
+    n = model.n
+    cst = model.cst.copy()
+    cst[L.K_DRAG_N] = cst[L.K_DRAG_T] = drag
+    cst[L.K_T0] = 0.0
+    zero = np.zeros(4)  # joint of zero stiffness and damping: no coupling to the body
+    status = np.zeros(1, np.int8)
+    fail_step = np.zeros(1, np.int64)
+    fail_arm = np.zeros(1, np.int64)
+    sx = model.body_rest[None].copy()
+    L.run_batch(
+        x, v, Q, w, sx, np.zeros((1, 3)), np.eye(3)[None].copy(), np.zeros((1, 3)),
+        model.prm, np.zeros((1, 1, MS_ROWS, n)), np.zeros((1, 3)), np.zeros((1, 3)),
+        np.zeros((1, 1, 9)), np.ones((1, 1, 9)), np.zeros((1, 1, 9)),  # amp 0: idle
+        np.zeros((1, 1, 9)), model.geom, model.fibre_element, model.tm_fmax,
+        model.sucker_len, model.attach[:1].copy(), model.rest_rot[:1].copy(), zero, zero,
+        model.sprm, model.plane, model.contact, model.gravity, model.body_gravity, cst,
+        model.contact_k0, n_steps, 1, np.zeros((1, 0, 1, 3, n + 1)), np.zeros((1, 0, 1, 9)),
+        np.zeros((1, 0, 12)), status, fail_step, fail_arm, np.zeros((1, 1, 6)),
+    )
+    return status
+
+
+def _pair(drag=0.0):
+    """(octopus loop state, RodSystem state) after STEPS steps from the same start."""
+    # uniform damping with one rate for v and ω, as RodSystem's uniform damper has
+    preset = FAST.with_(damping_rotational_1_s=FAST.damping_translational_1_s)
+    model = build_model(preset)
+    c = model.contact
+    system = RodSystem(
+        [model.rods[0]], preset.dt_s, gravity_m_s2=tuple(model.gravity),
+        damping=DampingSpec(uniform_per_s=preset.damping_translational_1_s),
+        plane=PlaneSpec(k=c[C_K], nu=c[C_NU], slip_tol_m_s=c[C_SLIP_TOL],
+                        kinetic_mu=(c[C_KIN_F], c[C_KIN_B], c[C_KIN_S]),
+                        static_mu=(c[C_ST_F], c[C_ST_B], c[C_ST_S]),
+                        surface_tol_m=c[C_SURF_TOL], friction=True),
+        engine="rods", check_every=50,
+    )
+    np.testing.assert_array_equal(system.prm[0], model.prm)  # the same packed rod
+    state = system.initial_state(1)
+    rng = np.random.default_rng(7)
+    state.rods.v[:] = rng.normal(scale=0.05, size=state.rods.v.shape)  # slide, lift, twist
+    state.rods.w[:] = rng.normal(scale=0.5, size=state.rods.w.shape)
+    ours = [a.copy() for a in (state.rods.x, state.rods.v, state.rods.Q, state.rods.w)]
+    start = state.rods.x.copy()
+    result = system.run(state, STEPS, threads=1)
+    status = _octopus_one_arm(model, *ours, STEPS, drag=drag)
+    assert result.status[0, 0] == 0 and status[0] == 0
+    assert np.abs(state.rods.x - start).max() > 1e-3  # it did move [m]
+    return ours, [state.rods.x, state.rods.v, state.rods.Q, state.rods.w]
+
+
+def test_one_idle_arm_in_the_octopus_loop_has_the_rod_engines_bits():
+    ours, ref = _pair()
+    for name, a, b in zip("xvQw", ours, ref, strict=True):
+        np.testing.assert_array_equal(a, b, err_msg=name)
+
+
+def test_the_comparison_sees_a_hook():
+    """With the water's drag on, the same comparison fails: it can tell."""
+    ours, ref = _pair(drag=1.0e3)
+    assert not np.array_equal(ours[0], ref[0])
