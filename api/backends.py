@@ -23,6 +23,7 @@ from api.errors import InvalidRequest, NotFound, NotReady
 from api.service import JobManager, ModelRegistry, RunCatalog, ServedModel
 from api.settings import ApiSettings
 from contract.objective import EvaluationBatch
+from contract.threads import set_torch_threads
 
 log = logging.getLogger(__name__)
 
@@ -231,7 +232,7 @@ class CoordinatorEvaluation:
             # numba's OpenMP threading layer shares libgomp with torch and resets
             # its thread count when a parallel kernel starts; on a busy CPU the
             # extra torch threads made sampling 10-40x slower (measured).
-            torch.set_num_threads(threads)
+            set_torch_threads(threads)
 
     def close(self) -> None:
         with self._lock:
@@ -242,10 +243,7 @@ class CoordinatorEvaluation:
 
 def build_services(settings: ApiSettings) -> Services:
     """Open the store, load the served runs' models, start the job pool."""
-    if settings.torch_threads is not None:
-        import torch
-
-        torch.set_num_threads(settings.torch_threads)
+    set_torch_threads(settings.torch_threads)
     catalog = StoreCatalog(settings.runs_dir)
     registry = ModelRegistry()
     for name in settings.serve_runs:

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from contract.threads import set_torch_threads
 from coordinator.checkpoint import delete_checkpoint_file, load_checkpoint, save_checkpoint
 from coordinator.config import (
     RunConfig,
@@ -247,10 +248,7 @@ def _drive(
     progress: RunProgress | None,
 ) -> RunResult:
     run_id, root = run.id, store.root
-    if config.torch_threads is not None:
-        import torch
-
-        torch.set_num_threads(config.torch_threads)
+    set_torch_threads(config.torch_threads)
     budget = config.budget
     counts = store.status_counts(run_id)
     progress = progress or RunProgress(

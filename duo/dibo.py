@@ -55,9 +55,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from contract.threads import torch_threads
 from duo.base import Optimizer
 from duo.networks import EnsembleDenoiser, EnsembleSurrogate
-from duo.optimizer import _torch_threads
 from duo.schedule import DDPMScheduler
 from duo.training import make_adam, train_denoisers, train_surrogates
 
@@ -210,7 +210,7 @@ class DiBO(Optimizer):
             raise ValueError(f"ask: n must be an integer >= 1, got {n!r}")
         if not np.isfinite(self._y).any():
             return self._rng.uniform(-1.0, 1.0, size=(int(n), self.dim))
-        with _torch_threads(self.config.threads):
+        with torch_threads(self.config.threads):
             return self.propose(int(n))
 
     def propose(self, n: int) -> np.ndarray:

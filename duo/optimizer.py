@@ -19,16 +19,16 @@ Rules that are ours (see docs/optimizer.md):
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 import numpy as np
 import torch
 
+from contract.threads import torch_threads
 from duo import acquisition as acq
 from duo import sampling
 from duo.base import Optimizer
@@ -42,26 +42,12 @@ STATE_VERSION = 1
 _F = TypeVar("_F", bound=Callable[..., Any])
 
 
-@contextlib.contextmanager
-def _torch_threads(n: int | None) -> Iterator[None]:
-    """Run with n torch CPU threads, restoring the previous count (None = as is)."""
-    if n is None:
-        yield
-        return
-    before = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
 def _computes(method: _F) -> _F:
     """Run a DUO method under the config's torch thread count."""
 
     @functools.wraps(method)
     def wrapper(self: DUO, *args: Any, **kwargs: Any) -> Any:
-        with _torch_threads(self.config.threads):
+        with torch_threads(self.config.threads):
             return method(self, *args, **kwargs)
 
     return wrapper  # type: ignore[return-value]

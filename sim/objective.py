@@ -31,6 +31,7 @@ import time
 import numpy as np
 
 from contract.objective import BatchObjective, EvalStatus, EvaluationBatch
+from contract.threads import numba_threads
 from sim.control import DIM
 from sim.symmetry import DPHI_RAD, blend
 
@@ -136,17 +137,8 @@ class CrawlObjective(BatchObjective):
         b = u.shape[0]
         t0 = time.perf_counter()
         both = np.concatenate([u, boundary_control(u)], axis=0) if b else u
-        if self.threads is None:
+        with numba_threads(self.threads):
             res = evaluate_batch(both, self.preset, self.modifiers)
-        else:
-            import numba
-
-            before = numba.get_num_threads()
-            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
-            try:
-                res = evaluate_batch(both, self.preset, self.modifiers)
-            finally:
-                numba.set_num_threads(before)
         wall = time.perf_counter() - t0
         dx, dy, dphi = res.dx_m[:b], res.dy_m[:b], res.dphi_rad[:b]
         dxb, dyb, dphib = res.dx_m[b:], res.dy_m[b:], res.dphi_rad[b:]

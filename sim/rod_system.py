@@ -23,10 +23,10 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 from numba import njit, prange
 
+from contract.threads import numba_threads
 from sim import _lane_kernels as LK
 from sim._lane_system import DEFAULT_MIN_LANES, from_lanes, lanes_for, run_lanes, to_lanes
 from sim._rod_contact import rod_rod_contact
@@ -351,11 +351,8 @@ class RodSystem:
         ut = np.zeros((b, r, 3, n)) if torque is None else np.ascontiguousarray(torque, float)
         if uf.shape != (b, r, 3, n + 1) or ut.shape != (b, r, 3, n):
             raise ValueError("force must be (B, R, 3, n+1) and torque (B, R, 3, n)")
-        old = numba.get_num_threads()
-        if threads is not None:
-            numba.set_num_threads(int(threads))
         t0 = time.perf_counter()
-        try:
+        with numba_threads(threads):
             if self.engine_for(b) == "lanes":
                 status, steps = self._run_lanes(state, int(n_steps), uf, ut, has_loads)
                 return RunResult(status=status, steps=steps, wall_s=time.perf_counter() - t0)
@@ -370,8 +367,6 @@ class RodSystem:
                 self.damp_mode, self.clamp, self.clamp_x, self.clamp_Q, self.dt_s, int(n_steps),
                 self.bound_m, self.check_every, self.mode == "fast", status, steps,
             )
-        finally:
-            numba.set_num_threads(old)
         return RunResult(status=status, steps=steps, wall_s=time.perf_counter() - t0)
 
     def engine_for(self, batch: int) -> str:

@@ -30,6 +30,7 @@ import ray
 from pydantic import TypeAdapter
 from ray.exceptions import GetTimeoutError, RayActorError, RayError, RayTaskError
 
+from contract.threads import set_numba_threads
 from workers.evaluator import BatchResult, Evaluator, worker_label
 from workers.objectives import build_objective, evaluate_safely, failed_batch
 from workers.specs import ObjectiveSpec
@@ -49,9 +50,7 @@ class SimWorker:
     """
 
     def __init__(self, spec_json: str, name: str, threads: int = 1) -> None:
-        import numba
-
-        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+        set_numba_threads(threads)
         t0 = time.perf_counter()
         self.objective = build_objective(_SPEC.validate_json(spec_json))
         evaluate_safely(self.objective, np.zeros((1, self.objective.dim)))
