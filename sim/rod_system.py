@@ -47,8 +47,11 @@ from sim._rod_layout import (
     DAMP_UNIFORM,
     DIV_OK,
     N_CONTACT,
+    N_PLANE,
     N_SPHERE,
     N_WS,
+    PL_NORMAL,
+    PL_ORIGIN,
     S_J,
     S_JINV,
     S_MASS,
@@ -86,6 +89,28 @@ class PlaneSpec:
     friction: bool = True
     surface_tol_m: float = 1e-4
 
+    def pack(self) -> tuple[np.ndarray, np.ndarray]:
+        """The kernels' arrays: plane (6,) = origin [m] + unit normal, and contact
+        (N_CONTACT,) = k, nu, slip tol, kinetic μ (3), static μ (3), surface tol.
+        The one place these are packed (RodSystem and the octopus use it)."""
+        nrm = np.asarray(self.normal, float)
+        if nrm.shape != (3,) or not np.isclose(np.linalg.norm(nrm), 1.0):
+            raise ValueError("plane normal must be a unit (3,) vector")
+        _check_positive("plane k", self.k)
+        if self.nu < 0 or self.slip_tol_m_s <= 0:
+            raise ValueError("plane nu must be >= 0 and slip_tol_m_s > 0")
+        plane = np.zeros(N_PLANE)
+        plane[PL_ORIGIN : PL_ORIGIN + 3] = self.origin_m
+        plane[PL_NORMAL : PL_NORMAL + 3] = nrm
+        c = np.zeros(N_CONTACT)
+        c[C_K], c[C_NU], c[C_SLIP_TOL] = self.k, self.nu, self.slip_tol_m_s
+        c[C_KIN_F], c[C_KIN_B], c[C_KIN_S] = self.kinetic_mu
+        c[C_ST_F], c[C_ST_B], c[C_ST_S] = self.static_mu
+        c[C_SURF_TOL] = self.surface_tol_m
+        if np.any(c[C_KIN_F : C_ST_S + 1] < 0):
+            raise ValueError("friction coefficients must be >= 0")
+        return plane, c
+
 
 @dataclass(frozen=True)
 class DampingSpec:
@@ -121,6 +146,10 @@ class JointSpec:
     nut: float = 0.0
     end: str = "base"
     rest_rotation: np.ndarray | None = None
+
+    def pack(self) -> np.ndarray:
+        """The kernels' (4,) joint parameters k, nu, kt, nut (RodSystem and the octopus)."""
+        return np.array([self.k, self.nu, self.kt, self.nut], dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -239,26 +268,12 @@ class RodSystem:
             prms.append(pack_params(rod, cv, cw))
         self.prm = np.ascontiguousarray(np.stack(prms))
 
-        self.plane = np.zeros(6)
+        self.plane = np.zeros(N_PLANE)
         self.contact = np.zeros(N_CONTACT)
         self.has_plane = plane is not None
         self.friction = bool(plane.friction) if plane is not None else False
         if plane is not None:
-            nrm = np.asarray(plane.normal, float)
-            if nrm.shape != (3,) or not np.isclose(np.linalg.norm(nrm), 1.0):
-                raise ValueError("plane normal must be a unit (3,) vector")
-            self.plane[:3] = plane.origin_m
-            self.plane[3:] = nrm
-            _check_positive("plane k", plane.k)
-            if plane.nu < 0 or plane.slip_tol_m_s <= 0:
-                raise ValueError("plane nu must be >= 0 and slip_tol_m_s > 0")
-            c = self.contact
-            c[C_K], c[C_NU], c[C_SLIP_TOL] = plane.k, plane.nu, plane.slip_tol_m_s
-            c[C_KIN_F], c[C_KIN_B], c[C_KIN_S] = plane.kinetic_mu
-            c[C_ST_F], c[C_ST_B], c[C_ST_S] = plane.static_mu
-            c[C_SURF_TOL] = plane.surface_tol_m
-            if np.any(self.contact[C_KIN_F : C_ST_S + 1] < 0):
-                raise ValueError("friction coefficients must be >= 0")
+            self.plane, self.contact = plane.pack()
 
         for p in contacts:
             if not (0 <= p.rod_a < r and 0 <= p.rod_b < r) or p.rod_a == p.rod_b:
@@ -295,7 +310,7 @@ class RodSystem:
                 raise ValueError(f"joint end must be 'base' or 'tip', got {jt.end!r}")
             self.joint_node[i] = 0 if jt.end == "base" else n
             self.joint_elem[i] = 0 if jt.end == "base" else n - 1
-            self.joint_par[i] = (jt.k, jt.nu, jt.kt, jt.nut)
+            self.joint_par[i] = jt.pack()
             if jt.rest_rotation is None:
                 self.joint_rest[i] = sphere_q0 @ rods[jt.rod].directors[:, :, self.joint_elem[i]].T
             else:

@@ -17,20 +17,7 @@ from functools import lru_cache
 import numpy as np
 
 from sim._rod_layout import (
-    C_K,
-    C_KIN_B,
-    C_KIN_F,
-    C_KIN_S,
-    C_NU,
-    C_SLIP_TOL,
-    C_ST_B,
-    C_ST_F,
-    C_ST_S,
-    C_SURF_TOL,
-    N_CONTACT,
-    N_PLANE,
     N_SPHERE,
-    PL_NORMAL,
     S_J,
     S_JINV,
     S_MASS,
@@ -41,6 +28,7 @@ from sim.octopus.modifiers import PlantModifiers
 from sim.octopus.muscles import muscle_geometry
 from sim.octopus.presets import OctopusPreset
 from sim.octopus.suckers import sucker_lengths
+from sim.rod_system import JointSpec, PlaneSpec
 from sim.rods import RodParams, make_tapered_rod, pack_params
 
 #: rest directions of the arms [rad]
@@ -103,6 +91,18 @@ def _arm(preset: OctopusPreset, phi: float, body_z: float) -> tuple[RodParams, n
     return rod, start - np.array([0.0, 0.0, body_z])
 
 
+def floor_spec(preset: OctopusPreset, kinetic=None, static=None) -> PlaneSpec:
+    """The floor z = 0 of ``preset`` as the rod engine's :class:`PlaneSpec`
+    (friction on), optionally with other kinetic / static coefficients."""
+    p = preset
+    return PlaneSpec(
+        k=p.floor_k_n_m, nu=p.floor_nu_ns_m, slip_tol_m_s=p.floor_slip_tol_m_s,
+        kinetic_mu=tuple(float(v) for v in (p.floor_kinetic if kinetic is None else kinetic)),
+        static_mu=tuple(float(v) for v in (p.floor_static if static is None else static)),
+        friction=True, surface_tol_m=1.0e-4,
+    )
+
+
 @lru_cache(maxsize=16)
 def build_model(
     preset: OctopusPreset, friction: tuple[float, float, float] | None = None
@@ -130,21 +130,13 @@ def build_model(
     sprm[S_J : S_J + 3] = inertia
     sprm[S_JINV : S_JINV + 3] = 1.0 / inertia
 
-    plane = np.zeros(N_PLANE)
-    plane[PL_NORMAL + 2] = 1.0
     kin = np.asarray(p.floor_kinetic, dtype=np.float64)
     st = np.asarray(p.floor_static, dtype=np.float64)
     if friction is not None:
         new = np.asarray(friction, dtype=np.float64)
         st = st * np.divide(new, kin, out=np.ones(3), where=kin > 0)
         kin = new
-    contact = np.zeros(N_CONTACT)
-    contact[C_K] = p.floor_k_n_m
-    contact[C_NU] = p.floor_nu_ns_m
-    contact[C_SLIP_TOL] = p.floor_slip_tol_m_s
-    contact[C_KIN_F], contact[C_KIN_B], contact[C_KIN_S] = kin
-    contact[C_ST_F], contact[C_ST_B], contact[C_ST_S] = st
-    contact[C_SURF_TOL] = 1.0e-4
+    plane, contact = floor_spec(p, kin, st).pack()
 
     cst = np.zeros(L.N_CST)
     cst[L.K_DT] = p.dt_s
@@ -187,8 +179,9 @@ def build_model(
         sucker_len=sucker_lengths(p),
         attach=np.ascontiguousarray(np.stack(attach)),
         rest_rot=np.ascontiguousarray(rest_rot),
-        joint=np.array([p.joint_k_n_m, p.joint_nu_ns_m, p.joint_kt_nm_rad, p.joint_nut_nms_rad]),
-        zero_joint=np.array([0.0, 0.0, p.joint_kt_nm_rad, p.joint_nut_nms_rad]),
+        joint=JointSpec(0, p.joint_k_n_m, p.joint_nu_ns_m, p.joint_kt_nm_rad,
+                        p.joint_nut_nms_rad).pack(),
+        zero_joint=JointSpec(0, 0.0, 0.0, p.joint_kt_nm_rad, p.joint_nut_nms_rad).pack(),
         sprm=sprm,
         plane=plane,
         contact=contact,

@@ -19,23 +19,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim._rod_layout import (
-    C_K,
-    C_KIN_B,
-    C_KIN_F,
-    C_KIN_S,
-    C_NU,
-    C_SLIP_TOL,
-    C_ST_B,
-    C_ST_F,
-    C_ST_S,
-    C_SURF_TOL,
-)
 from sim.octopus import _loop as L
-from sim.octopus.model import build_model
+from sim.octopus.model import build_model, floor_spec
 from sim.octopus.muscles import MS_ROWS
 from sim.octopus.presets import FAST
-from sim.rod_system import DampingSpec, PlaneSpec, RodSystem
+from sim.rod_system import DampingSpec, RodSystem
 
 STEPS = 2000
 
@@ -70,17 +58,13 @@ def _pair(drag=0.0):
     # uniform damping with one rate for v and ω, as RodSystem's uniform damper has
     preset = FAST.with_(damping_rotational_1_s=FAST.damping_translational_1_s)
     model = build_model(preset)
-    c = model.contact
     system = RodSystem(
         [model.rods[0]], preset.dt_s, gravity_m_s2=tuple(model.gravity),
         damping=DampingSpec(uniform_per_s=preset.damping_translational_1_s),
-        plane=PlaneSpec(k=c[C_K], nu=c[C_NU], slip_tol_m_s=c[C_SLIP_TOL],
-                        kinetic_mu=(c[C_KIN_F], c[C_KIN_B], c[C_KIN_S]),
-                        static_mu=(c[C_ST_F], c[C_ST_B], c[C_ST_S]),
-                        surface_tol_m=c[C_SURF_TOL], friction=True),
-        engine="rods", check_every=50,
+        plane=floor_spec(preset), engine="rods", check_every=50,
     )
     np.testing.assert_array_equal(system.prm[0], model.prm)  # the same packed rod
+    np.testing.assert_array_equal(system.contact, model.contact)  # and floor
     state = system.initial_state(1)
     rng = np.random.default_rng(7)
     state.rods.v[:] = rng.normal(scale=0.05, size=state.rods.v.shape)  # slide, lift, twist
