@@ -80,7 +80,15 @@ def main() -> None:
                          "it at y_max (the paper's 'generated controls'; evaluated first)")
     ap.add_argument("--constraints", default=None,
                     help="comma-separated presets (default: all three)")
+    ap.add_argument("--replot", action="store_true",
+                    help="run nothing: draw --png from the figures in --json")
     args = ap.parse_args()
+    if args.replot:
+        import json
+
+        _plot(json.loads(args.json.read_text()), args.png)
+        print(f"figure written to {args.png}")
+        return
     if args.quick:
         args.top = min(args.top, 8)
     if args.top < 2:
@@ -171,9 +179,10 @@ def _plot(figures: dict, path: Path) -> None:
 
     names = list(figures["constraints"])
     levels = [str(v) for v in figures["noise_levels"]]
-    fig, axes = plt.subplots(1, len(names), figsize=(1.2 * (3 + 2 * len(levels)) * len(names), 4),
+    fig, axes = plt.subplots(len(names), 1, figsize=(1.1 * (3 + 2 * len(levels)) + 1.5,
+                                                     3.0 * len(names)),
                              sharey=True, squeeze=False)
-    for ax, name in zip(axes[0], names, strict=True):
+    for ax, name in zip(axes[:, 0], names, strict=True):
         cell = figures["constraints"][name]
         series = [("initial", figures["initial"], "C0"), ("constrained", cell["constrained"], "C7"),
                   ("resampled", cell["resampled"], "C1")]
@@ -191,7 +200,8 @@ def _plot(figures: dict, path: Path) -> None:
                          for k0 in levels)
         ax.set_title(f"{name}: recovery {recs}", fontsize=9)
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("f (J_rad − λ·J_ang) [arm lengths]")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("f [arm lengths]")
     fig.suptitle(f"editing under new actuator limits: {figures['model']}, "
                  f"{figures['top']} {figures.get('start', 'best')} controls, K = {figures['K']}",
                  fontsize=10)
