@@ -52,8 +52,8 @@ def main() -> None:
         y = np.sort(y[np.isfinite(y)])
         ref = {"median": float(np.median(y)), f"best{args.n}_mean": float(y[-args.n:].mean())}
     print(f"model {served.name}: y range [{y_min:+.4f}, {y_max:+.4f}]; data {ref}", flush=True)
-    figures: dict = {"model": served.name, "n": args.n, "seed": args.seed, "y_range": [y_min, y_max],
-                     "data": ref, "cells": []}
+    figures: dict = {"model": served.name, "n": args.n, "seed": args.seed,
+                     "y_range": [y_min, y_max], "data": ref, "cells": []}
     for w in (float(v) for v in args.guidance.split(",")):
         for frac in (float(v) for v in args.targets.split(",")):
             t0 = time.perf_counter()
