@@ -25,6 +25,10 @@ mean values, the paper's recovery (per control, (y_edit − y_c)/(y_0 − y_c),
 mean and median; and of the means), and one-sided tests: Wilcoxon
 signed-rank edited > constrained and edited > moved at random (paired), and
 Mann-Whitney edited > resampled. Violins of the values go to ``--png``.
+``--select S`` adds DUO's own remedy (ours): per control, the surrogate
+ensemble's mean picks among the constrained control itself and S edits per
+noise level, before anything is simulated, so an edit is used only where the
+model believes it helps.
 """
 
 from __future__ import annotations
@@ -78,6 +82,9 @@ def main() -> None:
     ap.add_argument("--start", choices=("best", "generated"), default="best",
                     help="edit the model's best evaluated controls, or TOP fresh samples of "
                          "it at y_max (the paper's 'generated controls'; evaluated first)")
+    ap.add_argument("--select", type=int, default=0,
+                    help="also: per control, the surrogate's pick among the constrained "
+                         "control and SELECT edits per noise level (0 = off)")
     ap.add_argument("--constraints", default=None,
                     help="comma-separated presets (default: all three)")
     ap.add_argument("--replot", action="store_true",
@@ -163,6 +170,31 @@ def main() -> None:
                   f"(at random {100 * of_means_r:.0f} %); rms change {moved:.3f}; p " + ", ".join(
                       f"{t} {v:.2g}" for t, v in lv["tests"].items()), flush=True)
             emit(figures | {"constraints": {**figures["constraints"], name: cell}}, args.json)
+        if args.select:
+            # the surrogate picks, per control, among the constrained control
+            # itself and ``--select`` edits at each noise level (no simulation)
+            cands = [uc] + [model.edit(u0, mask, values=uc, noise_level=k0,
+                                       seed=args.seed + 100 * i + k0)
+                            for k0 in levels for i in range(args.select)]
+            stack = np.stack(cands)  # (C, B, d)
+            mu, _ = model.predict(stack.reshape(-1, stack.shape[-1]))
+            pick = np.argmax(mu.reshape(len(cands), -1), axis=0)
+            upick = stack[pick, np.arange(len(u0))]
+            yp = f(upick)
+            per_p, of_means_p = recovery(y0, yc, yp)
+            cell["selected"] = {
+                "values": yp.tolist(), "mean": float(np.nanmean(yp)),
+                "kept_constrained": float(np.mean(pick == 0)),
+                "recovery": {"mean": float(np.nanmean(per_p)),
+                             "median": float(np.nanmedian(per_p)), "of_means": of_means_p},
+                "tests": _tests(y0, yc, yp, yc, ys),
+            }
+            sel = cell["selected"]
+            print(f"{'':>14}  surrogate-selected of {len(cands)} per control: {sel['mean']:+.4f} "
+                  f"(kept the constrained one for {100 * sel['kept_constrained']:.0f} %); "
+                  f"recovery of means {100 * of_means_p:.0f} %, median "
+                  f"{100 * sel['recovery']['median']:.0f} %; p selected>constrained "
+                  f"{sel['tests']['edited>constrained']:.2g}", flush=True)
         cell["wall_s"] = time.perf_counter() - t0
         figures["constraints"][name] = cell
         emit(figures, args.json)
