@@ -85,14 +85,14 @@ def _pyelastica(m: int, steps: int):
     return wall * scale, cpu * scale, np.stack([r.position_collection for r in rods])
 
 
-def _ours(m: int, batch: int, steps: int, threads: int, repeat: int = 2, mode: str = "exact",
+def _ours(m: int, batch: int, steps: int, threads: int, repeat: int = 2,
           engine: str = "auto"):
     rods = [
         make_tapered_rod(N, LENGTH, R_BASE, R_TIP, RHO, E,
                          start_m=(0.03 * d[0], 0.03 * d[1], R_BASE), direction=d)
         for d in _directions(m)
     ]
-    system = RodSystem(rods, DT, damping=DAMPING, plane=PLANE, mode=mode, engine=engine)
+    system = RodSystem(rods, DT, damping=DAMPING, plane=PLANE, engine=engine)
     v0, w0 = _initial(m)
     best = np.inf
     best_cpu = np.inf
@@ -124,8 +124,7 @@ def main() -> None:
     print(f"rod engine benchmark: {N}-element tapered arm on a frictional plane, dt {DT:g} s")
     # compile once outside the timings
     for engine in ("rods", "lanes"):
-        for mode in ("exact", "fast"):
-            _ours(1, 1, 2, 1, repeat=1, mode=mode, engine=engine)
+        _ours(1, 1, 2, 1, repeat=1, engine=engine)
     figures: dict = {"n_elements": N, "dt_s": DT, "pyelastica": {}, "ours": {},
                      "ratio_per_core": {}}
 
@@ -142,9 +141,9 @@ def main() -> None:
         figures["pyelastica"][f"{m}_rods_cpu_time"] = m * N * steps / cpu
         print(f"PyElastica  {m} rod(s)        : {eps:10.3e} element-steps/s (1 thread; "
               f"{m * N * steps / cpu:.3e} per CPU second)")
-        for mode in ("exact", "fast"):
+        for mode in ("exact",):
             for engine in ("rods", "lanes"):
-                _, _, x_ours, _ = _ours(m, 1, steps, 1, repeat=1, mode=mode, engine=engine)
+                _, _, x_ours, _ = _ours(m, 1, steps, 1, repeat=1, engine=engine)
                 err = float(np.max(np.abs(x_ours[0] - x_ref)) / np.max(np.abs(x_ref)))
                 figures[f"agreement_rel_{mode}_{engine}_{m}_rods_{steps}_steps"] = err
                 print(f"  agreement, {mode} mode, {engine} engine, after {steps} steps: max "
@@ -153,11 +152,11 @@ def main() -> None:
     pe_ref = figures["pyelastica"]["8_rods"]
     for (m, batch), steps in our_steps.items():
         for mode, engine in (
-            (("exact", "rods"), ("exact", "lanes"), ("fast", "lanes")) if batch > 1
+            (("exact", "rods"), ("exact", "lanes")) if batch > 1
             else (("exact", "auto"),)
         ):
             for threads in sorted({1, cores}):
-                wall, cpu, _, used = _ours(m, batch, steps, threads, mode=mode, engine=engine)
+                wall, cpu, _, used = _ours(m, batch, steps, threads, engine=engine)
                 eps = batch * m * N * steps / wall
                 key = f"{mode}_{used}_{batch}x{m}_rods_{threads}_threads"
                 figures["ours"][key] = eps

@@ -23,7 +23,7 @@ x (3, n+1), Q (3, 3, n) viewed as (9, n), prm and ws (N, n+1).
 
 One Position-Verlet step (PyElastica ``PositionVerlet``), in this order::
 
-    half_drift(x, v, Q, w, dt/2, ws, L, ne, recompute, fast)   # x += dt/2 v; Q <- R Q
+    half_drift(x, v, Q, w, dt/2, ws, L, ne, recompute)   # x += dt/2 v; Q <- R Q
     (fix_base_values)
     update_geometry(...)                  # l, t, r, e, ε, σ, κ
     internal_loads(..., extra_n, extra_tau)
@@ -55,9 +55,9 @@ are IEEE-exact per lane, and the libm calls (sin, cos, arccos, pow) stay
 scalar in loops of their own. Products with the zero off-diagonals of the
 diagonal S, B, J, J⁻¹ are skipped (adding an exact zero keeps the sum). So
 trajectories agree with PyElastica bit for bit (tests/sim/test_rod_pyelastica.py,
-tests/sim/test_lanes.py). ``fast=True`` is the fast mode: series instead of
-libm calls and products with reciprocals instead of divisions, each within
-~1 ulp.
+tests/sim/test_lanes.py). (A "fast" mode of series for the libm calls and
+products with reciprocals, 1.3x faster and within ~1e-11, was removed in
+issue 15: the robot never used it, and it could not keep PyElastica's bits.)
 
 Division. The divider is what bounds these kernels (about 50 divisions per
 element-step; a 4-wide vector division occupies it for 8 cycles). Where
@@ -128,7 +128,6 @@ from sim._rod_layout import (
     W_CSTRESS,
     W_DIL,
     W_DILRATE,
-    W_INV_DIL,
     W_KAPPA,
     W_LEN,
     W_RAD,
@@ -150,44 +149,8 @@ _llvm.set_option("", f"-runtime-memory-check-threshold={MEMORY_CHECK_THRESHOLD}"
 _llvm.set_option("", f"-vectorize-memory-check-threshold={MEMORY_CHECK_THRESHOLD}")
 
 _U0 = np.uint64(0)
-_INV_PI = 1.0 / np.pi
 
 _JIT = dict(cache=True, error_model="numpy")
-
-# Fast-mode series (mode="fast"): below these bounds the truncated series are
-# within ~1 ulp of libm's sin, 1 - cos and arccos (docs/engine.md).
-SERIES_MAX_ANGLE = 0.2  # [rad]; first omitted terms ~θ¹⁵/15!, θ¹⁶/16!
-SERIES_MAX_ONE_MINUS_COS = 0.03  # y = 1 - cos θ; first omitted term ~0.012 (y/2)⁸
-
-# Taylor coefficients (Horner form; multiplications only, no divisions)
-_S3, _S5, _S7, _S9, _S11, _S13 = (-1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362880.0,
-                                  -1.0 / 39916800.0, 1.0 / 6227020800.0)
-_C2, _C4, _C6, _C8, _C10, _C12, _C14 = (0.5, -1.0 / 24.0, 1.0 / 720.0, -1.0 / 40320.0,
-                                        1.0 / 3628800.0, -1.0 / 479001600.0,
-                                        1.0 / 87178291200.0)
-
-
-@njit(**_JIT, inline="always")
-def _sin_series(t):
-    t2 = t * t
-    return t + t * t2 * (_S3 + t2 * (_S5 + t2 * (_S7 + t2 * (_S9 + t2 * (_S11 + t2 * _S13)))))
-
-
-@njit(**_JIT, inline="always")
-def _one_minus_cos_series(t):
-    t2 = t * t
-    return t2 * (_C2 + t2 * (_C4 + t2 * (_C6 + t2 * (_C8 + t2 * (_C10 + t2 * (_C12 + t2 * _C14))))))
-
-
-@njit(**_JIT, inline="always")
-def _arccos_near_one(y):
-    """arccos(1 - y) = sqrt(2y) Σ_k C(2k, k) / (4^k (2k+1)) (y/2)^k, for small y >= 0."""
-    h = 0.5 * y
-    poly = 1.0 + h * (1.0 / 6.0 + h * (3.0 / 40.0 + h * (5.0 / 112.0 + h * (35.0 / 1152.0 + h * (
-        63.0 / 2816.0 + h * (231.0 / 13312.0 + h * (143.0 / 10240.0)))))))
-    return np.sqrt(2.0 * y) * poly
-
-
 
 @intrinsic
 def fma(typingctx, a, b, c):
@@ -231,7 +194,7 @@ def _slip_function(speed, tol, rcp_tol):
 # kinematics
 # ---------------------------------------------------------------------------
 @njit(**_JIT)
-def half_drift(x, v, Q, w, half_dt, ws, L, ne, recompute, fast):
+def half_drift(x, v, Q, w, half_dt, ws, L, ne, recompute):
     """Kinematic half step of every lane: ``x += half_dt v`` and
     ``Q <- R(half_dt ω) Q`` (Rodrigues). half_dt [s]; ws rows W_ROT.. cache R;
     ``recompute=False`` reuses the cached R (valid only when ω has not changed
@@ -248,29 +211,20 @@ def half_drift(x, v, Q, w, half_dt, ws, L, ne, recompute, fast):
             v2 = w[2, j]
             theta = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
             den = theta + 1e-14
-            if fast:
-                v0 /= den
-                v1 /= den
-                v2 /= den
-            else:
-                rcp = 1.0 / den
-                v0 = _div(v0, den, rcp)
-                v1 = _div(v1, den, rcp)
-                v2 = _div(v2, den, rcp)
+            rcp = 1.0 / den
+            v0 = _div(v0, den, rcp)
+            v1 = _div(v1, den, rcp)
+            v2 = _div(v2, den, rcp)
             theta *= half_dt
             ws[W_ROT + 0, j] = v0
             ws[W_ROT + 1, j] = v1
             ws[W_ROT + 2, j] = v2
             ws[W_ROT + 3, j] = theta
-            if fast:
-                ws[W_ROT + 4, j] = _sin_series(theta)
-                ws[W_ROT + 5, j] = _one_minus_cos_series(theta)
         # libm calls: scalar, in a loop of their own
         for j in range(nel):
             theta = ws[W_ROT + 3, j]
-            if not fast or not theta < SERIES_MAX_ANGLE:
-                ws[W_ROT + 4, j] = np.sin(theta)
-                ws[W_ROT + 5, j] = 1.0 - np.cos(theta)
+            ws[W_ROT + 4, j] = np.sin(theta)
+            ws[W_ROT + 5, j] = 1.0 - np.cos(theta)
         for j in range(nel):
             v0 = ws[W_ROT + 0, j]
             v1 = ws[W_ROT + 1, j]
@@ -306,12 +260,12 @@ def half_drift(x, v, Q, w, half_dt, ws, L, ne, recompute, fast):
 
 
 @njit(**_JIT)
-def update_geometry(x, Q, prm, ws, L, ne, fast):
+def update_geometry(x, Q, prm, ws, L, ne):
     """Lengths, tangents, radius, dilatations, strains σ and κ of the current pose.
 
     Writes ws rows W_LEN (l + PyElastica's 1e-14), W_TAN, W_RAD (volume
     conserving, r = sqrt(V / (π l))), W_DIL, W_VDIL, W_SIGMA, W_KAPPA, and the
-    reciprocals W_RCP_LEN, W_RCP_DIL (W_INV_DIL in the fast mode)."""
+    reciprocals W_RCP_LEN, W_RCP_DIL."""
     nel = ne * L
     nvl = nel - L
     for j in range(nel):
@@ -319,23 +273,14 @@ def update_geometry(x, Q, prm, ws, L, ne, fast):
         d1 = x[1, j + L] - x[1, j]
         d2 = x[2, j + L] - x[2, j]
         length = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + 1e-14
-        if fast:
-            inv_len = 1.0 / length
-            t0 = d0 * inv_len
-            t1 = d1 * inv_len
-            t2 = d2 * inv_len
-            ws[W_RAD, j] = np.sqrt(prm[P_VOLUME, j] * inv_len * _INV_PI)
-            e = length * prm[P_INV_REST_LEN, j]
-            ws[W_INV_DIL, j] = prm[P_REST_LEN, j] * inv_len
-        else:
-            rcp = 1.0 / length
-            t0 = _div(d0, length, rcp)
-            t1 = _div(d1, length, rcp)
-            t2 = _div(d2, length, rcp)
-            ws[W_RAD, j] = np.sqrt(_div(_div(prm[P_VOLUME, j], length, rcp), np.pi, _RCP_PI))
-            e = _div(length, prm[P_REST_LEN, j], prm[P_INV_REST_LEN, j])
-            ws[W_RCP_LEN, j] = rcp
-            ws[W_RCP_DIL, j] = 1.0 / e
+        rcp = 1.0 / length
+        t0 = _div(d0, length, rcp)
+        t1 = _div(d1, length, rcp)
+        t2 = _div(d2, length, rcp)
+        ws[W_RAD, j] = np.sqrt(_div(_div(prm[P_VOLUME, j], length, rcp), np.pi, _RCP_PI))
+        e = _div(length, prm[P_REST_LEN, j], prm[P_INV_REST_LEN, j])
+        ws[W_RCP_LEN, j] = rcp
+        ws[W_RCP_DIL, j] = 1.0 / e
         ws[W_LEN, j] = length
         ws[W_TAN + 0, j] = t0
         ws[W_TAN + 1, j] = t1
@@ -345,11 +290,8 @@ def update_geometry(x, Q, prm, ws, L, ne, fast):
         ws[W_SIGMA + 1, j] = e * (Q[3, j] * t0 + Q[4, j] * t1 + Q[5, j] * t2) - 0.0
         ws[W_SIGMA + 2, j] = e * (Q[6, j] * t0 + Q[7, j] * t1 + Q[8, j] * t2) - 1.0
     for j in range(nvl):
-        if fast:
-            ws[W_VDIL, j] = (0.5 * (ws[W_LEN, j + L] + ws[W_LEN, j])) * prm[P_INV_REST_VOR, j]
-        else:
-            ws[W_VDIL, j] = _div(0.5 * (ws[W_LEN, j + L] + ws[W_LEN, j]), prm[P_REST_VOR, j],
-                                 prm[P_INV_REST_VOR, j])
+        ws[W_VDIL, j] = _div(0.5 * (ws[W_LEN, j + L] + ws[W_LEN, j]), prm[P_REST_VOR, j],
+                             prm[P_INV_REST_VOR, j])
     for j in range(nvl):
         jn = j + L
         p00, p01, p02 = Q[0, j], Q[1, j], Q[2, j]
@@ -375,28 +317,20 @@ def update_geometry(x, Q, prm, ws, L, ne, fast):
         trace = max(trace, -1.0)
         cos_theta = 0.5 * trace - 0.5
         ws[W_TMP, j] = cos_theta
-        if fast:
-            theta = _arccos_near_one(1.0 - cos_theta) + 1e-14
-            ws[W_TWIST2D, j] = -0.5 * theta / _sin_series(theta)
     # libm calls: scalar, in a loop of their own (W_TWIST2D row as scratch;
     # internal_loads overwrites it)
     for j in range(nvl):
         cos_theta = ws[W_TMP, j]
-        if not fast or not cos_theta > 1.0 - SERIES_MAX_ONE_MINUS_COS:
-            theta = np.arccos(cos_theta) + 1e-14
-            ws[W_TWIST2D, j] = -0.5 * theta / np.sin(theta)
+        theta = np.arccos(cos_theta) + 1e-14
+        ws[W_TWIST2D, j] = -0.5 * theta / np.sin(theta)
     for i in range(3):
         for j in range(nvl):
-            if fast:
-                ws[W_KAPPA + i, j] = (ws[W_KAPPA + i, j] * ws[W_TWIST2D, j]) * prm[
-                    P_INV_REST_VOR, j]
-            else:
-                ws[W_KAPPA + i, j] = _div(ws[W_KAPPA + i, j] * ws[W_TWIST2D, j],
-                                          prm[P_REST_VOR, j], prm[P_INV_REST_VOR, j])
+            ws[W_KAPPA + i, j] = _div(ws[W_KAPPA + i, j] * ws[W_TWIST2D, j],
+                                      prm[P_REST_VOR, j], prm[P_INV_REST_VOR, j])
 
 
 @njit(**_JIT)
-def internal_loads(x, v, Q, w, prm, ws, int_f, int_t, L, ne, fast, extra_n=None,
+def internal_loads(x, v, Q, w, prm, ws, int_f, int_t, L, ne, extra_n=None,
                    extra_tau=None):
     """Internal node forces int_f (3, nn L) [N] and element torques int_t (3, nn L)
     [N m, material frame]; requires :func:`update_geometry` on the same (x, Q).
@@ -422,16 +356,11 @@ def internal_loads(x, v, Q, w, prm, ws, int_f, int_t, L, ne, fast, extra_n=None,
         ws[W_STRESS + 0, j] = n0
         ws[W_STRESS + 1, j] = n1
         ws[W_STRESS + 2, j] = n2
-        if fast:
-            inv_e = ws[W_INV_DIL, j]
-            for i in range(3):
-                ws[W_CSTRESS + i, j] = (Q[i, j] * n0 + Q[3 + i, j] * n1 + Q[6 + i, j] * n2) * inv_e
-        else:
-            e = ws[W_DIL, j]
-            rcp_e = ws[W_RCP_DIL, j]
-            for i in range(3):
-                ws[W_CSTRESS + i, j] = _div(Q[i, j] * n0 + Q[3 + i, j] * n1 + Q[6 + i, j] * n2,
-                                            e, rcp_e)
+        e = ws[W_DIL, j]
+        rcp_e = ws[W_RCP_DIL, j]
+        for i in range(3):
+            ws[W_CSTRESS + i, j] = _div(Q[i, j] * n0 + Q[3 + i, j] * n1 + Q[6 + i, j] * n2,
+                                        e, rcp_e)
     for i in range(3):
         for j in range(L):
             int_f[i, j] = ws[W_CSTRESS + i, j]
@@ -478,12 +407,8 @@ def internal_loads(x, v, Q, w, prm, ws, int_f, int_t, L, ne, fast, extra_n=None,
         rdv1 = x[0, jn] * v[0, jn] + x[1, jn] * v[1, jn] + x[2, jn] * v[2, jn]
         r1dv = x[0, jn] * v[0, j] + x[1, jn] * v[1, j] + x[2, jn] * v[2, j]
         rdv_1 = x[0, j] * v[0, jn] + x[1, j] * v[1, jn] + x[2, j] * v[2, jn]
-        if fast:
-            inv_rl = prm[P_INV_REST_LEN, j]
-            erate = (rdv + rdv1 - rdv_1 - r1dv) * (ws[W_INV_DIL, j] * inv_rl * inv_rl)
-        else:
-            erate = _div(_div(rdv + rdv1 - rdv_1 - r1dv, ws[W_LEN, j], ws[W_RCP_LEN, j]),
-                         prm[P_REST_LEN, j], prm[P_INV_REST_LEN, j])
+        erate = _div(_div(rdv + rdv1 - rdv_1 - r1dv, ws[W_LEN, j], ws[W_RCP_LEN, j]),
+                     prm[P_REST_LEN, j], prm[P_INV_REST_LEN, j])
         ws[W_DILRATE, j] = erate
         e = ws[W_DIL, j]
         t0 = ws[W_TAN + 0, j]
@@ -499,22 +424,13 @@ def internal_loads(x, v, Q, w, prm, ws, int_f, int_t, L, ne, fast, extra_n=None,
         w0 = w[0, j]
         w1 = w[1, j]
         w2 = w[2, j]
-        if fast:
-            inv_e = ws[W_INV_DIL, j]
-            jw0 = (prm[P_J + 0, j] * w0) * inv_e
-            jw1 = (prm[P_J + 1, j] * w1) * inv_e
-            jw2 = (prm[P_J + 2, j] * w2) * inv_e
-            un0 = (jw0 * erate) * inv_e
-            un1 = (jw1 * erate) * inv_e
-            un2 = (jw2 * erate) * inv_e
-        else:
-            rcp_e = ws[W_RCP_DIL, j]
-            jw0 = _div(prm[P_J + 0, j] * w0, e, rcp_e)
-            jw1 = _div(prm[P_J + 1, j] * w1, e, rcp_e)
-            jw2 = _div(prm[P_J + 2, j] * w2, e, rcp_e)
-            un0 = _div(jw0 * erate, e, rcp_e)
-            un1 = _div(jw1 * erate, e, rcp_e)
-            un2 = _div(jw2 * erate, e, rcp_e)
+        rcp_e = ws[W_RCP_DIL, j]
+        jw0 = _div(prm[P_J + 0, j] * w0, e, rcp_e)
+        jw1 = _div(prm[P_J + 1, j] * w1, e, rcp_e)
+        jw2 = _div(prm[P_J + 2, j] * w2, e, rcp_e)
+        un0 = _div(jw0 * erate, e, rcp_e)
+        un1 = _div(jw1 * erate, e, rcp_e)
+        un2 = _div(jw2 * erate, e, rcp_e)
         int_t[0, j] = ((int_t[0, j] + (qt1 * n2 - qt2 * n1) * rl) + (jw1 * w2 - jw2 * w1)) + un0
         int_t[1, j] = ((int_t[1, j] + (qt2 * n0 - qt0 * n2) * rl) + (jw2 * w0 - jw0 * w2)) + un1
         int_t[2, j] = ((int_t[2, j] + (qt0 * n1 - qt1 * n0) * rl) + (jw0 * w1 - jw1 * w0)) + un2

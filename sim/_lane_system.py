@@ -64,13 +64,13 @@ def from_lanes(a: np.ndarray, n: int, lanes: int, cols: int) -> np.ndarray:
 @njit(cache=True, error_model="numpy")
 def _lane_step(x, v, Q, w, prm, ws, intf, intt, extf, extt, uf, ut, has_loads, clamp,
                clamp_x, clamp_Q, plane, contact, has_plane, friction, gravity, has_gravity,
-               damp_mode, dt, recompute, fast, L, ne):
+               damp_mode, dt, recompute, L, ne):
     """One Position-Verlet step of one chunk (the order of rod_system's module doc)."""
     half = 0.5 * dt
-    LK.half_drift(x, v, Q, w, half, ws, L, ne, recompute, fast)
+    LK.half_drift(x, v, Q, w, half, ws, L, ne, recompute)
     LK.fix_base_values(x, Q, clamp, clamp_x, clamp_Q, L)
-    LK.update_geometry(x, Q, prm, ws, L, ne, fast)
-    LK.internal_loads(x, v, Q, w, prm, ws, intf, intt, L, ne, fast)
+    LK.update_geometry(x, Q, prm, ws, L, ne)
+    LK.internal_loads(x, v, Q, w, prm, ws, intf, intt, L, ne)
     if has_loads:
         LK.add_loads(uf, ut, extf, extt, L, ne)
     if has_gravity:
@@ -79,7 +79,7 @@ def _lane_step(x, v, Q, w, prm, ws, intf, intt, extf, extt, uf, ut, has_loads, c
         LK.plane_contact(x, v, Q, w, prm, ws, intf, intt, extf, extt, plane, contact, friction,
                          L, ne)
     LK.kick_and_damp(v, w, intf, extf, intt, extt, prm, ws, dt, L, ne, clamp, damp_mode)
-    LK.half_drift(x, v, Q, w, half, ws, L, ne, True, fast)
+    LK.half_drift(x, v, Q, w, half, ws, L, ne, True)
     LK.fix_base_values(x, Q, clamp, clamp_x, clamp_Q, L)
     LK.zero(extf)
     LK.zero(extt)
@@ -96,7 +96,7 @@ def _copy_lane(src, dst, ls, ld, L):
 @njit(cache=True, parallel=True)
 def run_lanes(x, v, Q, w, prm, uf, ut, has_loads, clamp, clamp_x, clamp_Q, plane, contact,
               has_plane, friction, gravity, has_gravity, damp_mode, dt, n_steps, bound,
-              check_every, fast, lanes, rods, xo, vo, Qo, wo, codes, steps):
+              check_every, lanes, rods, xo, vo, Qo, wo, codes, steps):
     """Advance every chunk n_steps or until all its candidates diverged.
 
     x, v, Q, w, prm, uf, ut: (C, rows, nn L) chunk arrays (x... updated);
@@ -123,8 +123,7 @@ def run_lanes(x, v, Q, w, prm, uf, ut, has_loads, clamp, clamp_x, clamp_Q, plane
         for s in range(n_steps):
             _lane_step(x[c], v[c], Q[c], w[c], prm[c], ws, intf, intt, extf, extt, uf[c],
                        ut[c], has_loads, clamp[c], clamp_x[c], clamp_Q[c], plane, contact,
-                       has_plane, friction, gravity, has_gravity, damp_mode, dt, s == 0, fast,
-                       L, ne)
+                       has_plane, friction, gravity, has_gravity, damp_mode, dt, s == 0, L, ne)
             done = s + 1
             if done % check_every != 0 and done != n_steps:
                 continue

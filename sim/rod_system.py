@@ -67,11 +67,6 @@ and the batch has at least LANES_MIN_RODS rods, else rods. Both give the same
 bits."""
 LANES_MIN_RODS = 4
 
-MODES = ("exact", "fast")
-"""exact: PyElastica's operations bit for bit; fast: small-angle series instead of
-sin/cos/arccos and reciprocals instead of divisions (sim._lane_kernels, fast=True),
-each within ~1 ulp; ~1e-11 from exact on smooth dynamics over 2,000 steps."""
-
 
 @dataclass(frozen=True)
 class PlaneSpec:
@@ -218,7 +213,6 @@ class RodSystem:
         clamp_base: tuple[bool, ...] | None = None,
         bound_m: float = 100.0,
         check_every: int = 10,
-        mode: str = "exact",
         engine: str = "auto",
         lanes: int = DEFAULT_MIN_LANES,
     ) -> None:
@@ -231,9 +225,6 @@ class RodSystem:
         _check_positive("bound_m", bound_m)
         if check_every < 1:
             raise ValueError(f"check_every must be >= 1, got {check_every}")
-        if mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-        self.mode = mode
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
         if lanes < 1:
@@ -380,7 +371,7 @@ class RodSystem:
                 self.joint_par, self.joint_rest, self.pair_ab, self.pair_kn, self.plane,
                 self.contact, self.has_plane, self.friction, self.gravity, self.has_gravity,
                 self.damp_mode, self.clamp, self.clamp_x, self.clamp_Q, self.dt_s, int(n_steps),
-                self.bound_m, self.check_every, self.mode == "fast", status, steps,
+                self.bound_m, self.check_every, status, steps,
             )
         return RunResult(status=status, steps=steps, wall_s=time.perf_counter() - t0)
 
@@ -428,7 +419,7 @@ class RodSystem:
             x, v, q, w, prm, uf_l, ut_l, has_loads, clamp, clamp_x, clamp_q, self.plane,
             self.contact, self.has_plane, self.friction, self.gravity, self.has_gravity,
             self.damp_mode, self.dt_s, n_steps, self.bound_m, self.check_every,
-            self.mode == "fast", lanes, r, xo, vo, qo, wo, codes, steps,
+            lanes, r, xo, vo, qo, wo, codes, steps,
         )
         rods.x[:] = from_lanes(xo, flat, lanes, nn).reshape(rods.x.shape)
         rods.v[:] = from_lanes(vo, flat, lanes, nn).reshape(rods.v.shape)
@@ -443,7 +434,7 @@ def _run_batch(
     x, v, Q, w, prm, uf, ut, has_loads, sx, sv, sQ, sw, sprm, has_sphere, joint_rod,
     joint_node, joint_elem, joint_par, joint_rest, pair_ab, pair_kn, plane, contact, has_plane,
     friction, gravity, has_gravity, damp_mode, clamp, clamp_x, clamp_Q, dt, n_steps, bound,
-    check_every, fast, status, steps,
+    check_every, status, steps,
 ):
     """prange over candidates; each runs n_steps or stops at its first divergence.
 
@@ -492,12 +483,12 @@ def _run_batch(
         codes = np.zeros(r, np.int8)
         done = 0
         for s in range(n_steps):
-            LK.half_drift(xl, vl, ql, wl, half, ws, L, une, s == 0, fast)
+            LK.half_drift(xl, vl, ql, wl, half, ws, L, une, s == 0)
             LK.fix_base_values(xl, ql, clamp, cxl, cql, L)
             if has_sphere:
                 sphere_half_drift(sx[ib], sv[ib], sQ[ib], sw[ib], half)
-            LK.update_geometry(xl, ql, prml, ws, L, une, fast)
-            LK.internal_loads(xl, vl, ql, wl, prml, ws, intf, intt, L, une, fast)
+            LK.update_geometry(xl, ql, prml, ws, L, une)
+            LK.internal_loads(xl, vl, ql, wl, prml, ws, intf, intt, L, une)
             if has_loads:
                 LK.add_loads(ufl, utl, extf, extt, L, une)
             if has_gravity:
@@ -529,7 +520,7 @@ def _run_batch(
                              damp_mode)
             if has_sphere:
                 sphere_kick(sv[ib], sw[ib], sf, st, sprm, dt)
-            LK.half_drift(xl, vl, ql, wl, half, ws, L, une, True, fast)
+            LK.half_drift(xl, vl, ql, wl, half, ws, L, une, True)
             LK.fix_base_values(xl, ql, clamp, cxl, cql, L)
             LK.zero(extf)
             LK.zero(extt)

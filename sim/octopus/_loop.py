@@ -341,9 +341,9 @@ def run_batch(
             if n_frames > 0 and step % rec_every == 0 and step // rec_every < n_frames:
                 _record(step // rec_every, xl, na, act[b], sx[b], sQ[b], tr_x[b], tr_act[b],
                         tr_body[b])
-            LK.half_drift(xl, vl, ql, wl, half, wsl, L, une, step == 0, False)
+            LK.half_drift(xl, vl, ql, wl, half, wsl, L, une, step == 0)
             sphere_half_drift(sx[b], sv[b], sQ[b], sw[b], half)
-            LK.update_geometry(xl, ql, prml, wsl, L, une, False)
+            LK.update_geometry(xl, ql, prml, wsl, L, une)
             for m in range(na):
                 muscle_loads(
                     wsl[:, m::na],
@@ -356,7 +356,7 @@ def run_batch(
                     exn[:, m:e_end:na],
                     ext[:, m:v_end:na],
                 )
-            LK.internal_loads(xl, vl, ql, wl, prml, wsl, intf, intt, L, une, False, exn, ext)
+            LK.internal_loads(xl, vl, ql, wl, prml, wsl, intf, intt, L, une, exn, ext)
             # 1. gravity
             sphere_gravity(sprm, body_gravity, sf[b])
             LK.add_gravity(prml, gravity, extf, L, une)
@@ -451,7 +451,7 @@ def run_batch(
             for m in range(na):
                 sucker_grip(vl[:, m::na], wl[:, m:e_end:na], ql3[:, :, m:e_end:na], prm,
                             wsl[:, m::na], grip[m], dt)
-            LK.half_drift(xl, vl, ql, wl, half, wsl, L, une, True, False)
+            LK.half_drift(xl, vl, ql, wl, half, wsl, L, une, True)
             LK.zero(extf)
             LK.zero(extt)
             sphere_kick(sv[b], sw[b], sf[b], st[b], sprm, dt)

@@ -45,7 +45,6 @@ class Case:
     sphere: SphereSpec | None = None
     joints: tuple = ()
     clamp_base: tuple | None = None
-    mode: str = "exact"
     engine: str = "auto"
 
 
@@ -68,7 +67,7 @@ def build_ours(case: Case):
     system = RodSystem(
         rods, case.dt, gravity_m_s2=case.gravity, damping=case.damping, plane=case.plane,
         contacts=case.contacts, sphere=case.sphere, joints=case.joints,
-        clamp_base=case.clamp_base, mode=case.mode, engine=case.engine,
+        clamp_base=case.clamp_base, engine=case.engine,
     )
     state = system.initial_state(1)
     for j, rc in enumerate(case.rods):

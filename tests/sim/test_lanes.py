@@ -42,11 +42,10 @@ def _assert_same(states):
         np.testing.assert_array_equal(getattr(b, f), getattr(a, f), err_msg=f)
 
 
-@pytest.mark.parametrize("mode", ["exact", "fast"])
-def test_lanes_equal_rods_bitwise_with_friction_and_padding(mode):
+def test_lanes_equal_rods_bitwise_with_friction_and_padding():
     # 3 candidates x 2 rods = 6 rods in chunks of 4 lanes: the second chunk is
     # half padding
-    systems, states = _pair(_rods(2), 3, seed=1, plane=FRICTION, mode=mode,
+    systems, states = _pair(_rods(2), 3, seed=1, plane=FRICTION,
                             damping=DampingSpec(uniform_per_s=0.5))
     results = {e: systems[e].run(states[e], 600, threads=2) for e in systems}
     assert systems["lanes"].engine_for(3) == "lanes"

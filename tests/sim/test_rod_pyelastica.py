@@ -14,8 +14,6 @@ STEPS = 2000
 # Relative agreement demanded where PyElastica itself leaves numba for numpy's
 # SIMD transcendental functions / BLAS (physical damping, FixedJoint).
 REL_TOL_NUMPY_PATH = 1e-10
-# The fast mode's goal (issue 3): within 1e-8 of PyElastica over 2,000 steps.
-REL_TOL_FAST = 1e-8
 
 FRICTION = PlaneSpec(k=1.0, nu=1e-3, slip_tol_m_s=1e-4, kinetic_mu=(1.0, 1.5, 2.0),
                      static_mu=(2.0, 3.0, 4.0))
@@ -93,18 +91,9 @@ def test_rod_on_plane_anisotropic_friction_bitwise(rng, rodref, engine):
     assert state.rods.x[0, 0, 2].min() < 0.012
 
 
-@ENGINES
-def test_fast_mode_stays_within_goal_on_smooth_dynamics(rng, rodref, engine):
-    rods = [rodref.random_rod(rng, N, start=(0.0, 0.0, 0.5))]
-    case = rodref.Case(
-        engine=engine, rods=rods, steps=STEPS, damping=DampingSpec(uniform_per_s=0.5), mode="fast")
-    state, ref = _compare(rodref, case, REL_TOL_FAST)
-    # it is a different computation (else this test would not test the series)
-    assert not np.array_equal(state.rods.w[0, 0], ref[0][3])
-
-
 def test_frictional_plane_amplifies_one_ulp(rodref):
-    """Why no fast mode can promise 1e-8 on the frictional plane: the model itself
+    """Why no non-bitwise method could promise 1e-8 on the frictional plane (the
+    reason the fast mode of issue 3 was removed in issue 15): the model itself
     (bitwise PyElastica) turns a one-ulp change of one initial velocity into a
     visible difference within 2,000 steps (contact switching is discontinuous)."""
     rng = np.random.default_rng(0)  # one of the starts that shows it (most do)
