@@ -43,19 +43,19 @@ from sim.rods import make_tapered_rod
 @njit(cache=True)
 def _t_drift(reps, x, v, Q, w, ws, L, ne, recompute):
     for _ in range(reps):
-        LK.half_drift(x, v, Q, w, 0.0, ws, L, ne, recompute, False)
+        LK.half_drift(x, v, Q, w, 0.0, ws, L, ne, recompute)
 
 
 @njit(cache=True)
 def _t_geometry(reps, x, Q, prm, ws, L, ne):
     for _ in range(reps):
-        LK.update_geometry(x, Q, prm, ws, L, ne, False)
+        LK.update_geometry(x, Q, prm, ws, L, ne)
 
 
 @njit(cache=True)
 def _t_internal(reps, x, v, Q, w, prm, ws, intf, intt, L, ne):
     for _ in range(reps):
-        LK.internal_loads(x, v, Q, w, prm, ws, intf, intt, L, ne, False)
+        LK.internal_loads(x, v, Q, w, prm, ws, intf, intt, L, ne)
 
 
 @njit(cache=True)
@@ -141,8 +141,8 @@ def main() -> None:
     clamp = np.zeros(lanes, np.bool_)
     cx = np.zeros((3, lanes))
     cq = np.zeros((9, lanes))
-    LK.update_geometry(x, q, prm, ws, L, ne, False)
-    LK.internal_loads(x, v, q, w, prm, ws, intf, intt, L, ne, False)
+    LK.update_geometry(x, q, prm, ws, L, ne)
+    LK.internal_loads(x, v, q, w, prm, ws, intf, intt, L, ne)
     pl, ct = system.plane, system.contact
     rng = np.random.default_rng(0)
     angles = rng.uniform(1e-5, 1e-3, N * lanes)

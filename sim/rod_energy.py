@@ -17,7 +17,7 @@ def _strains(rod: RodParams, x: np.ndarray, Q: np.ndarray) -> np.ndarray:
     ws = new_workspace(rod.n)
     q = np.ascontiguousarray(Q).reshape(9, rod.n)
     LK.update_geometry(np.ascontiguousarray(x), q, pack_params(rod), ws, np.uint64(1),
-                       np.uint64(rod.n), False)
+                       np.uint64(rod.n))
     return ws
 
 

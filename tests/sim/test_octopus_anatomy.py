@@ -51,7 +51,7 @@ def arm1():
         ws = new_workspace(n)
         n = state.Q.shape[-1]
         update_geometry(state.x[b, 0], state.Q[b, 0].reshape(9, n), model.prm, ws, np.uint64(1),
-                        np.uint64(n), False)
+                        np.uint64(n))
         kappa = ws[W_KAPPA : W_KAPPA + 3, : n - 1]
         prox = slice(0, int(0.6 * (n - 1)))
         bend = np.array([kappa[1, prox].mean(), -kappa[0, prox].mean()])

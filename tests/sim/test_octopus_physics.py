@@ -229,7 +229,7 @@ def test_muscle_loads_equal_coomm_on_a_deformed_arm():
     ql = np.zeros((9, n + 1))
     ql[:, :n] = Q.reshape(9, n)
     ws = np.zeros((N_WS, n + 1))
-    LK.update_geometry(xl, ql, prm, ws, L, ne, False)
+    LK.update_geometry(xl, ql, prm, ws, L, ne)
     act = np.array([0.9, 0.3, 0.5, 0.2, 0.7, 0.6, 0.4, 0.0, 0.0])
     exn = np.zeros((3, n + 1))
     ext = np.zeros((3, n + 1))
@@ -239,8 +239,8 @@ def test_muscle_loads_equal_coomm_on_a_deformed_arm():
     w = 1e-2 * rng.standard_normal((3, n + 1))
     f_on, t_on = np.zeros((3, n + 1)), np.zeros((3, n + 1))
     f_off, t_off = np.zeros((3, n + 1)), np.zeros((3, n + 1))
-    LK.internal_loads(xl, v, ql, w, prm, ws, f_on, t_on, L, ne, False, exn, ext)
-    LK.internal_loads(xl, v, ql, w, prm, ws, f_off, t_off, L, ne, False, 0 * exn, 0 * ext)
+    LK.internal_loads(xl, v, ql, w, prm, ws, f_on, t_on, L, ne, exn, ext)
+    LK.internal_loads(xl, v, ql, w, prm, ws, f_off, t_off, L, ne, 0 * exn, 0 * ext)
 
     fibres = [
         (act[model.fibre_element[f]], model.geom[f, G_OX], model.geom[f, G_OY],
@@ -271,7 +271,7 @@ def test_rest_fibre_strain_gives_unit_hill_argument():
     ql = np.zeros((9, n + 1))
     ql[:, :n] = rod.directors.reshape(9, n)
     ws = np.zeros((N_WS, n + 1))
-    LK.update_geometry(xl, ql, prm, ws, np.uint64(1), np.uint64(n), False)
+    LK.update_geometry(xl, ql, prm, ws, np.uint64(1), np.uint64(n))
     sigma = ws[W_SIGMA:W_SIGMA + 3, :n]
     kappa = ws[W_KAPPA:W_KAPPA + 3, : n - 1]
     for f in range(model.geom.shape[0]):
