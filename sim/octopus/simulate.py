@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -129,7 +130,10 @@ def _rest_state(model: OctopusModel) -> State:
     )
 
 
-_SETTLED: dict = {}
+#: settled rest poses per plant, the most recent SETTLED_KEEP kept (issue 15:
+#: unbounded, every distinct friction of API requests added one for good)
+SETTLED_KEEP = 16
+_SETTLED: OrderedDict = OrderedDict()
 #: numba's default "workqueue" threading layer must not be entered by two
 #: Python threads at once (an API server evaluates from a thread pool), so
 #: kernel launches within one process are serialised
@@ -139,7 +143,9 @@ _KERNEL_LOCK = threading.Lock()
 def settled_state(model: OctopusModel) -> State:
     """The rest pose after the zero-control settle (computed once per plant)."""
     key = id(model)
-    if key not in _SETTLED:
+    if key in _SETTLED:
+        _SETTLED.move_to_end(key)
+    else:
         state = _rest_state(model)
         zeros = np.zeros((1, N_ARMS, N_ELEMENTS))
         status = _advance(
@@ -150,7 +156,9 @@ def settled_state(model: OctopusModel) -> State:
                 f"the rest pose of preset {model.preset.name!r} diverged while settling"
             )
         state.t_s[:] = 0.0
-        _SETTLED[key] = (model, state)
+        _SETTLED[key] = (model, state)  # the model is kept too, so its id stays its own
+        while len(_SETTLED) > SETTLED_KEEP:
+            _SETTLED.popitem(last=False)
     return _SETTLED[key][1].repeat(1)
 
 
@@ -158,9 +166,13 @@ def _advance(model, state, amp, width, peak, n_steps, t0, frames=None, rec_every
              t_end=np.inf):
     """Run the kernel on ``state`` in place; returns (status, fail_step, fail_arm).
 
-    Activations are zero from ``t_end`` on [s] (the rest phase)."""
+    The one call of the compiled loop's positional arguments: every caller
+    (the evaluation, the settle, the tests) goes through here. Activations are
+    zero from ``t_end`` on [s] (the rest phase). The number of arms is the
+    state's (``model.attach`` and ``model.rest_rot`` need as many rows)."""
     b = len(state)
     n = model.n
+    na = state.x.shape[1]
     status = np.zeros(b, dtype=np.int64)
     fail_step = np.full(b, -1, dtype=np.int64)
     fail_arm = np.zeros(b, dtype=np.int64)
@@ -168,8 +180,8 @@ def _advance(model, state, amp, width, peak, n_steps, t0, frames=None, rec_every
     cst[L.K_T0] = t0
     cst[L.K_ACT_END] = t_end
     if frames is None:
-        tr_x = np.zeros((b, 0, N_ARMS, 3, n + 1))
-        tr_act = np.zeros((b, 0, N_ARMS, N_ELEMENTS))
+        tr_x = np.zeros((b, 0, na, 3, n + 1))
+        tr_act = np.zeros((b, 0, na, N_ELEMENTS))
         tr_body = np.zeros((b, 0, 12))
     else:
         tr_x, tr_act, tr_body = frames
@@ -184,13 +196,13 @@ def _advance(model, state, amp, width, peak, n_steps, t0, frames=None, rec_every
             state.sQ,
             state.sw,
             model.prm,
-            np.zeros((b, N_ARMS, MS_ROWS, n)),
+            np.zeros((b, na, MS_ROWS, n)),
             np.zeros((b, 3)),
             np.zeros((b, 3)),
             amp,
             width,
             peak,
-            np.zeros((b, N_ARMS, N_ELEMENTS)),
+            np.zeros((b, na, N_ELEMENTS)),
             model.geom,
             model.fibre_element,
             model.tm_fmax,
@@ -214,7 +226,7 @@ def _advance(model, state, amp, width, peak, n_steps, t0, frames=None, rec_every
             status,
             fail_step,
             fail_arm,
-            np.zeros((b, N_ARMS, 6)),
+            np.zeros((b, na, 6)),
         )
     return status, fail_step, fail_arm
 

@@ -194,3 +194,17 @@ def test_chunked_batches_give_the_same_numbers(base_results, monkeypatch):
     np.testing.assert_allclose(
         chunked.frames["body"][:, -1, 0] - chunked.frames["body"][:, 0, 0], r.dx_m
     )
+
+
+def test_the_settle_cache_is_bounded():
+    """Issue 15: every distinct plant (an API friction, say) used to stay cached for good."""
+    from sim.octopus import simulate
+    from sim.octopus.model import build_model
+    from sim.octopus.presets import FAST
+
+    simulate._SETTLED.clear()
+    for i in range(simulate.SETTLED_KEEP + 3):
+        model = build_model(FAST.with_(settle_time_s=0.002), (0.1 + 0.01 * i, 0.1, 0.15))
+        simulate.settled_state(model)
+    assert len(simulate._SETTLED) == simulate.SETTLED_KEEP
+    simulate._SETTLED.clear()

@@ -17,39 +17,33 @@ body) is tested in its own files.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from sim.octopus import _loop as L
 from sim.octopus.model import build_model, floor_spec
-from sim.octopus.muscles import MS_ROWS
 from sim.octopus.presets import FAST
+from sim.octopus.simulate import State, _advance
 from sim.rod_system import DampingSpec, RodSystem
 
 STEPS = 2000
 
 
 def _octopus_one_arm(model, x, v, Q, w, n_steps, drag=0.0):
-    """Run arm 0 alone through the octopus loop, hooks off (``drag`` > 0: water drag
-    on, rho C_n / 2 = rho C_t / 2 = drag [kg/m³]); arrays (1, 1, ...) in place."""
-    n = model.n
+    """Run arm 0 alone through the octopus loop (``sim.octopus.simulate._advance``,
+    the loop's one call site), hooks off (``drag`` > 0: water drag on, rho C_n / 2 =
+    rho C_t / 2 = drag [kg/m³]); arrays (1, 1, ...) updated in place."""
     cst = model.cst.copy()
     cst[L.K_DRAG_N] = cst[L.K_DRAG_T] = drag
-    cst[L.K_T0] = 0.0
     zero = np.zeros(4)  # joint of zero stiffness and damping: no coupling to the body
-    status = np.zeros(1, np.int8)
-    fail_step = np.zeros(1, np.int64)
-    fail_arm = np.zeros(1, np.int64)
-    sx = model.body_rest[None].copy()
-    L.run_batch(
-        x, v, Q, w, sx, np.zeros((1, 3)), np.eye(3)[None].copy(), np.zeros((1, 3)),
-        model.prm, np.zeros((1, 1, MS_ROWS, n)), np.zeros((1, 3)), np.zeros((1, 3)),
-        np.zeros((1, 1, 9)), np.ones((1, 1, 9)), np.zeros((1, 1, 9)),  # amp 0: idle
-        np.zeros((1, 1, 9)), model.geom, model.fibre_element, model.tm_fmax,
-        model.sucker_len, model.attach[:1].copy(), model.rest_rot[:1].copy(), zero, zero,
-        model.sprm, model.plane, model.contact, model.gravity, model.body_gravity, cst,
-        model.contact_k0, n_steps, 1, np.zeros((1, 0, 1, 3, n + 1)), np.zeros((1, 0, 1, 9)),
-        np.zeros((1, 0, 12)), status, fail_step, fail_arm, np.zeros((1, 1, 6)),
-    )
+    one_arm = dataclasses.replace(model, attach=model.attach[:1].copy(),
+                                  rest_rot=model.rest_rot[:1].copy(), joint=zero,
+                                  zero_joint=zero, cst=cst)
+    state = State(x, v, Q, w, model.body_rest[None].copy(), np.zeros((1, 3)),
+                  np.eye(3)[None].copy(), np.zeros((1, 3)), np.zeros(1))
+    idle = np.zeros((1, 1, 9))  # amplitude 0: muscles and suckers idle
+    status, _, _ = _advance(one_arm, state, idle, idle + 1.0, idle, n_steps, t0=0.0)
     return status
 
 
