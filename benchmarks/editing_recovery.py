@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks._common import emit, parser
+from benchmarks._common import add_model_args, emit, parser, served_model
 
 
 def _random_move(constrained: np.ndarray, edited: np.ndarray, mask: np.ndarray,
@@ -71,9 +71,7 @@ def _tests(y0, yc, ye, yr, ys) -> dict:
 
 def main() -> None:
     ap = parser(__doc__.splitlines()[0])
-    ap.add_argument("--run-dir", type=Path, default=None)
-    ap.add_argument("--run", default=None, help="run id (default: the directory's only run)")
-    ap.add_argument("--model", type=Path, default=None, help="a model bundle instead of a run")
+    add_model_args(ap)
     ap.add_argument("--top", type=int, default=64)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--png", type=Path, default=None)
@@ -100,19 +98,11 @@ def main() -> None:
         args.top = min(args.top, 8)
     if args.top < 2:
         raise SystemExit("--top must be >= 2")
-    from coordinator.models import resolve
-    from coordinator.read_api import list_runs
     from duo.adaptation import recovery
     from sim.control import CONSTRAINT_PRESETS, constraint_preset
-    from workers.objectives import build_objective
 
-    run = args.run
-    if args.model is None and run is None:
-        if args.run_dir is None:
-            raise SystemExit("give --run-dir (with --run if it holds several) or --model")
-        run = list_runs(args.run_dir)[0].id
-    served = resolve(args.model, run, args.run_dir)
-    model, obj = served.model, build_objective(served.objective)
+    run, served, obj = served_model(args)
+    model = served.model
     y_max = float(model.y_range[1])
     rng = np.random.default_rng(args.seed)
     if args.start == "best":

@@ -15,18 +15,15 @@ the mean rises with the target; if guidance helps, with w.
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 
-from benchmarks._common import emit, parser
+from benchmarks._common import add_model_args, emit, parser, served_model
 
 
 def main() -> None:
     ap = parser(__doc__.splitlines()[0])
-    ap.add_argument("--run-dir", type=Path, default=None)
-    ap.add_argument("--run", default=None, help="run id (default: the directory's only run)")
-    ap.add_argument("--model", type=Path, default=None, help="a model bundle instead of a run")
+    add_model_args(ap)
     ap.add_argument("--n", type=int, default=64)
     ap.add_argument("--guidance", default="0,1,2,4")
     ap.add_argument("--targets", default="0.5,0.9,1.0")
@@ -34,17 +31,10 @@ def main() -> None:
     args = ap.parse_args()
     if args.quick:
         args.n = min(args.n, 8)
-    from coordinator.models import resolve
-    from coordinator.read_api import evaluation_arrays, list_runs
-    from workers.objectives import build_objective
+    from coordinator.read_api import evaluation_arrays
 
-    run = args.run
-    if args.model is None and run is None:
-        if args.run_dir is None:
-            raise SystemExit("give --run-dir (with --run if it holds several) or --model")
-        run = list_runs(args.run_dir)[0].id
-    served = resolve(args.model, run, args.run_dir)
-    model, obj = served.model, build_objective(served.objective)
+    run, served, obj = served_model(args)
+    model = served.model
     y_min, y_max = (float(v) for v in model.y_range)
     ref = {}
     if run is not None:
