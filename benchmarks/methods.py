@@ -2,6 +2,7 @@
 iteration at d = 216, beside the simulation time of the same batch.
 
     python -m benchmarks.methods [--quick] [--json PATH] [--rows 1000] [--batch 100]
+                                 [--methods duo,cma,...] [--duo-widths 256,512]
 
 Every method is told the same ``--rows`` evaluations (uniform controls
 scored by shifted-rotated Ackley-216: the time of a fit does not depend on
@@ -11,6 +12,10 @@ wall time of that ask (DUO and Diff-BBO: fit both/one ensemble(s) at the
 reference, measured in the same run: one evaluation of f on the
 CyberOctopus at ``medium`` (two simulations) on one core, times the batch,
 divided by 2 workers (the 2-core machine's dispatch).
+
+``--duo-widths`` adds DUO at the ``local`` preset with both networks widened
+(``duo@256`` ...): how much of an iteration a larger network would cost,
+which sized the ``workstation`` run preset.
 """
 
 from __future__ import annotations
@@ -33,6 +38,10 @@ def main() -> None:
     ap = parser(__doc__.splitlines()[0])
     ap.add_argument("--rows", type=int, default=1000)
     ap.add_argument("--batch", type=int, default=100)
+    ap.add_argument("--methods", default="duo,diffbbo,dibo,cma,multi_cma,random",
+                    help="comma-separated subset of the methods to time")
+    ap.add_argument("--duo-widths", default="",
+                    help="comma-separated extra DUO network widths to time (e.g. 256,512)")
     a = ap.parse_args()
     rows, batch = (300, 50) if a.quick else (a.rows, a.batch)
     import torch
@@ -59,6 +68,14 @@ def main() -> None:
         "multi_cma": lambda: MultiCMAES(DIM, seed=0, popsize=max(4, batch // 4), n_instances=4),
         "random": lambda: RandomSearch(DIM, seed=0),
     }
+    chosen = [m.strip() for m in a.methods.split(",") if m.strip()]
+    unknown = sorted(set(chosen) - set(methods))
+    if unknown:
+        ap.error(f"unknown methods {unknown}; choose from {sorted(methods)}")
+    methods = {m: methods[m] for m in chosen}
+    for w in (int(x) for x in a.duo_widths.split(",") if x.strip()):
+        wide = cfg.replace(denoiser_width=w, surrogate_width=w)
+        methods[f"duo@{w}"] = lambda wide=wide: DUO(wide)
     figures: dict = {"rows": rows, "batch": batch, "dim": DIM, "ask_s": {}}
     for name, make in methods.items():
         opt = make()

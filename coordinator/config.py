@@ -194,6 +194,20 @@ PRESETS: dict[str, dict[str, Any]] = {
         # 6x slower than one thread under load).
         "torch_threads": 1,
     },
+    # The largest DUO run that fits about an hour on 2 cores (issue 13): the
+    # CyberOctopus at medium, DUO's "local" networks (fit + propose ~15 s of
+    # an iteration's ~60 s; wider nets cost iterations, docs/results/workstation),
+    # a D_0 of 200, then 56 iterations of 100 (5,800 evaluations). Measured
+    # on the project's 2-core VM: about 1 min per iteration. configs/reference.toml
+    # is the same run carried on to 78 iterations (8,000 evaluations).
+    "workstation": {
+        "name": "workstation",
+        "objective": {"kind": "octopus", "preset": "medium", "lam": 0.5, "units": "arm_length"},
+        "optimizer": {"method": "duo", "preset": "local"},
+        "budget": {"iterations": 56, "evals_per_iteration": 100, "initial_evals": 200},
+        "dispatch": {"backend": "ray", "num_workers": 2, "batch_size": 5},
+        "torch_threads": 1,
+    },
     # The paper's scale: L = 100 iterations of I = 1,800 evaluations, DUO's
     # paper preset (E = J = 8 models, 10,000 training steps per iteration).
     "paper": {

@@ -36,6 +36,18 @@ def test_local_preset_is_the_two_core_octopus_demo():
     assert cfg.optimizer.preset == "local"
 
 
+def test_workstation_preset_is_the_reference_run_sized_to_an_hour():
+    cfg = load_config(preset_name="workstation")
+    assert cfg.objective.kind == "octopus" and cfg.objective.preset == "medium"
+    assert cfg.optimizer.method == "duo" and cfg.optimizer.preset == "local"
+    assert cfg.budget.total_evals == 5_800
+    assert cfg.dispatch.num_workers == 2 and cfg.torch_threads == 1
+    # the committed reference run is this preset carried on to 8,000 evaluations
+    ref = load_config(CONFIGS / "reference.toml")
+    longer = load_config(None, "workstation", ["budget.iterations=78", "name=reference"])
+    assert ref.model_dump(exclude={"run_dir"}) == longer.model_dump(exclude={"run_dir"})
+
+
 def test_example_files_validate_and_match_presets():
     assert load_config(CONFIGS / "local.toml") == load_config(preset_name="local")
     paper = load_config(CONFIGS / "paper_cluster.yaml", preset_name="paper")
