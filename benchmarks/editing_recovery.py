@@ -83,6 +83,9 @@ def main() -> None:
     ap.add_argument("--select", type=int, default=0,
                     help="also: per control, the surrogate's pick among the constrained "
                          "control and SELECT edits per noise level (0 = off)")
+    ap.add_argument("--jump", default="4",
+                    help="RePaint jump length j, or 'auto' = max(1, min(4, k0 // 2)) "
+                         "(with j > k0 - j resampling never happens)")
     ap.add_argument("--constraints", default=None,
                     help="comma-separated presets (default: all three)")
     ap.add_argument("--replot", action="store_true",
@@ -120,11 +123,14 @@ def main() -> None:
     fresh = model.sample(len(u0), y_max, seed=args.seed)
     k = int(model.config.diffusion_steps)
     levels = [int(v) for v in args.noise_levels.split(",")] if args.noise_levels else [k // 2]
+    if args.jump != "auto" and not (args.jump.isdigit() and int(args.jump) >= 1):
+        raise SystemExit(f"--jump must be an integer >= 1 or 'auto', got {args.jump!r}")
+    jump = None if args.jump == "auto" else int(args.jump)
     if any(not 1 <= v <= k for v in levels):
         raise SystemExit(f"--noise-levels must lie in 1..K = {k}, got {levels}")
     names = args.constraints.split(",") if args.constraints else list(CONSTRAINT_PRESETS)
     figures: dict = {"model": served.name, "top": len(u0), "start": args.start,
-                     "seed": args.seed, "K": k,
+                     "seed": args.seed, "K": k, "jump": args.jump,
                      "noise_levels": levels, "initial": y0.tolist(), "constraints": {}}
     for name in names:
         t0 = time.perf_counter()
@@ -136,7 +142,7 @@ def main() -> None:
         print(f"{name:>14}: initial {y0.mean():+.4f}  constrained {np.nanmean(yc):+.4f}  "
               f"resampled {np.nanmean(ys):+.4f}", flush=True)
         for k0 in levels:
-            ue = model.edit(u0, mask, values=uc, noise_level=k0, seed=args.seed)
+            ue = model.edit(u0, mask, values=uc, noise_level=k0, seed=args.seed, jump=jump)
             ur = _random_move(uc, ue, mask, rng)
             ye, yr = np.split(f(np.concatenate([ue, ur])), 2)
             per_e, of_means_e = recovery(y0, yc, ye)
@@ -164,7 +170,7 @@ def main() -> None:
             # the surrogate picks, per control, among the constrained control
             # itself and ``--select`` edits at each noise level (no simulation)
             cands = [uc] + [model.edit(u0, mask, values=uc, noise_level=k0,
-                                       seed=args.seed + 100 * i + k0)
+                                       seed=args.seed + 100 * i + k0, jump=jump)
                             for k0 in levels for i in range(args.select)]
             stack = np.stack(cands)  # (C, B, d)
             mu, _ = model.predict(stack.reshape(-1, stack.shape[-1]))

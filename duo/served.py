@@ -282,7 +282,7 @@ class TrainedModel:
         target_y: float | np.ndarray | None = None,
         noise_level: int | None = None,
         resample_steps: int = 4,
-        jump: int = 4,
+        jump: int | None = 4,
         seed: int | None = None,
         guidance_scale: float | None = None,
     ) -> np.ndarray:
@@ -297,7 +297,9 @@ class TrainedModel:
             target_y: y to condition on, objective units (None = y_max).
             noise_level: k0 in 1..K the control is noised to (None = K/2).
             resample_steps: r, traversals of each segment (1 = no resampling).
-            jump: j, jump length of the resampling.
+            jump: j, jump length of the resampling; None = ``max(1, min(4,
+                k0 // 2))``, so that resampling happens at small k0 too (with
+                j > k0 - j no segment is ever revisited: r has no effect).
             seed: private stream (None = the model's stream).
             guidance_scale: None = the config's w.
         Returns:
@@ -311,6 +313,8 @@ class TrainedModel:
             raise ValueError(
                 f"edit: noise_level must be in 1..{self.config.diffusion_steps}, got {k0}"
             )
+        if jump is None:
+            jump = max(1, min(4, k0 // 2))
         w = self.config.guidance_scale if guidance_scale is None else float(guidance_scale)
         yn = self.targets(target_y, b)
         gen = self._generator(seed)

@@ -52,6 +52,23 @@ def test_edit_is_reproducible_with_a_seed(trained):
     assert np.array_equal(a, b)
 
 
+def test_jump_auto_resamples_at_small_noise_levels(trained):
+    """With j = 4 > k0 - j no segment is revisited, so at k0 = 2 the default
+    edit is plain SDEdit whatever r is; jump=None picks j = k0 // 2 and does
+    resample (and keeps the constraint exact)."""
+    opt, u0, _ = trained
+    mask = np.zeros(D, bool)
+    mask[:H] = True
+    vals = np.zeros((16, D))
+    kw = dict(values=vals, noise_level=2, seed=4)
+    plain = opt.edit(u0[:16], mask, resample_steps=1, jump=4, **kw)
+    j4 = opt.edit(u0[:16], mask, resample_steps=4, jump=4, **kw)
+    auto = opt.edit(u0[:16], mask, resample_steps=4, jump=None, **kw)
+    assert np.array_equal(plain, j4)  # r had no effect
+    assert not np.array_equal(auto, j4)
+    assert np.array_equal(auto[:, mask], vals[:, mask])
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [

@@ -201,6 +201,18 @@ def test_negative_objective_targets_use_the_normalised_band():
     assert grid.min() == pytest.approx(y_min + 0.6 * (y_max - y_min))
 
 
+def test_a_band_collapsed_to_one_target_still_fills_the_pool():
+    """target_low = 1 makes the band the single point y_max: propose used to
+    keep the requested grid size and index past the one-target grid."""
+    f = make_benchmark("rastrigin", DIM)
+    opt = DUO(tiny(target_low=1.0))
+    run(opt, f, 2, 50)
+    p = opt.last_proposal
+    assert len(p["grid"]) == 1 and np.all(p["target"] == p["grid"][0])
+    assert p["pool_size"] == int(np.ceil(opt.config.proposal_ratio * 50))
+    assert p["samples"] >= p["pool_size"]
+
+
 def test_delta_epi_uses_at_least_16_samples_per_member_and_target():
     f = make_benchmark("rastrigin", DIM)
     opt = DUO(tiny())
