@@ -1,7 +1,7 @@
 """Best-so-far of several stored runs against evaluations, in one table and one plot.
 
     python -m benchmarks.reference_compare --runs LABEL=RUN_DIR[:RUN] ... \
-        [--at 1000,2000,4000,8000] [--json PATH] [--png PATH]
+        [--at 1000,2000,4000,8000] [--clusters 0.1,0.2,0.3] [--json PATH] [--png PATH]
 
 Each ``--runs`` item names a run store (``RUN_DIR/duo.sqlite``) and,
 optionally, the run id in it (default: the store's only run). Evaluations
@@ -9,6 +9,11 @@ are ordered as they were proposed (iteration, then candidate), so the
 curve is what the optimizer had found after n evaluations; FAILED ones
 count toward n and never toward the best. Reads the stores read-only, so it
 works on runs still in progress (the table then stops where the run is).
+
+``--clusters`` also counts each run's gait families: the controls within
+each fraction of |best| of its best, clustered by their activation patterns
+(``sim.octopus.locomotion.gait_clusters``, the cut of the reference report;
+CyberOctopus runs only). No simulation.
 """
 
 from __future__ import annotations
@@ -21,8 +26,8 @@ import numpy as np
 from benchmarks._common import emit, parser
 
 
-def best_so_far(store: Path, run: str | None) -> tuple[str, np.ndarray]:
-    """(run id, best-so-far (N,) in proposal order) of one run of a store."""
+def _rows(store: Path, run: str | None) -> tuple[str, list]:
+    """(run id, [(y, status, control blob)] in proposal order) of one run of a store."""
     if not store.is_file():
         raise SystemExit(f"no run store at {store}")
     from coordinator.store.records import EvaluationState as S
@@ -37,14 +42,43 @@ def best_so_far(store: Path, run: str | None) -> tuple[str, np.ndarray]:
         elif run not in ids:
             raise SystemExit(f"{store} has no run {run!r} (it has {ids})")
         rows = con.execute(
-            "SELECT y, status FROM evaluations WHERE run_id = ? AND status IN (?, ?) "
+            "SELECT y, status, control FROM evaluations WHERE run_id = ? AND status IN (?, ?) "
             "ORDER BY iteration, candidate",
             (run, str(S.COMPLETE), str(S.FAILED)),
         ).fetchall()
     finally:
         con.close()
-    y = np.array([r[0] if r[1] == S.COMPLETE and r[0] is not None else -np.inf for r in rows])
+    return run, rows
+
+
+def _values(rows: list) -> np.ndarray:
+    from coordinator.store.records import EvaluationState as S
+
+    return np.array([r[0] if r[1] == S.COMPLETE and r[0] is not None else -np.inf for r in rows])
+
+
+def best_so_far(store: Path, run: str | None) -> tuple[str, np.ndarray]:
+    """(run id, best-so-far (N,) in proposal order) of one run of a store."""
+    run, rows = _rows(store, run)
+    y = _values(rows)
     return run, np.maximum.accumulate(y) if len(y) else y
+
+
+def families(store: Path, run: str | None, within: list[float]) -> dict[str, dict]:
+    """Per fraction: controls within it of the best, and their gait clusters."""
+    from sim.octopus.locomotion import gait_clusters
+
+    _, rows = _rows(store, run)
+    y = _values(rows)
+    ok = np.isfinite(y)
+    u = np.stack([np.frombuffer(r[2], dtype="<f8") for r in rows])[ok]
+    out = {}
+    for w in within:
+        gc = gait_clusters(u, y[ok], within=w)
+        sizes = np.bincount(gc.label).tolist() if len(gc.label) else []
+        out[f"{w:g}"] = {"n_controls": len(gc.index), "n_clusters": len(sizes),
+                         "cluster_sizes": sizes}
+    return out
 
 
 def main() -> None:
@@ -52,7 +86,10 @@ def main() -> None:
     ap.add_argument("--runs", nargs="+", required=True, metavar="LABEL=RUN_DIR[:RUN]")
     ap.add_argument("--at", default="1000,2000,4000,8000")
     ap.add_argument("--png", type=Path, default=None)
+    ap.add_argument("--clusters", default="",
+                    help="comma-separated fractions of |best|: count gait families within each")
     a = ap.parse_args()
+    within = [float(v) for v in a.clusters.split(",") if v.strip()]
     at = [int(v) for v in a.at.split(",")]
     figures: dict = {"at": at, "runs": {}}
     curves = {}
@@ -69,6 +106,12 @@ def main() -> None:
         shown = "  ".join(f"{n:>6}: " + (f"{v:+.4f}" if v is not None else "   —   ")
                           for n, v in zip(at, vals, strict=True))
         print(f"{label:>12} ({run_id}, {len(curve)} evaluations)  {shown}", flush=True)
+        if within:
+            fam = families(Path(folder) / "duo.sqlite", run_id, within)
+            figures["runs"][label]["families"] = fam
+            print(f"{'':>12} gait families: " + "; ".join(
+                f"within {100 * float(w):.0f} %: {f['n_controls']} controls in "
+                f"{f['n_clusters']} clusters" for w, f in fam.items()), flush=True)
     if a.png is not None:
         import matplotlib
 
