@@ -139,7 +139,7 @@ def main() -> None:
         us = np.where(fmask, fvalues, fresh)
         yc, ys = np.split(f(np.concatenate([uc, us])), 2)
         cell = {"constrained": yc.tolist(), "resampled": ys.tolist(), "levels": {}}
-        print(f"{name:>14}: initial {y0.mean():+.4f}  constrained {np.nanmean(yc):+.4f}  "
+        print(f"{name:>14}: initial {np.nanmean(y0):+.4f}  constrained {np.nanmean(yc):+.4f}  "
               f"resampled {np.nanmean(ys):+.4f}", flush=True)
         for k0 in levels:
             ue = model.edit(u0, mask, values=uc, noise_level=k0, seed=args.seed, jump=jump)
