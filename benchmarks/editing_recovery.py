@@ -85,7 +85,7 @@ def main() -> None:
                          "control and SELECT edits per noise level (0 = off)")
     ap.add_argument("--jump", default="4",
                     help="RePaint jump length j, or 'auto' = max(1, min(4, k0 // 2)) "
-                         "(with j > k0 - j resampling never happens)")
+                         "(with j > k0 resampling never happens)")
     ap.add_argument("--constraints", default=None,
                     help="comma-separated presets (default: all three)")
     ap.add_argument("--replot", action="store_true",

@@ -299,7 +299,7 @@ class TrainedModel:
             resample_steps: r, traversals of each segment (1 = no resampling).
             jump: j, jump length of the resampling; None = ``max(1, min(4,
                 k0 // 2))``, so that resampling happens at small k0 too (with
-                j > k0 - j no segment is ever revisited: r has no effect).
+                j > k0 no segment is ever revisited: r has no effect).
             seed: private stream (None = the model's stream).
             guidance_scale: None = the config's w.
         Returns:

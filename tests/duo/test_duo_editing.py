@@ -53,7 +53,7 @@ def test_edit_is_reproducible_with_a_seed(trained):
 
 
 def test_jump_auto_resamples_at_small_noise_levels(trained):
-    """With j = 4 > k0 - j no segment is revisited, so at k0 = 2 the default
+    """With j = 4 > k0 no segment is revisited, so at k0 = 2 the default
     edit is plain SDEdit whatever r is; jump=None picks j = k0 // 2 and does
     resample (and keeps the constraint exact)."""
     opt, u0, _ = trained
