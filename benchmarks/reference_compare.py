@@ -57,18 +57,16 @@ def _values(rows: list) -> np.ndarray:
     return np.array([r[0] if r[1] == S.COMPLETE and r[0] is not None else -np.inf for r in rows])
 
 
-def best_so_far(store: Path, run: str | None) -> tuple[str, np.ndarray]:
-    """(run id, best-so-far (N,) in proposal order) of one run of a store."""
-    run, rows = _rows(store, run)
+def best_so_far(rows: list) -> np.ndarray:
+    """Best-so-far (N,) in proposal order of a run's rows (:func:`_rows`)."""
     y = _values(rows)
-    return run, np.maximum.accumulate(y) if len(y) else y
+    return np.maximum.accumulate(y) if len(y) else y
 
 
-def families(store: Path, run: str | None, within: list[float]) -> dict[str, dict]:
+def families(rows: list, within: list[float]) -> dict[str, dict]:
     """Per fraction: controls within it of the best, and their gait clusters."""
     from sim.octopus.locomotion import gait_clusters
 
-    _, rows = _rows(store, run)
     y = _values(rows)
     ok = np.isfinite(y)
     u = np.stack([np.frombuffer(r[2], dtype="<f8") for r in rows])[ok]
@@ -98,7 +96,8 @@ def main() -> None:
         if not sep or not label:
             raise SystemExit(f"--runs item {item!r} must look like LABEL=RUN_DIR[:RUN]")
         folder, _, run = where.partition(":")
-        run_id, curve = best_so_far(Path(folder) / "duo.sqlite", run or None)
+        run_id, rows = _rows(Path(folder) / "duo.sqlite", run or None)
+        curve = best_so_far(rows)
         curves[label] = curve
         vals = [float(curve[n - 1]) if len(curve) >= n else None for n in at]
         figures["runs"][label] = {"run": run_id, "evaluations": len(curve), "best_at": vals,
@@ -107,7 +106,7 @@ def main() -> None:
                           for n, v in zip(at, vals, strict=True))
         print(f"{label:>12} ({run_id}, {len(curve)} evaluations)  {shown}", flush=True)
         if within:
-            fam = families(Path(folder) / "duo.sqlite", run_id, within)
+            fam = families(rows, within)
             figures["runs"][label]["families"] = fam
             print(f"{'':>12} gait families: " + "; ".join(
                 f"within {100 * float(w):.0f} %: {f['n_controls']} controls in "
