@@ -20,8 +20,12 @@ ranking: the ``no_control_score`` ablation), ``rank-notarget`` and
 ``rank-ymax`` (the paper's other two ablations), ``rank-k0`` (κ = 0: the
 surrogate mean alone), ``rank-pr1.5`` (pool ratio 1.5: less selection
 pressure), ``rank-pr6`` (more), ``rank-q97`` (targets the top 3 %),
-``rank-q97-pr6`` (both), and ``diffbbo-rank``
-(Diff-BBO: every sample at the one UaE-chosen target, no surrogate).
+``rank-q97-pr6`` (both), ``rank-q99`` (the top 1 %), ``rank-w4`` and
+``rank-w8`` (guidance scale 4 and 8 instead of 2), ``rank+weight-w4``, and
+``diffbbo-rank`` (Diff-BBO: every sample at the one UaE-chosen target, no
+surrogate). Each cell also prints how far the batch lies from the data's best
+control (smallest and median distance / sqrt(d)): whether the sampler can
+come close to the incumbent at all.
 One proposal per cell: differences of a few 0.01 L0 are within its noise.
 """
 
@@ -49,6 +53,10 @@ VARIANTS = {
     "rank-pr6": {"y_transform": "rank", "proposal_ratio": 6.0},
     "rank-q97-pr6": {"y_transform": "rank", "target_quantile": 0.97, "proposal_ratio": 6.0},
     "diffbbo-rank": {"y_transform": "rank", "method": "diffbbo"},
+    "rank-q99": {"y_transform": "rank", "target_quantile": 0.99},
+    "rank-w4": {"y_transform": "rank", "guidance_scale": 4.0},
+    "rank-w8": {"y_transform": "rank", "guidance_scale": 8.0},
+    "rank+weight-w4": {"y_transform": "rank", "weighting": "rank", "guidance_scale": 4.0},
 }
 
 
@@ -95,13 +103,17 @@ def main() -> None:
             fs = np.sort(f[np.isfinite(f)])
             pair = np.linalg.norm(cand[:, None] - cand[None], axis=-1)
             spread = float(pair[np.triu_indices(len(cand), 1)].mean() / np.sqrt(u.shape[1]))
+            i_best = int(np.nanargmax(np.where(np.isfinite(y), y, -np.inf)))
+            to_best = np.linalg.norm(cand - u[i_best], axis=1) / np.sqrt(u.shape[1])
             cell = {"n": n, "variant": name, "max": float(fs[-1]), "best10": float(fs[-10:].mean()),
                     "median": float(np.median(fs)), "above_best": float(np.mean(f > ok[-1])),
-                    "spread": spread, "fit_propose_s": fit_s}
+                    "spread": spread, "to_best_min": float(to_best.min()),
+                    "to_best_median": float(np.median(to_best)), "fit_propose_s": fit_s}
             figures["cells"].append(cell)
             print(f"  {name:12s} max {cell['max']:+.4f} best-10 {cell['best10']:+.4f} "
                   f"median {cell['median']:+.4f} above best {cell['above_best']:.2f} "
-                  f"spread {spread:.3f} (fit+propose {fit_s:.0f} s)", flush=True)
+                  f"spread {spread:.3f} to best {to_best.min():.2f}/{np.median(to_best):.2f} "
+                  f"(fit+propose {fit_s:.0f} s)", flush=True)
             emit(figures, args.json)
 
 
