@@ -21,7 +21,11 @@ ranking: the ``no_control_score`` ablation), ``rank-notarget`` and
 surrogate mean alone), ``rank-pr1.5`` (pool ratio 1.5: less selection
 pressure), ``rank-pr6`` (more), ``rank-q97`` (targets the top 3 %),
 ``rank-q97-pr6`` (both), ``rank-q99`` (the top 1 %), ``rank-w4`` and
-``rank-w8`` (guidance scale 4 and 8 instead of 2), ``rank+weight-w4``, and
+``rank-w8`` (guidance scale 4 and 8 instead of 2), ``rank+weight-w4``,
+``rank+weight-k1e-3`` (a sharper rank weighting), ``rank-long`` (10,000 /
+5,000 Adam steps, the paper's count, whatever ``--steps`` says),
+``rank-w256-long`` (the same at width 256), ``rank-eff`` (the denoiser
+taught the noise the clipped state carries, ``noise_target = "effective"``), and
 ``diffbbo-rank`` (Diff-BBO: every sample at the one UaE-chosen target, no
 surrogate). Each cell also prints how far the batch lies from the data's best
 control (smallest and median distance / sqrt(d)): whether the sampler can
@@ -57,6 +61,11 @@ VARIANTS = {
     "rank-w4": {"y_transform": "rank", "guidance_scale": 4.0},
     "rank-w8": {"y_transform": "rank", "guidance_scale": 8.0},
     "rank+weight-w4": {"y_transform": "rank", "weighting": "rank", "guidance_scale": 4.0},
+    "rank+weight-k1e-3": {"y_transform": "rank", "weighting": "rank", "weight_k": 1e-3},
+    "rank-eff": {"y_transform": "rank", "noise_target": "effective"},
+    "rank-long": {"y_transform": "rank", "denoiser_steps": 10_000, "surrogate_steps": 5_000},
+    "rank-w256-long": {"y_transform": "rank", "denoiser_width": 256, "surrogate_width": 256,
+                       "denoiser_steps": 10_000, "surrogate_steps": 5_000},
 }
 
 
@@ -91,8 +100,8 @@ def main() -> None:
             fields = dict(VARIANTS[name])
             cls = DiffBBO if fields.pop("method", "duo") == "diffbbo" else DUO
             cfg = DUOConfig.preset("local", dim=u.shape[1], seed=0, threads=2,
-                                   denoiser_steps=d_steps, surrogate_steps=s_steps,
-                                   **fields)
+                                   **{"denoiser_steps": d_steps, "surrogate_steps": s_steps,
+                                      **fields})
             opt = cls(cfg)
             told = np.random.default_rng(5).permutation(y) if name == "shuffled" else y
             opt.tell(u, told)

@@ -26,6 +26,7 @@ ABLATIONS = (None, "target_ymax", "no_control_score", "no_target_score")
 FAILED_RULES = ("impute_min", "drop")
 Y_TRANSFORMS = ("minmax", "rank")
 WEIGHTINGS = ("uniform", "rank")
+NOISE_TARGETS = ("drawn", "effective")
 DEVICES = ("cpu", "cuda", "cuda:N", "auto")
 _DEVICE = re.compile(r"cpu|auto|cuda(:\d+)?")
 
@@ -115,6 +116,11 @@ class DUOConfig:
     #: k of the rank weighting (Tripp et al. use 1e-3 to 1e-1; ours 1e-2: at
     #: N = 1,000 the best 100 rows draw about half of every minibatch)
     weight_k: float = 1e-2
+    #: what the denoiser regresses on: "drawn" (paper: the ε drawn for the
+    #: forward process) or "effective" (ours: the noise the clipped noisy
+    #: control carries, (u_k - √ᾱ_k u_0)/√(1-ᾱ_k); with "drawn" the clip makes
+    #: the sampler contract, benchmarks.sampler_contraction)
+    noise_target: str = "drawn"
     #: None (full DUO) or one of the paper's ablations
     ablation: str | None = None
     #: what failed (NaN) evaluations become for training: "impute_min" (the
@@ -192,6 +198,11 @@ class DUOConfig:
             )
         if not self.weight_k > 0:
             raise ValueError(f"DUOConfig.weight_k must be > 0, got {self.weight_k}")
+        if self.noise_target not in NOISE_TARGETS:
+            raise ValueError(
+                f"DUOConfig.noise_target must be one of {NOISE_TARGETS}, "
+                f"got {self.noise_target!r}"
+            )
         if self.failed_rule not in FAILED_RULES:
             raise ValueError(
                 f"DUOConfig.failed_rule must be one of {FAILED_RULES}, got {self.failed_rule!r}"

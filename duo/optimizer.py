@@ -208,6 +208,7 @@ class DUO(Optimizer):
             generator=self._gen,
             bf16=c.bf16,
             weights=weights,
+            noise_target=c.noise_target,
         )
         s_loss = train_surrogates(
             self._surrogate,

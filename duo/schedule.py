@@ -78,6 +78,18 @@ class DDPMScheduler:
         ab = self._table(self.alpha_bar, k, u0)
         return (ab.sqrt() * u0 + (1.0 - ab).sqrt() * noise).clamp(-self.clip, self.clip)
 
+    def effective_noise(
+        self, u0: torch.Tensor, u_k: torch.Tensor, k: torch.Tensor | int
+    ) -> torch.Tensor:
+        """The noise a (clipped) noisy control carries: (u_k - √ᾱ_k u_0)/√(1-ᾱ_k).
+
+        Equal to the drawn ε where :meth:`add_noise` did not clip; where it
+        did, the value for which x̂_0 = (u_k - √(1-ᾱ_k) ε)/√ᾱ_k is u_0 exactly.
+        Shapes as in :meth:`add_noise`.
+        """
+        ab = self._table(self.alpha_bar, k, u0)
+        return (u_k - ab.sqrt() * u0) / (1.0 - ab).sqrt()
+
     def step(
         self, eps: torch.Tensor, k: int, u_k: torch.Tensor, noise: torch.Tensor | None
     ) -> torch.Tensor:

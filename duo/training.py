@@ -14,6 +14,7 @@ import contextlib
 import numpy as np
 import torch
 
+from duo.config import NOISE_TARGETS
 from duo.networks import EnsembleDenoiser, EnsembleSurrogate
 from duo.schedule import DDPMScheduler
 
@@ -68,19 +69,34 @@ def denoiser_loss(
     cond_dropout: float,
     generator: torch.Generator,
     weights: torch.Tensor | None = None,
+    noise_target: str = "drawn",
 ) -> torch.Tensor:
     """(E,) per-member DDPM loss E||ε - ε_θ(u_k, y, k)||² on fresh minibatches.
 
     u: (N, d) clean controls, y: (N,) normalised values (paper eq. (ddom_loss),
     data drawn uniformly or by ``weights`` (N,), k uniform in 1..K, condition
     dropped per sample with probability ``cond_dropout``).
+
+    ``noise_target``: ``"drawn"`` regresses on the drawn ε (the paper's loss);
+    ``"effective"`` on the noise the clipped state carries,
+    ε_eff = (u_k - √ᾱ_k u_0)/√(1-ᾱ_k), which equals ε wherever u_k is not
+    clipped. With the drawn ε a coordinate clipped at ±1 is taught a noise
+    larger than the one it holds, and the reverse step (whose x̂_0 is
+    (u_k - √(1-ᾱ_k) ε̂)/√ᾱ_k) moves it too far inward: the sampler contracts
+    (``benchmarks.sampler_contraction``). With ε_eff, x̂_0 is consistent with
+    the clipped state.
     """
+    if noise_target not in NOISE_TARGETS:
+        raise ValueError(f"noise_target must be one of {NOISE_TARGETS}, got {noise_target!r}")
     e, dev = net.n_members, u.device
     idx = draw_rows(u.shape[0], (e, batch_size), generator, dev, weights)
     k = torch.randint(1, sched.num_steps + 1, (e, batch_size), generator=generator, device=dev)
     eps = torch.randn((e, batch_size, u.shape[1]), generator=generator, device=dev)
     drop = torch.rand((e, batch_size), generator=generator, device=dev) < cond_dropout
-    u_k = sched.add_noise(u[idx], eps, k)
+    u0 = u[idx]
+    u_k = sched.add_noise(u0, eps, k)
+    if noise_target == "effective":
+        eps = sched.effective_noise(u0, u_k, k)
     pred = net(u_k, y[idx], k, drop)
     return (pred.float() - eps).pow(2).mean(dim=(1, 2))
 
@@ -98,6 +114,7 @@ def train_denoisers(
     generator: torch.Generator,
     bf16: bool = False,
     weights: torch.Tensor | None = None,
+    noise_target: str = "drawn",
 ) -> np.ndarray:
     """Train all E denoisers for ``steps`` Adam steps; returns (E,) final losses.
 
@@ -109,7 +126,7 @@ def train_denoisers(
     for s in range(steps):
         with autocast(u.device, bf16):
             losses = denoiser_loss(
-                net, sched, u, y, batch_size, cond_dropout, generator, weights
+                net, sched, u, y, batch_size, cond_dropout, generator, weights, noise_target
             )
         opt.zero_grad(set_to_none=True)
         losses.sum().backward()

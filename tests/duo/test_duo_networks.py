@@ -177,3 +177,23 @@ def test_rank_test_catches_a_rank_deficient_denoiser():
     assert _output_rank(net, 216) <= 65
     with pytest.raises(ValueError, match="rank-deficient"):
         EnsembleDenoiser(2, 216, 64, 1, 16, 8, skip=False)
+
+
+def test_denoiser_loss_effective_target_differs_only_through_clipping():
+    """Where nothing clips (tiny noise, controls at the centre) the two targets give
+    the same loss; at the box faces they differ. A bad name raises."""
+    net = EnsembleDenoiser(2, 4, 16, 1, 64, emb_dim=8, generator=torch.Generator().manual_seed(8))
+    y = torch.rand(20)
+
+    def losses(sched, u, target):
+        return denoiser_loss(net, sched, u, y, 8, 0.0, torch.Generator().manual_seed(9),
+                             noise_target=target)
+
+    quiet = DDPMScheduler(64, beta_start=1e-4, beta_end=1e-4)  # |u_k| < 0.5: no clip
+    centre = torch.zeros(20, 4)
+    assert torch.allclose(losses(quiet, centre, "drawn"), losses(quiet, centre, "effective"))
+    s = DDPMScheduler(64)
+    edge = torch.full((20, 4), 0.99)
+    assert not torch.allclose(losses(s, edge, "drawn"), losses(s, edge, "effective"))
+    with pytest.raises(ValueError, match="noise_target"):
+        losses(s, edge, "x0")

@@ -115,3 +115,26 @@ def test_repaint_schedule_structure():
     assert all(b - a == 2 for a, b in jumps)
     with pytest.raises(ValueError):
         repaint_schedule(0, 1, 1)
+
+
+def test_effective_noise_is_the_drawn_noise_unless_clipped_and_makes_x0_exact():
+    """Where the forward process did not clip, ε_eff is the drawn ε; where it did,
+    ε_eff (not ε) is the noise for which x̂_0 = (u_k - √(1-ᾱ) ε)/√ᾱ returns u_0."""
+    s = DDPMScheduler(64)
+    g = torch.Generator().manual_seed(3)
+    u0 = (torch.rand(500, 6, generator=g, dtype=torch.float64) * 2 - 1) * 0.95
+    eps = torch.randn(500, 6, generator=g, dtype=torch.float64)
+    k = torch.randint(1, 65, (500,), generator=g)
+    u_k = s.add_noise(u0, eps, k)
+    eff = s.effective_noise(u0, u_k, k)
+    ab = s.alpha_bar[k].unsqueeze(-1)
+    clipped = u_k.abs() >= 1.0
+    assert clipped.any() and (~clipped).any()
+    assert torch.allclose(eff[~clipped], eps[~clipped], rtol=0, atol=1e-9)
+    assert not torch.allclose(eff[clipped], eps[clipped])
+    # a clipped state holds less noise than was drawn, never more
+    assert torch.all(eff[clipped].abs() <= eps[clipped].abs() + 1e-12)
+    x0 = (u_k - (1 - ab).sqrt() * eff) / ab.sqrt()
+    assert torch.allclose(x0, u0, rtol=0, atol=1e-9)
+    x0_drawn = (u_k - (1 - ab).sqrt() * eps) / ab.sqrt()
+    assert not torch.allclose(x0_drawn, u0, rtol=0, atol=1e-3)
