@@ -3,6 +3,7 @@ iteration at d = 216, beside the simulation time of the same batch.
 
     python -m benchmarks.methods [--quick] [--json PATH] [--rows 1000] [--batch 100]
                                  [--methods duo,cma,...] [--duo-widths 256,512]
+                                 [--duo-steps 400/200]
 
 Every method is told the same ``--rows`` evaluations (uniform controls
 scored by shifted-rotated Ackley-216: the time of a fit does not depend on
@@ -15,7 +16,9 @@ divided by 2 workers (the 2-core machine's dispatch).
 
 ``--duo-widths`` adds DUO at the ``local`` preset with both networks widened
 (``duo@256`` ...): how much of an iteration a larger network would cost,
-which sized the ``workstation`` run preset.
+which sized the ``workstation`` run preset. ``--duo-steps`` adds DUO with
+fewer (or more) Adam steps per fit (``duo@400/200``): what sized the
+Ackley-200 runs of the DiBO protocol.
 """
 
 from __future__ import annotations
@@ -42,6 +45,9 @@ def main() -> None:
                     help="comma-separated subset of the methods to time")
     ap.add_argument("--duo-widths", default="",
                     help="comma-separated extra DUO network widths to time (e.g. 256,512)")
+    ap.add_argument("--duo-steps", default="",
+                    help="extra DUO denoiser/surrogate Adam steps per fit to time, as "
+                         "D/S pairs separated by commas (e.g. 400/200: duo@400/200)")
     a = ap.parse_args()
     rows, batch = (300, 50) if a.quick else (a.rows, a.batch)
     import torch
@@ -76,6 +82,13 @@ def main() -> None:
     for w in (int(x) for x in a.duo_widths.split(",") if x.strip()):
         wide = cfg.replace(denoiser_width=w, surrogate_width=w)
         methods[f"duo@{w}"] = lambda wide=wide: DUO(wide)
+    for pair in (x.strip() for x in a.duo_steps.split(",") if x.strip()):
+        try:
+            ds, ss = (int(v) for v in pair.split("/"))
+        except ValueError:
+            ap.error(f"--duo-steps wants D/S pairs such as 400/200, got {pair!r}")
+        fewer = cfg.replace(denoiser_steps=ds, surrogate_steps=ss)
+        methods[f"duo@{ds}/{ss}"] = lambda fewer=fewer: DUO(fewer)
     figures: dict = {"rows": rows, "batch": batch, "dim": DIM, "ask_s": {}}
     for name, make in methods.items():
         opt = make()

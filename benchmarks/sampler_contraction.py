@@ -21,7 +21,10 @@ model's estimate of the data law itself). Two laws:
 * ``uniform``: u ~ U[-1, 1]^d (RMS 0.577, mean |u| 0.5), y a random linear
   function of u (the condition carries little of the law);
 * ``offcentre``: u = clip(c + 0.25 z), c a fixed random point with |c_i| ≤ 0.6
-  (a narrow cloud away from the origin).
+  (a narrow cloud away from the origin);
+* ``faces``: u = clip(c + 0.1 z), c_i = ±0.85 at random: a cloud near the
+  box's faces, where bang-bang controls live (the hand-made reference gait
+  has mean |u| 0.67 and 56 % of its channels beyond ±0.9).
 
 It prints, per law and variant: RMS and mean |u| of data and samples, the
 ratio of the samples' per-coordinate standard deviation to the data's,
@@ -48,6 +51,9 @@ def _law(name: str, n: int, d: int, rng: np.random.Generator) -> tuple[np.ndarra
     elif name == "offcentre":
         c = rng.uniform(-0.6, 0.6, d)
         u = np.clip(c + 0.25 * rng.standard_normal((n, d)), -1.0, 1.0)
+    elif name == "faces":
+        c = np.where(rng.random(d) < 0.5, -0.85, 0.85)
+        u = np.clip(c + 0.1 * rng.standard_normal((n, d)), -1.0, 1.0)
     else:
         raise ValueError(name)
     w = rng.standard_normal(d) / np.sqrt(d)
@@ -89,7 +95,7 @@ def main() -> None:
     ap.add_argument("--dim", type=int, default=216)
     ap.add_argument("--steps", default="1000,500", help="denoiser,surrogate Adam steps (local)")
     ap.add_argument("--variants", default="local,local-noclip,local-effective,long")
-    ap.add_argument("--laws", default="uniform,offcentre")
+    ap.add_argument("--laws", default="uniform,offcentre,faces")
     args = ap.parse_args()
     from duo import DUO, DUOConfig
 
