@@ -95,6 +95,7 @@ def main() -> None:
         u, y = u_all[:n], y_all[:n]
         ok = np.sort(y[np.isfinite(y)])
         print(f"N = {n}: data best {ok[-1]:+.4f}, best-10 mean {ok[-10:].mean():+.4f}", flush=True)
+        i_best = int(np.argmax(np.where(np.isfinite(y), y, -np.inf)))  # the incumbent
         for name in args.variants.split(","):
             t0 = time.perf_counter()
             fields = dict(VARIANTS[name])
@@ -112,7 +113,6 @@ def main() -> None:
             fs = np.sort(f[np.isfinite(f)])
             pair = np.linalg.norm(cand[:, None] - cand[None], axis=-1)
             spread = float(pair[np.triu_indices(len(cand), 1)].mean() / np.sqrt(u.shape[1]))
-            i_best = int(np.nanargmax(np.where(np.isfinite(y), y, -np.inf)))
             to_best = np.linalg.norm(cand - u[i_best], axis=1) / np.sqrt(u.shape[1])
             cell = {"n": n, "variant": name, "max": float(fs[-1]), "best10": float(fs[-10:].mean()),
                     "median": float(np.median(fs)), "above_best": float(np.mean(f > ok[-1])),

@@ -48,8 +48,8 @@ def geometry(u: np.ndarray, y: np.ndarray, iteration: np.ndarray, every: int) ->
         incumbent = u[int(np.argmax(masked))]
         top = np.argsort(-masked)[:10]
         pair = _dist(u[top][:, None], u[top][None])
-        to_best = _dist(u[iteration == i], incumbent)
         batch = u[iteration == i]
+        to_best = _dist(batch, incumbent)
         row = {
             "iteration": i,
             "n_before": int(prev.sum()),

@@ -1,7 +1,8 @@
 """Does DUO's sampler reproduce the law of its data, or contract it toward the centre?
 
     python -m benchmarks.sampler_contraction [--quick] [--json PATH]
-        [--rows 1000] [--dim 216] [--steps 1000,500] [--variants local,local-noclip,local-effective,long]
+        [--rows 1000] [--dim 216] [--steps 1000,500]
+        [--variants local,local-noclip,local-effective,long] [--laws uniform,offcentre,faces]
 
 A generative optimiser can only move where its samples go. If the trained
 DDPM draws controls with a smaller amplitude than the data it was fitted on,
@@ -72,6 +73,12 @@ def _stats(u: np.ndarray, ref: np.ndarray) -> dict[str, float]:
     }
 
 
+def _print(name: str, s: dict[str, float], extra: str = "") -> None:
+    print(f"  {name:16s} RMS {s['rms']:.3f} mean |u| {s['mean_abs']:.3f} "
+          f"std ratio {s['std_ratio']:.2f} mean shift {s['mean_shift']:.3f} "
+          f"location ratio {s['location_ratio']:.2f}{extra}", flush=True)
+
+
 def _draw(opt, y: np.ndarray) -> np.ndarray:
     """One sample per data row at that row's ȳ, guidance 0, through the
     optimizer's own scheduler (so a variant's clipping applies); rows are
@@ -113,9 +120,7 @@ def main() -> None:
         shrunk = u.mean(0) + 0.6 * (u - u.mean(0))
         s = _stats(shrunk, u)
         figures["cells"].append({"law": law, "variant": "contracting-0.6", "data": data, **s})
-        print(f"  {'contracting-0.6':16s} RMS {s['rms']:.3f} mean |u| {s['mean_abs']:.3f} "
-              f"std ratio {s['std_ratio']:.2f} mean shift {s['mean_shift']:.3f} "
-              f"location ratio {s['location_ratio']:.2f}", flush=True)
+        _print("contracting-0.6", s)
         for name in args.variants.split(","):
             ds, ss = steps[name]
             t0 = time.perf_counter()
@@ -132,9 +137,7 @@ def main() -> None:
             s["fit_sample_s"] = time.perf_counter() - t0
             figures["cells"].append({"law": law, "variant": name, "steps": [ds, ss],
                                      "data": data, **s})
-            print(f"  {name:16s} RMS {s['rms']:.3f} mean |u| {s['mean_abs']:.3f} "
-                  f"std ratio {s['std_ratio']:.2f} mean shift {s['mean_shift']:.3f} "
-                  f"location ratio {s['location_ratio']:.2f} ({ds}/{ss} steps, {s['fit_sample_s']:.0f} s)", flush=True)
+            _print(name, s, f" ({ds}/{ss} steps, {s['fit_sample_s']:.0f} s)")
     emit(figures, args.json)
 
 

@@ -1,6 +1,7 @@
 """What the best controls of a ``benchmarks.duo_learning`` run do on the CyberOctopus.
 
-    python -m benchmarks.top_crawl --runs docs/results/duo_learning/octopus_medium_8000_cma.json:cma/0
+    python -m benchmarks.top_crawl
+        --runs docs/results/duo_learning/octopus_medium_8000_cma.json:cma/0
         [--preset medium] [--paper] [--json PATH]
 
 A ``duo_learning`` run keeps its 16 best controls (``runs[KEY]["top"]``),
@@ -22,8 +23,6 @@ import numpy as np
 
 from benchmarks._common import emit, parser
 
-L0_M = 0.2
-
 
 def _load(spec: str) -> tuple[str, np.ndarray, np.ndarray]:
     path, _, key = spec.rpartition(":")
@@ -39,8 +38,10 @@ def _load(spec: str) -> tuple[str, np.ndarray, np.ndarray]:
 
 
 def _crawls(u: np.ndarray, preset: str) -> dict[str, list[float]]:
+    from sim.objective import UNITS_M
     from sim.octopus import evaluate_batch
 
+    L0_M = UNITS_M["arm_length"]
     r = evaluate_batch(u, preset)
     return {
         "dx_L0": (r.dx_m / L0_M).tolist(),

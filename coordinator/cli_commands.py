@@ -42,7 +42,8 @@ def run(
         Path | None, typer.Option("--config", "-c", help="TOML or YAML run configuration")
     ] = None,
     preset: Annotated[
-        str | None, typer.Option("--preset", "-p", help="base settings: local | workstation | paper")
+        str | None,
+        typer.Option("--preset", "-p", help="base settings: local | workstation | paper"),
     ] = None,
     address: Annotated[
         str | None,
@@ -108,7 +109,8 @@ def run(
         else:
             if config is None and preset is None and not items:
                 raise ConfigError(
-                    "give --config FILE and/or --preset NAME (local | workstation | paper), or --resume RUN"
+                    "give --config FILE and/or --preset NAME (local | workstation | paper), "
+                    "or --resume RUN"
                 )
             if run_dir is not None:
                 items.append(f"run_dir={str(run_dir)!r}")
