@@ -13,6 +13,9 @@ same seeds:
 * CMA-ES (pycma; population = batch, x0 = 0, sigma0 = 0.3, box [-1, 1]):
   ``budget / batch`` generations — its first generation plays D_0's part;
 * random search: ``budget`` uniform controls;
+* optionally ``cma_d0``: CMA-ES as DiBO's code runs it (from the best point of a
+  Sobol D_0 of ``--n-init``, sigma0 = 0.1 of the box), so its start does not
+  depend on where the box's centre lies;
 * optionally Multi-CMA-ES (``multi_cma``: 4 instances of population batch/4 from
   spread starts, ``duo.cma_es``), AutoQD (``autoqd``: ``duo.autoqd``, the
   octopus objective returning 64 trajectory features per control), Diff-BBO
@@ -48,6 +51,7 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -196,8 +200,8 @@ def _variant(method: str, obj, seed: int, budget: int, batch: int, quick: bool,
 
     kind, _, name = method.partition(":")
     if kind != "duo" or name not in VARIANTS:
-        raise SystemExit(f"unknown method {method!r}: use random, cma, multi_cma, autoqd, duo, "
-                         f"diffbbo, dibo or duo:NAME with NAME of {sorted(VARIANTS)}")
+        raise SystemExit(f"unknown method {method!r}: use random, cma, cma_d0, multi_cma, "
+                         f"autoqd, duo, diffbbo, dibo or duo:NAME with NAME of {sorted(VARIANTS)}")
     fields = dict(VARIANTS[name])
     cls = DiffBBO if fields.pop("method", "duo") == "diffbbo" else DUO
     return lambda: run_duo(obj, seed, budget, batch, quick, n_init, {**overrides, **fields}, cls)
@@ -228,6 +232,44 @@ def run_cma(obj, seed: int, budget: int, batch: int) -> list[float]:
         best = max(best, float(np.nanmax(f)))
         curve.append(best)
         print(f"      cma seed {seed}: best {best:+.4f}", flush=True)
+    return Curve(curve, np.concatenate(us), np.concatenate(ys))
+
+
+def run_cma_d0(obj, seed: int, budget: int, batch: int, n_init: int | None) -> list[float]:
+    """CMA-ES as DiBO's code runs it (umkiyoung/DiBO ``baselines/algorithms/cmaes.py``, read
+    at f641a5f): a scrambled Sobol D_0 of ``n_init`` controls, then pycma from D_0's best
+    point with sigma0 = 0.1 of the box's width (0.2 on [-1, 1]) and population ``batch``,
+    ``(budget - n_init) / batch`` generations. Unlike :func:`run_cma` (x0 = the centre),
+    its start owes nothing to where the box's centre lies: on Rastrigin over [-5, 5]^d
+    the centre is the optimum. The curve is aligned with the others' (D_0, then batches)."""
+    import cma
+    from scipy.stats import qmc
+
+    n0 = n_init or batch
+    with warnings.catch_warnings():  # D_0 sizes are the protocol's (200), not powers of 2
+        warnings.filterwarnings("ignore", "The balance properties", UserWarning)
+        u0 = 2.0 * qmc.Sobol(obj.dim, scramble=True, seed=seed).random(n0) - 1.0
+    f0 = _values(obj.evaluate(u0))
+    ok = np.isfinite(f0)
+    if not ok.any():
+        raise RuntimeError("cma_d0: every D_0 evaluation failed")
+    best = float(f0[ok].max())
+    es = cma.CMAEvolutionStrategy(
+        u0[int(np.nanargmax(np.where(ok, f0, -np.inf)))], 0.2,
+        {"popsize": batch, "bounds": [-1, 1], "seed": seed + 1, "verbose": -9},
+    )
+    curve, us, ys = [best], [u0], [f0]
+    for _ in range((budget - n0) // batch):
+        xs = np.clip(np.array(es.ask()), -1, 1)
+        f = _values(obj.evaluate(xs))
+        us.append(xs)
+        ys.append(f)
+        worst = np.nanmin(np.concatenate(ys)) if np.isfinite(np.concatenate(ys)).any() else 0.0
+        es.tell(list(xs), list(-np.where(np.isfinite(f), f, worst)))
+        if np.isfinite(f).any():
+            best = max(best, float(np.nanmax(f)))
+        curve.append(best)
+        print(f"      cma_d0 seed {seed}: best {best:+.4f}", flush=True)
     return Curve(curve, np.concatenate(us), np.concatenate(ys))
 
 
@@ -318,7 +360,8 @@ def plot(figures: dict, path) -> None:
 PAIRS = (("duo", "cma"), ("duo", "random"), ("cma", "random"), ("duo", "diffbbo"),
          ("diffbbo", "random"), ("duo", "dibo"), ("dibo", "random"), ("dibo", "cma"),
          ("duo", "multi_cma"), ("multi_cma", "random"), ("multi_cma", "cma"), ("duo", "autoqd"),
-         ("autoqd", "random"), ("autoqd", "cma"))
+         ("autoqd", "random"), ("autoqd", "cma"), ("duo", "cma_d0"), ("dibo", "cma_d0"),
+         ("diffbbo", "cma_d0"), ("cma_d0", "random"), ("cma", "cma_d0"))
 
 
 def rank_tests(finals: dict[str, list[float]], indent: str = "   ") -> dict[str, float]:
@@ -374,7 +417,8 @@ def main() -> None:
     ap.add_argument("--dim", type=int, default=200, help="dimension of a benchmark objective")
     ap.add_argument("--n-init", type=int, default=None, help="DUO's D_0 size (default: --batch)")
     ap.add_argument("--methods", default="random,cma,duo",
-                    help="of random, cma, multi_cma, autoqd, duo, diffbbo, dibo, duo:VARIANT")
+                    help="of random, cma, cma_d0, multi_cma, autoqd, duo, diffbbo, dibo, "
+                    "duo:VARIANT")
     ap.add_argument("--duo-steps", default=None,
                     help="DUO's denoiser,surrogate Adam steps per fit (default: the local preset)")
     ap.add_argument("--plot", default=None,
@@ -445,6 +489,7 @@ def main() -> None:
             "random": lambda obj=obj, seed=seed: run_random(obj, seed, budget, batch),
             "cma": lambda obj=obj, seed=seed: run_cma(obj, seed, budget, batch),
             "multi_cma": lambda obj=obj, seed=seed: run_multi_cma(obj, seed, budget, batch),
+            "cma_d0": lambda obj=obj, seed=seed: run_cma_d0(obj, seed, budget, batch, args.n_init),
             "autoqd": lambda seed=seed: run_autoqd(
                 _objective(quick, args.preset, seed, args.objective, args.dim, embedding=64),
                 seed, budget, batch, args.n_init),
