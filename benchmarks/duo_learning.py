@@ -207,11 +207,19 @@ def _variant(method: str, obj, seed: int, budget: int, batch: int, quick: bool,
     return lambda: run_duo(obj, seed, budget, batch, quick, n_init, {**overrides, **fields}, cls)
 
 
+#: DiBO's buffer per objective, the authors' settings (umkiyoung/DiBO
+#: ``baselines/scripts/dibo.sh`` at 31ff265: 500 on Ackley-200, 1,000 on
+#: Rastrigin-200); otherwise DiBOConfig's default (1,000)
+DIBO_BUFFER = {"ackley_dibo": 500}
+
+
 def run_dibo(obj, seed: int, budget: int, batch: int, quick: bool,
-             n_init: int | None = None) -> list[float]:
+             n_init: int | None = None, objective: str = "octopus") -> list[float]:
     from duo.dibo import DiBO, DiBOConfig
 
-    cfg = DiBOConfig.preset("test" if quick else "local", dim=obj.dim, seed=seed, threads=1)
+    extra = {"buffer_size": DIBO_BUFFER[objective]} if objective in DIBO_BUFFER else {}
+    cfg = DiBOConfig.preset("test" if quick else "local", dim=obj.dim, seed=seed, threads=1,
+                            **extra)
     return _curve(DiBO(cfg), obj, seed, budget, batch, n_init)
 
 
@@ -498,7 +506,7 @@ def main() -> None:
             "diffbbo": lambda obj=obj, seed=seed: run_duo(
                 obj, seed, budget, batch, quick, args.n_init, overrides, DiffBBO),
             "dibo": lambda obj=obj, seed=seed: run_dibo(
-                obj, seed, budget, batch, quick, args.n_init),
+                obj, seed, budget, batch, quick, args.n_init, args.objective),
         }
         for method in methods:
             fn = table[method] if method in table else _variant(

@@ -38,8 +38,14 @@ is added at every reverse step including the last, so every transition has
 a density (as theirs); posterior batch 64
 [256], candidate pool M·n with M = 10 [M²·n = 10,000 for n = 100]; the
 off-policy pool is the buffer [the buffer plus every step's samples];
-candidates are ranked by log r alone [log r + α log p̂_prior with a
-one-step probability-flow likelihood]; no 1e-3 input noise on minibatches.
+candidates are moved and ranked by log r alone [log r + α log p̂_prior,
+where log p̂_prior is one rk4 step of the probability-flow ODE scored under
+N(0, σ_max²) with σ_max ≈ 0.028 on their schedule: by our reading of
+``baselines/models/diffusion.py`` at 31ff265, in effect an L2 pull of about
+0.0065·‖latent‖² toward the buffer's mean in x̃, which their 10-step local
+search also climbs]; no 1e-3 input noise on minibatches; the ensemble's σ
+is the population std (theirs ``torch.std``, unbiased: ours is 0.89 of it at
+J = 5).
 With α = 1e-5 the trajectory term carries a factor 1e-5, so 50 RTB steps at
 lr 1e-4 move the posterior little from its start ε_post = 2 ε_prior (a
 sharpened prior); that is the authors' setting, kept.
