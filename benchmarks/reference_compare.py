@@ -10,6 +10,13 @@ curve is what the optimizer had found after n evaluations; FAILED ones
 count toward n and never toward the best. Reads the stores read-only, so it
 works on runs still in progress (the table then stops where the run is).
 
+``--curves LABEL=FILE.json:METHOD/SEED`` adds a run of
+``benchmarks.duo_learning`` (its best so far after D_0 and after each batch,
+e.g. the CMA-ES control at 8,000 evaluations), read between batches as the
+value of the last batch finished; ``--table LABEL=FILE.json:KEY`` adds the
+``best_at`` row of a committed comparison (this tool's own ``--json``, at the
+same ``--at``), for runs whose stores are not at hand.
+
 ``--clusters`` also counts each run's gait families: the controls within
 each fraction of |best| of its best, clustered by their activation patterns
 (``sim.octopus.locomotion.gait_clusters``, the cut of the reference report;
@@ -79,9 +86,63 @@ def families(rows: list, within: list[float]) -> dict[str, dict]:
     return out
 
 
+def _show(label: str, source: str, n: int | None, at: list[int], vals: list) -> None:
+    shown = "  ".join(f"{k:>6}: " + (f"{v:+.4f}" if v is not None else "   —   ")
+                      for k, v in zip(at, vals, strict=True))
+    where = f"{source}, {n} evaluations" if n is not None else source
+    print(f"{label:>12} ({where})  {shown}", flush=True)
+
+
+def batch_curve(path: Path, key: str) -> np.ndarray:
+    """Best so far (N,) per evaluation of run ``key`` (``METHOD/SEED``) of a
+    ``benchmarks.duo_learning`` JSON: its curve holds the best after D_0
+    (``n_init``) and after each batch; evaluations before D_0 is done are -inf,
+    those inside a batch take the value of the batch before."""
+    import json
+
+    try:
+        figures = json.loads(Path(path).read_text())
+        run = figures["runs"][key]
+        n_init, batch = int(figures["n_init"]), int(figures["batch"])
+    except (OSError, ValueError, KeyError) as exc:
+        raise SystemExit(f"--curves {path}:{key}: {exc!r}") from None
+    curve = np.asarray(run["curve"], dtype=np.float64)
+    out = np.full(n_init + batch * (len(curve) - 1), -np.inf)
+    ends = n_init + batch * np.arange(len(curve))  # evaluations done after each entry
+    for i, end in enumerate(ends):
+        out[end - 1:(ends[i + 1] - 1) if i + 1 < len(ends) else None] = curve[i]
+    return out
+
+
+def table_row(path: Path, key: str, at: list[int]) -> list:
+    """The ``best_at`` of run ``key`` of a committed comparison, made at ``at``."""
+    import json
+
+    try:
+        figures = json.loads(Path(path).read_text())
+        row = figures["runs"][key]["best_at"]
+    except (OSError, ValueError, KeyError) as exc:
+        raise SystemExit(f"--table {path}:{key}: {exc!r}") from None
+    if figures.get("at") != at:
+        raise SystemExit(f"--table {path}: made at {figures.get('at')}, not at --at {at}")
+    return row
+
+
+def _spec(item: str, flag: str) -> tuple[str, Path, str]:
+    label, sep, where = item.partition("=")
+    path, sep2, key = where.rpartition(":")
+    if not (sep and sep2 and label and path and key):
+        raise SystemExit(f"{flag} item {item!r} must look like LABEL=FILE.json:KEY")
+    return label, Path(path), key
+
+
 def main() -> None:
     ap = parser(__doc__.splitlines()[0])
-    ap.add_argument("--runs", nargs="+", required=True, metavar="LABEL=RUN_DIR[:RUN]")
+    ap.add_argument("--runs", nargs="*", default=[], metavar="LABEL=RUN_DIR[:RUN]")
+    ap.add_argument("--curves", nargs="*", default=[], metavar="LABEL=FILE.json:METHOD/SEED",
+                    help="runs of benchmarks.duo_learning JSON files")
+    ap.add_argument("--table", nargs="*", default=[], metavar="LABEL=FILE.json:KEY",
+                    help="best_at rows of committed comparisons made at the same --at")
     ap.add_argument("--at", default="1000,2000,4000,8000")
     ap.add_argument("--png", type=Path, default=None)
     ap.add_argument("--clusters", default="",
@@ -102,15 +163,29 @@ def main() -> None:
         vals = [float(curve[n - 1]) if len(curve) >= n else None for n in at]
         figures["runs"][label] = {"run": run_id, "evaluations": len(curve), "best_at": vals,
                                   "final_best": float(curve[-1]) if len(curve) else None}
-        shown = "  ".join(f"{n:>6}: " + (f"{v:+.4f}" if v is not None else "   —   ")
-                          for n, v in zip(at, vals, strict=True))
-        print(f"{label:>12} ({run_id}, {len(curve)} evaluations)  {shown}", flush=True)
+        _show(label, run_id, len(curve), at, vals)
         if within:
             fam = families(rows, within)
             figures["runs"][label]["families"] = fam
             print(f"{'':>12} gait families: " + "; ".join(
                 f"within {100 * float(w):.0f} %: {f['n_controls']} controls in "
                 f"{f['n_clusters']} clusters" for w, f in fam.items()), flush=True)
+    for item in a.curves:
+        label, path, key = _spec(item, "--curves")
+        curve = batch_curve(path, key)
+        curves[label] = curve
+        vals = [float(curve[n - 1]) if len(curve) >= n and np.isfinite(curve[n - 1]) else None
+                for n in at]
+        figures["runs"][label] = {"source": f"{path}:{key}", "evaluations": len(curve),
+                                  "best_at": vals, "final_best": float(curve[-1])}
+        _show(label, f"{path.name}:{key}", len(curve), at, vals)
+    points = {}
+    for item in a.table:
+        label, path, key = _spec(item, "--table")
+        vals = table_row(path, key, at)
+        points[label] = vals
+        figures["runs"][label] = {"source": f"{path}:{key}", "best_at": vals}
+        _show(label, f"{path.name}:{key}", None, at, vals)
     if a.png is not None:
         import matplotlib
 
@@ -120,6 +195,9 @@ def main() -> None:
         fig, ax = plt.subplots(figsize=(6.4, 3.8))
         for label, curve in curves.items():
             ax.plot(np.arange(1, len(curve) + 1), curve, label=label)
+        for label, vals in points.items():
+            xs = [n for n, v in zip(at, vals, strict=True) if v is not None]
+            ax.plot(xs, [v for v in vals if v is not None], "o--", label=label)
         ax.set_xlabel("evaluations")
         ax.set_ylabel("best f so far [L0]")
         ax.grid(alpha=0.3)
