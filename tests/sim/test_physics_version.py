@@ -6,17 +6,17 @@ without a bump of the version (then record the new fingerprint here, bump
 
 The fingerprint is the reference gait over a **short horizon** (the ``fast``
 preset's settle phase, then 0.05 s of the gait, no rest), not a whole cycle.
-Measured by ``python -m benchmarks.physics_sensitivity`` (2026-12-17, AMD
-EPYC Zen 3; ``docs/results/octopus_validation/physics_sensitivity.log``):
-over a whole cycle plus rest, moving the control by 1e-15 (about one ulp)
-moves dx by up to 0.43 %, as much as 1 % more body friction does (0.23 %),
-so rounding that differs between CPUs (numpy's AVX-512 transcendentals on a
-Xeon against its AVX2 ones here: the one-cycle dx of the earlier fingerprint
-differed by 1.1e-4 relative between the two) cannot be told from a change of
-the physics. Over 0.05 s the same one-ulp move changes dx by at most 7e-13
-relative, dy by 6e-16 m and dphi by 6e-14 rad, while 0.1 % more friction
-changes them by 2e-5 relative, 2e-8 m and 3e-6 rad: the tolerances below
-sit between the two, and the last test checks that such a change is caught.
+Measured by ``python -m benchmarks.physics_sensitivity`` (2026-12-17, AMD EPYC
+Zen 3; ``docs/results/octopus_validation/physics_sensitivity.log``): over a
+whole cycle plus rest, moving the control by 1e-15 (about one ulp) moves dx by
+up to 0.43 %, as much as 1 % more body friction does (0.23 %), so rounding
+that differs between CPUs (not traced; likely numpy's CPU-dispatched
+transcendentals, AVX-512 on the Xeon the earlier fingerprint was recorded on,
+AVX2 here: its one-cycle dx differed by 1.1e-4 relative) cannot be told from a
+change of the physics. Over 0.05 s the same one-ulp move changes dx by at most
+7e-13 relative, dy by 6e-16 m and dphi by 6e-14 rad, while 0.1 % more friction
+changes them by 2e-5 relative, 2e-8 m and 3e-6 rad: the tolerances below sit
+between the two, and the last test checks that such a change is caught.
 """
 
 from __future__ import annotations
