@@ -261,7 +261,7 @@ def run_cma_d0(obj, seed: int, budget: int, batch: int, n_init: int | None) -> l
     ok = np.isfinite(f0)
     if not ok.any():
         raise RuntimeError("cma_d0: every D_0 evaluation failed")
-    best = float(f0[ok].max())
+    best, worst = float(f0[ok].max()), float(f0[ok].min())
     es = cma.CMAEvolutionStrategy(
         u0[int(np.nanargmax(np.where(ok, f0, -np.inf)))], 0.2,
         {"popsize": batch, "bounds": [-1, 1], "seed": seed + 1, "verbose": -9},
@@ -272,10 +272,10 @@ def run_cma_d0(obj, seed: int, budget: int, batch: int, n_init: int | None) -> l
         f = _values(obj.evaluate(xs))
         us.append(xs)
         ys.append(f)
-        worst = np.nanmin(np.concatenate(ys)) if np.isfinite(np.concatenate(ys)).any() else 0.0
-        es.tell(list(xs), list(-np.where(np.isfinite(f), f, worst)))
         if np.isfinite(f).any():
             best = max(best, float(np.nanmax(f)))
+            worst = min(worst, float(np.nanmin(f)))
+        es.tell(list(xs), list(-np.where(np.isfinite(f), f, worst)))
         curve.append(best)
         print(f"      cma_d0 seed {seed}: best {best:+.4f}", flush=True)
     return Curve(curve, np.concatenate(us), np.concatenate(ys))
