@@ -22,7 +22,11 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/duo run --preset local --report --control random
 
+# sim.warm compiles the simulator's kernels into numba's cache in parallel
+# processes first (seconds when the cache is warm; on a fresh checkout it
+# saves the serial compilation the tests would otherwise pay one by one)
 test: $(STAMP)
+	$(BIN)/python -m sim.warm --jobs 2
 	$(BIN)/python -m pytest
 
 test-slow: $(STAMP)
