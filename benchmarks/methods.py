@@ -3,7 +3,7 @@ iteration at d = 216, beside the simulation time of the same batch.
 
     python -m benchmarks.methods [--quick] [--json PATH] [--rows 1000] [--batch 100]
                                  [--methods duo,cma,...] [--duo-widths 256,512]
-                                 [--duo-steps 400/200]
+                                 [--duo-steps 400/200] [--dibo-presets paper]
 
 Every method is told the same ``--rows`` evaluations (uniform controls
 scored by shifted-rotated Ackley-216: the time of a fit does not depend on
@@ -18,7 +18,9 @@ divided by 2 workers (the 2-core machine's dispatch).
 (``duo@256`` ...): how much of an iteration a larger network would cost,
 which sized the ``workstation`` run preset. ``--duo-steps`` adds DUO with
 fewer (or more) Adam steps per fit (``duo@400/200``): what sized the
-Ackley-200 runs of the DiBO protocol.
+Ackley-200 runs of the DiBO protocol. ``--dibo-presets paper`` adds DiBO at
+the authors' sizes (``dibo@paper``: prior 512 x 3, posterior batch 256,
+10,000 candidates per batch of 100): what a faithful-size DiBO costs on a CPU.
 """
 
 from __future__ import annotations
@@ -48,6 +50,8 @@ def main() -> None:
     ap.add_argument("--duo-steps", default="",
                     help="extra DUO denoiser/surrogate Adam steps per fit to time, as "
                          "D/S pairs separated by commas (e.g. 400/200: duo@400/200)")
+    ap.add_argument("--dibo-presets", default="",
+                    help="extra DiBO presets to time, comma-separated (e.g. paper: dibo@paper)")
     a = ap.parse_args()
     rows, batch = (300, 50) if a.quick else (a.rows, a.batch)
     import torch
@@ -89,6 +93,12 @@ def main() -> None:
             ap.error(f"--duo-steps wants D/S pairs such as 400/200, got {pair!r}")
         fewer = cfg.replace(denoiser_steps=ds, surrogate_steps=ss)
         methods[f"duo@{ds}/{ss}"] = lambda fewer=fewer: DUO(fewer)
+    for preset in (x.strip() for x in a.dibo_presets.split(",") if x.strip()):
+        try:
+            dcfg = DiBOConfig.preset(preset, dim=DIM, seed=0, threads=1)
+        except ValueError as e:
+            ap.error(str(e))
+        methods[f"dibo@{preset}"] = lambda dcfg=dcfg: DiBO(dcfg)
     figures: dict = {"rows": rows, "batch": batch, "dim": DIM, "ask_s": {}}
     for name, make in methods.items():
         opt = make()
