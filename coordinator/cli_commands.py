@@ -61,6 +61,15 @@ def run(
     resume: Annotated[
         str | None, typer.Option("--resume", help="continue the interrupted run RUN")
     ] = None,
+    extend_to: Annotated[
+        int | None,
+        typer.Option(
+            "--extend-to",
+            help="with --resume: raise the run's budget to this many iterations and go on "
+            "(a complete run too); the data equal a run started with that budget",
+            min=1,
+        ),
+    ] = None,
     run_dir: RunDir = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress output")] = False,
     with_report: Annotated[
@@ -84,6 +93,8 @@ def run(
         _fail(ConfigError(f"--control must be random, cma or multi_cma, got {control!r}"), 2)
     if control is not None and resume is not None:
         _fail(ConfigError("--control applies to a new run, not to --resume"), 2)
+    if extend_to is not None and resume is None:
+        _fail(ConfigError("--extend-to continues a stored run: give --resume RUN"), 2)
     dispatch = []
     if address is not None:
         dispatch += ["dispatch.backend=ray", f"dispatch.address={address!r}"]
@@ -100,12 +111,14 @@ def run(
             from coordinator.read_api import get_run
 
             run_record = get_run(root, resume)
-            if run_record.status == RunState.COMPLETE:
+            if run_record.status == RunState.COMPLETE and extend_to is None:
                 # nothing to do is not an error (issue 16: it exited 2)
-                typer.echo(f"run {resume} is already complete; nothing to resume")
+                typer.echo(f"run {resume} is already complete; nothing to resume "
+                           "(--extend-to L gives it a larger budget)")
                 return
             progress = RunProgress(run_record.evals_planned, quiet=quiet) if quiet else None
-            result = resume_run(root, resume, dispatch_overrides=tuple(dispatch), progress=progress)
+            result = resume_run(root, resume, dispatch_overrides=tuple(dispatch),
+                                progress=progress, extend_to=extend_to)
         else:
             if config is None and preset is None and not items:
                 raise ConfigError(

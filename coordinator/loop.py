@@ -107,7 +107,9 @@ def _physics_version(config: RunConfig) -> str | None:
     return PHYSICS_VERSION
 
 
-def record_versions(folder: Path, config: RunConfig, resuming: bool) -> None:
+def record_versions(
+    folder: Path, config: RunConfig, resuming: bool, what: str | None = None
+) -> None:
     """Append this start's code and simulator physics versions to
     ``RUN/versions.json`` (issue 16: a resumed run could mix simulator
     versions unrecorded); a resume under another physics version is refused,
@@ -123,7 +125,7 @@ def record_versions(folder: Path, config: RunConfig, resuming: bool) -> None:
         )
     history.append({
         "at": datetime.now(UTC).isoformat(timespec="seconds"),
-        "what": "resume" if resuming else "start",
+        "what": what or ("resume" if resuming else "start"),
         "code_version": _code_version(),
         "physics_version": physics,
     })
@@ -179,12 +181,20 @@ def resume_run(
     dispatch_overrides: tuple[str, ...] = (),
     evaluator: Evaluator | None = None,
     progress: RunProgress | None = None,
+    extend_to: int | None = None,
 ) -> RunResult:
     """Continue an interrupted run from its latest checkpoint.
 
     ``dispatch_overrides`` (``"dispatch.address=auto"`` …) may change where
     simulations run; nothing else of the stored configuration can change.
     The checkpoint is loaded and verified before anything is written.
+
+    ``extend_to`` = L' raises the run's budget to L' iterations (larger than
+    its stored L; the run may be complete or interrupted) and drives it on.
+    No optimizer is told its budget (each proposes from its data and its
+    saved state alone), so the data equal those of a run started with
+    ``budget.iterations = L'`` (tested for every method); ``RUN/versions.json``
+    records the extension.
     """
     store = Store(root)
     try:
@@ -194,15 +204,36 @@ def resume_run(
             if parse_override(item)[0][0] != "dispatch":
                 raise StorageError(f"resume may only override dispatch.* settings, not {item!r}")
             config = validate(apply_override(config.model_dump(mode="json"), item))
-        if run.status == RUN_COMPLETE:
+        if extend_to is not None and extend_to <= config.budget.iterations:
+            raise StorageError(
+                f"run {run_id} plans {config.budget.iterations} iterations; --extend-to must be "
+                f"larger (a run cannot be shortened), got {extend_to}"
+            )
+        if run.status == RUN_COMPLETE and extend_to is None:
             raise StorageError(f"run {run_id} is already complete; nothing to resume")
-        with RunLock(run_folder(store.root, run_id)):
-            record_versions(run_folder(store.root, run_id), config, resuming=True)
+        folder = run_folder(store.root, run_id)
+        with RunLock(folder):
             latest = store.latest_checkpoint(run_id)
             if latest is None:
                 optimizer = build_optimizer(config, run.dim)
             else:
                 optimizer = restore_optimizer(config, run.dim, load_checkpoint(store.root, latest))
+            if extend_to is not None:
+                config = validate(apply_override(
+                    config.model_dump(mode="json"), f"budget.iterations={int(extend_to)}"
+                ))
+            record_versions(
+                folder, config, resuming=True,
+                what=None if extend_to is None else f"extend to {extend_to} iterations",
+            )
+            if extend_to is not None:
+                store.extend_run(
+                    run_id,
+                    config.to_json(),
+                    iterations_planned=config.budget.iterations,
+                    evals_planned=config.budget.total_evals,
+                )
+                (folder / "config.json").write_text(config.to_json())
             store.set_run_status(run_id, RUNNING)
             return _drive(store, run, config, optimizer, latest, evaluator, progress)
     finally:

@@ -168,6 +168,24 @@ class Store:
             row = self._run_row(s, run_id)
             row.status, row.error, row.updated_at = status, error, now()
 
+    def extend_run(
+        self, run_id: str, config_json: str, *, iterations_planned: int, evals_planned: int
+    ) -> None:
+        """Give the run a larger budget (``duo run --resume RUN --extend-to L``):
+        its stored configuration and plan change, its data do not; the run is
+        RUNNING again until the new last iteration is told."""
+        self._writable()
+        with self.session() as s:
+            row = self._run_row(s, run_id)
+            if iterations_planned <= row.iterations_planned:
+                raise StorageError(
+                    f"run {run_id} already plans {row.iterations_planned} iterations; "
+                    f"--extend-to must be larger, got {iterations_planned}"
+                )
+            row.config_json = config_json
+            row.iterations_planned, row.evals_planned = iterations_planned, evals_planned
+            row.status, row.error, row.updated_at = RUNNING, None, now()
+
     def heartbeat(self, run_id: str) -> None:
         """Record that the run's coordinator is alive (``updated_at`` = now)."""
         self._writable()

@@ -132,6 +132,33 @@ def test_resuming_a_complete_run_is_not_an_error(finished_run):
     assert res.exit_code == 0 and "already complete; nothing to resume" in res.output
 
 
+def test_extend_to_gives_a_complete_run_a_larger_budget(tmp_path):
+    """`duo run --resume RUN --extend-to 2` on a finished one-iteration run: the
+    same evaluations as a run started with two iterations; bad uses exit 2/1."""
+    common = ["--quiet", "-s", "optimizer.method=random", "-s", "dispatch.backend=inprocess",
+              "-s", "objective.dim=3", "-s", "seed=5"]
+    roots = {}
+    for name, iters in (("short", 1), ("long", 2)):
+        roots[name] = tmp_path / name
+        res = _invoke("run", "--run-dir", str(roots[name]), *common,
+                      "-s", f"budget.iterations={iters}")
+        assert res.exit_code == 0, res.output
+    (run_id,) = [p.name for p in roots["short"].iterdir() if p.is_dir()]
+    (long_id,) = [p.name for p in roots["long"].iterdir() if p.is_dir()]
+    assert runner.invoke(app, ["run", "--extend-to", "2", "--run-dir", str(roots["short"])]
+                         ).exit_code == 2
+    res = runner.invoke(app, ["run", "--resume", run_id, "--extend-to", "1",
+                              "--run-dir", str(roots["short"])])
+    assert res.exit_code == 1 and "must be larger" in res.output, res.output
+    res = _invoke("run", "--resume", run_id, "--extend-to", "2", "--run-dir", str(roots["short"]))
+    assert res.exit_code == 0 and "48 evaluations" in res.output, res.output
+    q = "SELECT iteration, candidate, control, y FROM evaluations ORDER BY 1, 2"
+    with (sqlite3.connect(roots["short"] / "duo.sqlite") as a,
+          sqlite3.connect(roots["long"] / "duo.sqlite") as b):
+        got, want = a.execute(q).fetchall(), b.execute(q).fetchall()
+    assert len(got) == 48 and got == want
+
+
 def test_db_backup_is_consistent_and_db_check_catches_overwritten_pages(finished_run, tmp_path):
     root, run_id = finished_run
     copy = tmp_path / "copy.sqlite"

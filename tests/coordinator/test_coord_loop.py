@@ -260,6 +260,45 @@ def test_baseline_methods_run_and_resume_exactly(tmp_path, method, cls):
     (run,) = list_runs(root)
     resume_run(root, run.id, progress=_quiet(cfg))
     _assert_same_data(root, run.id, ref_root, ref.run_id)
+    # a complete run of one iteration, extended to two, is the two-iteration run
+    short_root = tmp_path / "extended"
+    cfg = _config(short_root, *extra, "budget.iterations=1", duo=duo)
+    short = start_run(cfg, progress=_quiet(cfg))
+    assert short.evaluations == 18
+    resume_run(short_root, short.run_id, progress=_quiet(cfg), extend_to=2)
+    _assert_same_data(short_root, short.run_id, ref_root, ref.run_id)
+
+
+def test_a_complete_run_extended_equals_a_run_started_with_the_larger_budget(tmp_path, reference):
+    """`duo run --resume RUN --extend-to L`: DUO told nothing of its budget, so a
+    finished one-iteration run driven on to two iterations holds the reference
+    run's data bit for bit; its plan, status and versions say so, and a budget
+    that is not larger is refused before anything is written."""
+    import json
+
+    cfg = _config(tmp_path, "budget.iterations=1")
+    short = start_run(cfg, progress=_quiet(cfg))
+    assert run_progress(tmp_path, short.run_id).run.status == "COMPLETE"
+    db = tmp_path / "duo.sqlite"
+    before = hashlib.sha256(db.read_bytes()).hexdigest()
+    for bad in (1, 0):
+        with pytest.raises(StorageError, match="must be larger"):
+            resume_run(tmp_path, short.run_id, progress=_quiet(cfg), extend_to=bad)
+    assert hashlib.sha256(db.read_bytes()).hexdigest() == before
+    result = resume_run(tmp_path, short.run_id, progress=_quiet(cfg), extend_to=2)
+    assert result.evaluations == 26
+    _assert_same_data(tmp_path, short.run_id, reference[0], reference[1].run_id)
+    p = run_progress(tmp_path, short.run_id)
+    assert p.run.status == "COMPLETE"
+    assert (p.iterations_planned, p.evals_planned) == (2, 26)
+    assert p.run.config.budget.iterations == 2
+    folder = tmp_path / short.run_id
+    assert json.loads((folder / "config.json").read_text())["budget"]["iterations"] == 2
+    whats = [v["what"] for v in json.loads((folder / "versions.json").read_text())]
+    assert whats == ["start", "extend to 2 iterations"]
+    # the control: without the extension the same run would have stayed short
+    with pytest.raises(StorageError, match="already complete"):
+        resume_run(tmp_path, short.run_id)
 
 
 def test_a_dead_coordinator_shows_as_stale_and_resume_takes_it_over(tmp_path):
