@@ -24,10 +24,17 @@ demo: $(STAMP)
 
 # sim.warm compiles the simulator's kernels into numba's cache in parallel
 # processes first (seconds when the cache is warm; on a fresh checkout it
-# saves the serial compilation the tests would otherwise pay one by one)
+# saves the serial compilation the tests would otherwise pay one by one).
+# The suite then runs on two pytest-xdist workers, a test file per worker
+# at a time (module fixtures are built once). The schemathesis file runs on
+# its own: its generated cases share one test id, and xdist reports (and
+# may run) only one case per id. TEST_WORKERS=0 runs everything serially.
+TEST_WORKERS ?= 2
+FUZZ := tests/api/test_schema_fuzz.py
 test: $(STAMP)
 	$(BIN)/python -m sim.warm --jobs 2
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile --ignore=$(FUZZ)
+	$(BIN)/python -m pytest $(FUZZ)
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow
