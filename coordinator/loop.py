@@ -218,15 +218,14 @@ def resume_run(
                 optimizer = build_optimizer(config, run.dim)
             else:
                 optimizer = restore_optimizer(config, run.dim, load_checkpoint(store.root, latest))
-            if extend_to is not None:
-                config = validate(apply_override(
-                    config.model_dump(mode="json"), f"budget.iterations={int(extend_to)}"
-                ))
             record_versions(
                 folder, config, resuming=True,
                 what=None if extend_to is None else f"extend to {extend_to} iterations",
             )
             if extend_to is not None:
+                config = validate(apply_override(
+                    config.model_dump(mode="json"), f"budget.iterations={int(extend_to)}"
+                ))
                 store.extend_run(
                     run_id,
                     config.to_json(),

@@ -173,15 +173,12 @@ class Store:
     ) -> None:
         """Give the run a larger budget (``duo run --resume RUN --extend-to L``):
         its stored configuration and plan change, its data do not; the run is
-        RUNNING again until the new last iteration is told."""
+        RUNNING again until the new last iteration is told. The caller
+        (:func:`coordinator.loop.resume_run`) has refused a budget that is not
+        larger before anything was written."""
         self._writable()
         with self.session() as s:
             row = self._run_row(s, run_id)
-            if iterations_planned <= row.iterations_planned:
-                raise StorageError(
-                    f"run {run_id} already plans {row.iterations_planned} iterations; "
-                    f"--extend-to must be larger, got {iterations_planned}"
-                )
             row.config_json = config_json
             row.iterations_planned, row.evals_planned = iterations_planned, evals_planned
             row.status, row.error, row.updated_at = RUNNING, None, now()

@@ -144,7 +144,6 @@ def test_extend_to_gives_a_complete_run_a_larger_budget(tmp_path):
                       "-s", f"budget.iterations={iters}")
         assert res.exit_code == 0, res.output
     (run_id,) = [p.name for p in roots["short"].iterdir() if p.is_dir()]
-    (long_id,) = [p.name for p in roots["long"].iterdir() if p.is_dir()]
     assert runner.invoke(app, ["run", "--extend-to", "2", "--run-dir", str(roots["short"])]
                          ).exit_code == 2
     res = runner.invoke(app, ["run", "--resume", run_id, "--extend-to", "1",
