@@ -142,7 +142,8 @@ def run(
     typer.echo(f"checkpoints: {result.run_folder / 'checkpoints'}")
     control_id = None
     if control is not None:
-        typer.echo(f"control: {control} search, same objective, budget and seed")
+        typer.echo(f"control: {control} search, same objective, budget and seed "
+                   "(a D_0 equal to the run's is copied from it, not simulated again)")
         try:
             ccfg = cfg.model_copy(
                 update={
@@ -150,7 +151,7 @@ def run(
                     "optimizer": cfg.optimizer.model_copy(update={"method": control}),
                 }
             )
-            cres = start_run(ccfg, progress=progress)
+            cres = start_run(ccfg, progress=progress, reuse_from=result.run_id)
         except (ConfigError, StorageError) as err:
             _fail(err, 1)
         control_id = cres.run_id

@@ -29,9 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
+from contract.objective import EvalStatus, EvaluationBatch
 from contract.threads import set_torch_threads
 from coordinator.checkpoint import delete_checkpoint_file, load_checkpoint, save_checkpoint
 from coordinator.config import (
+    ConfigError,
     RunConfig,
     apply_override,
     default_run_dir,
@@ -48,6 +50,7 @@ from coordinator.store import (
     PENDING,
     PROPOSED,
     TOLD,
+    NotFoundError,
     RunRecord,
     StorageError,
     Store,
@@ -140,6 +143,7 @@ def start_run(
     evaluator: Evaluator | None = None,
     progress: RunProgress | None = None,
     run_id: str | None = None,
+    reuse_from: str | None = None,
 ) -> RunResult:
     """Create a run in ``config.run_dir`` and drive it to completion.
 
@@ -147,11 +151,21 @@ def start_run(
     checked before the run is created, so a bad configuration leaves nothing
     behind. ``evaluator`` overrides the one ``config.dispatch`` describes (and
     is then not closed here).
+
+    ``reuse_from`` names a run of the same store and the same objective whose
+    results are copied instead of simulated wherever this run proposes,
+    at the same iteration and candidate index, a bitwise equal control: the
+    simulator is deterministic, so the copy is the value a simulation would
+    give (tested). A control run (``duo run --control``) shares its D_0 with
+    the run it controls this way; rows so filled name ``reused:RUN`` as
+    their worker.
     """
     dim = objective_dim(config.objective)
     optimizer = build_optimizer(config, dim)
     store = Store(config.run_dir, create=True)
     try:
+        if reuse_from is not None:
+            _check_donor(store, reuse_from, config)
         run_id = run_id or _new_run_id(config)
         folder = run_folder(store.root, run_id)
         with RunLock(folder):
@@ -169,9 +183,59 @@ def start_run(
                 evals_planned=config.budget.total_evals,
                 code_version=_code_version(),
             )
-            return _drive(store, run, config, optimizer, None, evaluator, progress)
+            return _drive(
+                store, run, config, optimizer, None, evaluator, progress, donor=reuse_from
+            )
     finally:
         store.close()
+
+
+def _check_donor(store: Store, donor: str, config: RunConfig) -> None:
+    """Refuse a ``reuse_from`` run that is missing or has another objective."""
+    try:
+        record = store.get_run(donor)
+    except NotFoundError as err:
+        raise ConfigError(f"reuse_from: {err}") from err
+    if record.config.objective.model_dump() != config.objective.model_dump():
+        raise ConfigError(
+            f"reuse_from: run {donor} has another objective ({record.objective}); "
+            "its results are not this run's"
+        )
+
+
+def _reuse_results(
+    store: Store, run_id: str, index: int, controls: np.ndarray, pending: np.ndarray, donor: str
+) -> np.ndarray:
+    """Copy the donor's finished results for the pending candidates whose control
+    equals (bitwise) the donor's at the same iteration and index; return the
+    candidates still to simulate."""
+    stored = {r.candidate: r for r in store.evaluations(donor, iteration=index)}
+    left = []
+    for cand in pending:
+        r = stored.get(int(cand))
+        if (
+            r is None
+            or r.status not in (COMPLETE, FAILED)
+            or r.control.tobytes() != np.ascontiguousarray(controls[cand], np.float64).tobytes()
+        ):
+            left.append(int(cand))
+            continue
+        ok = r.status == COMPLETE
+        info = {k: np.array([v], np.float64) for k, v in r.info.items()}
+        for k in ("dx_m", "dy_m", "dphi_rad"):
+            if getattr(r, k) is not None:
+                info[k] = np.array([getattr(r, k)], np.float64)
+        batch = EvaluationBatch(
+            values=np.array([r.y if ok else np.nan], np.float64),
+            status=np.array([EvalStatus.OK if ok else EvalStatus.FAILED], np.int8),
+            reasons=("" if ok else (r.reason or "failed"),),
+            info=info,
+        )
+        store.record_results(
+            run_id, index, [int(cand)], batch, worker=f"reused:{donor}",
+            wall_s=r.wall_s or 0.0, attempts=r.attempts or 1,
+        )
+    return np.array(left, dtype=np.int64)
 
 
 def resume_run(
@@ -285,6 +349,7 @@ def _drive(
     resume_from,
     evaluator,
     progress: RunProgress | None,
+    donor: str | None = None,
 ) -> RunResult:
     run_id, root = run.id, store.root
     set_torch_threads(config.torch_threads)
@@ -328,6 +393,7 @@ def _drive(
                 progress,
                 index,
                 resume=has_candidates and index == first,
+                donor=donor,
             )
         store.set_run_status(run_id, RUN_COMPLETE)
     except BaseException as err:
@@ -427,6 +493,7 @@ def _iteration(
     progress: RunProgress,
     index: int,
     resume: bool,
+    donor: str | None = None,
 ) -> None:
     budget, method = config.budget, config.optimizer.method
     n = budget.n_initial if index == 0 else budget.evals_per_iteration
@@ -459,6 +526,8 @@ def _iteration(
         if records is None
         else np.array([r.candidate for r in records if r.status == PENDING], dtype=np.int64)
     )
+    if donor is not None and len(pending):
+        pending = _reuse_results(store, run_id, index, controls, pending, donor)
     size = config.dispatch.batch_size
     progress.start_dispatch(len(controls), len(controls) - len(pending))
     t_dispatch = time.perf_counter()

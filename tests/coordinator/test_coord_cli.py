@@ -9,6 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from coordinator.cli import app
+from coordinator.store import Store
 
 runner = CliRunner()
 
@@ -121,6 +122,11 @@ def test_run_with_a_random_search_control(tmp_path):
     assert methods == {"duo", "random"}
     (main,) = [r for r in runs if "random-control" not in r]
     assert (root / main / "report" / "vs_control.png").stat().st_size > 5_000
+    (ctl,) = [r for r in runs if "random-control" in r]
+    with Store(root, readonly=True) as store:  # the shared D_0 is copied, not simulated
+        workers = {(r.iteration, r.worker) for r in store.evaluations(ctl)}
+    assert {w for i, w in workers if i == 0} == {f"reused:{main}"}
+    assert all(not w.startswith("reused:") for i, w in workers if i > 0)
     bad = runner.invoke(app, ["run", "--preset", "local", "--control", "bogus",
                               "--run-dir", str(root)])
     assert bad.exit_code == 2

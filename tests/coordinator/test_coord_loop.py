@@ -234,6 +234,46 @@ def test_random_search_runs_through_the_same_loop(tmp_path):
     assert type(load_optimizer(tmp_path, result.run_id).optimizer).__name__ == "RandomSearch"
 
 
+def _workers(root, run_id):
+    with Store(root, readonly=True) as store:
+        return [(r.iteration, r.worker) for r in store.evaluations(run_id)]
+
+
+def test_a_control_run_copies_the_d0_it_shares_and_equals_a_simulated_one(tmp_path):
+    """`reuse_from`: a random-search control copies the DUO run's D_0 (same seed,
+    bitwise equal controls) instead of simulating it, and its data equal those
+    of the same control simulated from scratch; a donor whose D_0 differs (another
+    seed) gives nothing, and a donor with another objective is refused."""
+    root, fresh = tmp_path / "a", tmp_path / "b"
+    main = start_run(_config(root), progress=_quiet(_config(root)))
+    other_seed = start_run(_config(root, "seed=4"), progress=_quiet(_config(root)))
+    control = _config(root, "optimizer.method=random", "name=c", duo=False)
+    copied = start_run(control, progress=_quiet(control), reuse_from=main.run_id)
+    alone = _config(fresh, "optimizer.method=random", "name=c", duo=False)
+    simulated = start_run(alone, progress=_quiet(alone))
+    _assert_same_data(root, copied.run_id, fresh, simulated.run_id)
+    with Store(root, readonly=True) as a, Store(fresh, readonly=True) as b:
+        fields = ("y", "status", "reason", "dx_m", "dy_m", "dphi_rad", "info", "attempts")
+        pick = lambda r: tuple(getattr(r, f) for f in fields)  # noqa: E731
+        assert [pick(r) for r in a.evaluations(copied.run_id)] == [
+            pick(r) for r in b.evaluations(simulated.run_id)
+        ]
+    workers = _workers(root, copied.run_id)
+    assert [w for i, w in workers if i == 0] == [f"reused:{main.run_id}"] * 10
+    assert not any(w.startswith("reused:") for i, w in workers if i > 0)
+    # the broken variant: a donor whose D_0 is another draw copies nothing
+    none = start_run(control, progress=_quiet(control), reuse_from=other_seed.run_id)
+    _assert_same_data(root, none.run_id, fresh, simulated.run_id)
+    assert not any(w.startswith("reused:") for _, w in _workers(root, none.run_id))
+    n_runs = len(list_runs(root))
+    with pytest.raises(ValueError, match="another objective"):
+        start_run(_config(root, "optimizer.method=random", "objective.dim=5", duo=False),
+                  reuse_from=main.run_id)
+    with pytest.raises(ValueError, match="no run"):
+        start_run(control, reuse_from="nope")
+    assert len(list_runs(root)) == n_runs
+
+
 @pytest.mark.parametrize(
     "method, cls",
     [("cma", "CMAES"), ("multi_cma", "MultiCMAES"), ("diffbbo", "DiffBBO"), ("dibo", "DiBO"),
