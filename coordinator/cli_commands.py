@@ -89,6 +89,7 @@ def run(
     from coordinator.progress import RunProgress
 
     items = list(overrides or [])
+    ctl = None
     if control is not None and control not in ("random", "cma", "multi_cma"):
         _fail(ConfigError(f"--control must be random, cma or multi_cma, got {control!r}"), 2)
     if control is not None and resume is not None:
@@ -129,7 +130,17 @@ def run(
                 items.append(f"run_dir={str(run_dir)!r}")
             cfg = load_run_config(config, preset, tuple(items + dispatch))
             progress = RunProgress(cfg.budget.total_evals, quiet=quiet) if quiet else None
-            result = start_run(cfg, progress=progress)
+            if control is not None:
+                from coordinator.control import ControlRun, control_config
+
+                ctl = ControlRun(control_config(cfg, control))
+            try:
+                result = start_run(cfg, progress=progress,
+                                   on_iteration=ctl.on_iteration if ctl else None)
+            except BaseException:
+                if ctl is not None:
+                    ctl.stop()
+                raise
     except ConfigError as err:
         _fail(err, 2)
     except StorageError as err:
@@ -141,18 +152,14 @@ def run(
     typer.echo(f"store: {result.store_path}")
     typer.echo(f"checkpoints: {result.run_folder / 'checkpoints'}")
     control_id = None
-    if control is not None:
-        typer.echo(f"control: {control} search, same objective, budget and seed "
-                   "(a D_0 equal to the run's is copied from it, not simulated again)")
+    if ctl is not None:
+        where = (f"beside the run since its D_0, log {ctl.log_path}" if ctl.log_path
+                 else "after the run")
+        typer.echo(f"control: {control} search, same objective, budget and seed, {where} "
+                   "(the shared D_0 is copied, not simulated again)")
         try:
-            ccfg = cfg.model_copy(
-                update={
-                    "name": f"{cfg.name}-{control}-control",
-                    "optimizer": cfg.optimizer.model_copy(update={"method": control}),
-                }
-            )
-            cres = start_run(ccfg, progress=progress, reuse_from=result.run_id)
-        except (ConfigError, StorageError) as err:
+            cres = ctl.wait(result, progress=progress)
+        except (ConfigError, StorageError, RuntimeError) as err:
             _fail(err, 1)
         control_id = cres.run_id
         typer.echo(f"control run {cres.run_id}: {cres.evaluations} evaluations, "

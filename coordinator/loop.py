@@ -23,6 +23,7 @@ import json
 import logging
 import secrets
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -89,7 +90,7 @@ def run_folder(config_root: Path, run_id: str) -> Path:
     return Path(config_root) / run_id
 
 
-def _new_run_id(config: RunConfig) -> str:
+def new_run_id(config: RunConfig) -> str:
     stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
     label = "".join(c if c.isalnum() or c in "-_" else "-" for c in (config.name or "run"))[:40]
     return f"{label}-{stamp}-{secrets.token_hex(2)}"
@@ -144,6 +145,7 @@ def start_run(
     progress: RunProgress | None = None,
     run_id: str | None = None,
     reuse_from: str | None = None,
+    on_iteration: Callable[[str, int], None] | None = None,
 ) -> RunResult:
     """Create a run in ``config.run_dir`` and drive it to completion.
 
@@ -158,7 +160,8 @@ def start_run(
     simulator is deterministic, so the copy is the value a simulation would
     give (tested). A control run (``duo run --control``) shares its D_0 with
     the run it controls this way; rows so filled name ``reused:RUN`` as
-    their worker.
+    their worker. ``on_iteration(run_id, index)`` is called after each
+    iteration is stored (``coordinator.control`` starts a control run there).
     """
     dim = objective_dim(config.objective)
     optimizer = build_optimizer(config, dim)
@@ -166,7 +169,7 @@ def start_run(
     try:
         if reuse_from is not None:
             _check_donor(store, reuse_from, config)
-        run_id = run_id or _new_run_id(config)
+        run_id = run_id or new_run_id(config)
         folder = run_folder(store.root, run_id)
         with RunLock(folder):
             (folder / "config.json").write_text(config.to_json())
@@ -184,7 +187,8 @@ def start_run(
                 code_version=_code_version(),
             )
             return _drive(
-                store, run, config, optimizer, None, evaluator, progress, donor=reuse_from
+                store, run, config, optimizer, None, evaluator, progress, donor=reuse_from,
+                on_iteration=on_iteration,
             )
     finally:
         store.close()
@@ -350,6 +354,7 @@ def _drive(
     evaluator,
     progress: RunProgress | None,
     donor: str | None = None,
+    on_iteration: Callable[[str, int], None] | None = None,
 ) -> RunResult:
     run_id, root = run.id, store.root
     set_torch_threads(config.torch_threads)
@@ -395,6 +400,8 @@ def _drive(
                 resume=has_candidates and index == first,
                 donor=donor,
             )
+            if on_iteration is not None:
+                on_iteration(run_id, index)
         store.set_run_status(run_id, RUN_COMPLETE)
     except BaseException as err:
         status = RUN_FAILED if isinstance(err, Exception) else RUNNING
