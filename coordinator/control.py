@@ -102,8 +102,10 @@ class ControlRun:
                              progress=progress)
         try:
             rc = self._proc.wait()
-        finally:
-            self._log.close()
+        except BaseException:  # Ctrl-C while waiting: the child stops too (resumable)
+            self.stop()
+            raise
+        self._log.close()
         if rc != 0:
             tail = self.log_path.read_text()[-2000:]
             raise RuntimeError(
