@@ -138,8 +138,9 @@ def run(
                 result = start_run(cfg, progress=progress,
                                    on_iteration=ctl.on_iteration if ctl else None)
             except BaseException:
-                if ctl is not None:
-                    ctl.stop()
+                if ctl is not None and ctl.stop():
+                    typer.echo(f"control run {ctl.run_id} stopped; it resumes with "
+                               f"`duo run --resume {ctl.run_id}`", err=True)
                 raise
     except ConfigError as err:
         _fail(err, 2)
@@ -153,14 +154,20 @@ def run(
     typer.echo(f"checkpoints: {result.run_folder / 'checkpoints'}")
     control_id = None
     if ctl is not None:
-        where = (f"beside the run since its D_0, log {ctl.log_path}" if ctl.log_path
+        where = (f"beside the run since its D_0 (log {ctl.log_path})" if ctl.log_path
                  else "after the run")
-        typer.echo(f"control: {control} search, same objective, budget and seed, {where} "
-                   "(the shared D_0 is copied, not simulated again)")
+        typer.echo(f"control: {control} search, same objective, budget and seed, {where}")
         try:
             cres = ctl.wait(result, progress=progress)
         except (ConfigError, StorageError, RuntimeError) as err:
             _fail(err, 1)
+        if ctl.child_rc:
+            typer.echo(f"(its child process had exited with {ctl.child_rc}, see the log; "
+                       "it was carried on here)")
+        from coordinator.control import copied_count
+
+        typer.echo(f"control: {copied_count(result.store_path.parent, cres.run_id)} of its "
+                   f"{cres.evaluations} evaluations copied from the run (equal controls)")
         control_id = cres.run_id
         typer.echo(f"control run {cres.run_id}: {cres.evaluations} evaluations, "
                    f"best y {cres.best_y}")

@@ -195,7 +195,8 @@ def start_run(
 
 
 def _check_donor(store: Store, donor: str, config: RunConfig) -> None:
-    """Refuse a ``reuse_from`` run that is missing or has another objective."""
+    """Refuse a ``reuse_from`` run that is missing, has another objective or was
+    made by another code version (whose simulator may give other numbers)."""
     try:
         record = store.get_run(donor)
     except NotFoundError as err:
@@ -205,10 +206,16 @@ def _check_donor(store: Store, donor: str, config: RunConfig) -> None:
             f"reuse_from: run {donor} has another objective ({record.objective}); "
             "its results are not this run's"
         )
+    if record.code_version != _code_version():
+        raise ConfigError(
+            f"reuse_from: run {donor} was made by code {record.code_version}, this is "
+            f"{_code_version()}; its results are not reused"
+        )
 
 
 def _reuse_results(
-    store: Store, run_id: str, index: int, controls: np.ndarray, pending: np.ndarray, donor: str
+    store: Store, run_id: str, index: int, controls: np.ndarray, pending: np.ndarray, donor: str,
+    progress: RunProgress,
 ) -> np.ndarray:
     """Copy the donor's finished results for the pending candidates whose control
     equals (bitwise) the donor's at the same iteration and index; return the
@@ -239,6 +246,7 @@ def _reuse_results(
             run_id, index, [int(cand)], batch, worker=f"reused:{donor}",
             wall_s=r.wall_s or 0.0, attempts=r.attempts or 1,
         )
+        progress.evaluated(1, r.y if ok else None)
     return np.array(left, dtype=np.int64)
 
 
@@ -534,7 +542,9 @@ def _iteration(
         else np.array([r.candidate for r in records if r.status == PENDING], dtype=np.int64)
     )
     if donor is not None and len(pending):
-        pending = _reuse_results(store, run_id, index, controls, pending, donor)
+        t0 = time.perf_counter()
+        pending = _reuse_results(store, run_id, index, controls, pending, donor, progress)
+        persist_s += time.perf_counter() - t0
     size = config.dispatch.batch_size
     progress.start_dispatch(len(controls), len(controls) - len(pending))
     t_dispatch = time.perf_counter()

@@ -17,7 +17,7 @@ from coordinator.store.records import (
     RunRecord,
     RunState,
 )
-from coordinator.store.store import DB_NAME, NotFoundError, Store
+from coordinator.store.store import DB_NAME, NotFoundError, Store, store_path
 
 __all__ = [
     "COMPLETE",
@@ -38,6 +38,7 @@ __all__ = [
     "RunRecord",
     "StorageError",
     "Store",
+    "store_path",
     "head_revision",
     "upgrade",
 ]

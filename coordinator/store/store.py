@@ -54,6 +54,13 @@ class NotFoundError(StorageError, KeyError):
         return str(self.args[0]) if self.args else ""
 
 
+def store_path(root: Path | str) -> Path:
+    """The SQLite file of a run folder (``ROOT/duo.sqlite``), or ``root`` itself
+    when it names a ``.sqlite`` file; its parent is the store's root."""
+    root = Path(root)
+    return root if root.suffix == ".sqlite" else root / DB_NAME
+
+
 def now() -> datetime:
     """UTC wall clock, naive (SQLite has no time zones; the store is UTC throughout)."""
     return datetime.now(UTC).replace(tzinfo=None)
@@ -79,8 +86,7 @@ class Store:
     """
 
     def __init__(self, root: Path | str, create: bool = False, readonly: bool = False) -> None:
-        root = Path(root)
-        self.path = root if root.suffix == ".sqlite" else root / DB_NAME
+        self.path = store_path(root)
         self.root = self.path.parent
         self.readonly = readonly
         create = create and not readonly

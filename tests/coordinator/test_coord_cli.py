@@ -123,9 +123,11 @@ def test_run_with_a_random_search_control(tmp_path):
     (main,) = [r for r in runs if "random-control" not in r]
     assert (root / main / "report" / "vs_control.png").stat().st_size > 5_000
     (ctl,) = [r for r in runs if "random-control" in r]
-    # it ran beside the main run, in a child process, from the main run's D_0 on
+    # it started beside the main run, in a child process, once the D_0 was stored
+    # (whether the child or, after the hand-over, this process finished it
+    # depends on the machine's load: both give the same data, test_coord_control)
     assert "beside the run since its D_0" in res.output
-    assert f"control run {ctl}" in (root / main / "control.log").read_text()
+    assert (root / main / "control.log").exists() and ctl.startswith("run-random-control-")
     with Store(root, readonly=True) as store:  # the shared D_0 is copied, not simulated
         workers = {(r.iteration, r.worker) for r in store.evaluations(ctl)}
     assert {w for i, w in workers if i == 0} == {f"reused:{main}"}
@@ -133,25 +135,6 @@ def test_run_with_a_random_search_control(tmp_path):
     bad = runner.invoke(app, ["run", "--preset", "local", "--control", "bogus",
                               "--run-dir", str(root)])
     assert bad.exit_code == 2
-
-
-def test_a_failing_control_child_is_reported_with_its_log(tmp_path):
-    """The control's child process fails (here: its donor does not exist): `wait`
-    raises with the log's tail, and the main run's folder keeps the log."""
-    from coordinator.config import load_config
-    from coordinator.control import ControlRun
-    from coordinator.loop import RunResult
-
-    root = tmp_path / "runs"
-    cfg = load_config(overrides=[f"run_dir={str(root)!r}", "optimizer.method=random",
-                                 "dispatch.backend=inprocess", "objective.dim=3"])
-    (root / "nope").mkdir(parents=True)
-    ctl = ControlRun(cfg, idle=False)  # not starved by whatever else runs here
-    ctl.on_iteration("nope", 0)
-    main = RunResult("nope", root / "duo.sqlite", root / "nope", None, 0, 0)
-    with pytest.raises(RuntimeError, match="exited with 1(.|\n)*no run 'nope'"):
-        ctl.wait(main)
-    assert (root / "nope" / "control.log").exists()
 
 
 def test_resuming_a_complete_run_is_not_an_error(finished_run):
