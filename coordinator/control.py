@@ -12,12 +12,14 @@ child process as soon as the main run's D_0 is stored, at Linux
 the main run leaves idle, chiefly the second core while DUO trains on one
 torch thread. It is not free: Ray runs every worker at nice 15, and against
 that a ``SCHED_IDLE`` process still gets a few percent of a shared core.
-When the main run ends, a child still running is stopped (SIGINT; the run
-is resumable) and its run is carried on in this process at normal
-priority, because an unprivileged process cannot leave ``SCHED_IDLE``
-again; ``duo run --resume`` of an interrupted run gives the data of an
-uninterrupted one. If the child failed (say, it was starved past a
-timeout), the same resume carries it on; a real error then shows here.
+When the main run ends, a child still running is left to finish as long
+as it keeps storing results (on an idle machine ``SCHED_IDLE`` costs it
+nothing); once it stores nothing for 30 s it is stopped (SIGINT; the run is
+resumable) and carried on in this process at normal priority, because an
+unprivileged process cannot leave ``SCHED_IDLE`` again; ``duo run
+--resume`` of an interrupted run gives the data of an uninterrupted one.
+If the child failed (say, it was starved past a timeout), the same resume
+carries it on; a real error then shows here.
 
 With ``dispatch.address`` set (a Ray cluster) the control runs after the
 main run, in this process: the cluster's scheduler, not the local CPU
@@ -34,13 +36,22 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 from coordinator.config import RunConfig
 from coordinator.loop import RunResult, new_run_id, resume_run, run_folder, start_run
 from coordinator.optimizers import build_optimizer, objective_dim
 from coordinator.progress import RunProgress
-from coordinator.store import NotFoundError, RunState, Store, store_path
+from coordinator.store import (
+    COMPLETE,
+    FAILED,
+    NotFoundError,
+    RunState,
+    StorageError,
+    Store,
+    store_path,
+)
 
 log = logging.getLogger(__name__)
 
@@ -131,10 +142,17 @@ class ControlRun:
         if self.idle:
             _lowest_priority(self._proc.pid)
 
-    def wait(self, main: RunResult, progress: RunProgress | None = None) -> RunResult:
+    def wait(
+        self, main: RunResult, progress: RunProgress | None = None, stall_s: float = 30.0
+    ) -> RunResult:
         """The control's result, carried to completion in this process if the
-        child did not finish it (or never started). Errors of the control itself
-        (``ConfigError``, ``StorageError`` …) propagate; it stays resumable."""
+        child does not finish it (or never started). Errors of the control itself
+        (``ConfigError``, ``StorageError`` …) propagate; it stays resumable.
+
+        A child still running is left to finish while it stores results (on an
+        otherwise idle machine ``SCHED_IDLE`` costs it nothing); once it has
+        stored none for ``stall_s`` seconds it is stopped and carried on here."""
+        self._await_child(stall_s)
         self._end_child()
         status = None  # the child never created the run (or even the store)
         if store_path(self.root).exists():
@@ -153,6 +171,35 @@ class ControlRun:
             return start_run(self.config, run_id=self.run_id, reuse_from=main.run_id,
                              progress=progress)
         return resume_run(self.root, self.run_id, progress=progress)
+
+    def _await_child(self, stall_s: float) -> None:
+        """Return when the child has ended or stored nothing new for ``stall_s`` s."""
+        if self._proc is None or stall_s <= 0:
+            return
+        last, since = None, time.monotonic()
+        while self._proc.poll() is None:
+            done = self._stored()
+            if done != last:
+                last, since = done, time.monotonic()
+            elif time.monotonic() - since > stall_s:
+                log.info("control %s stored nothing for %.0f s: carried on here",
+                         self.run_id, stall_s)
+                return
+            try:
+                self._proc.wait(timeout=1.0)
+            except subprocess.TimeoutExpired:
+                pass
+
+    def _stored(self) -> int | None:
+        """The control's finished evaluations in the store (None: no run yet)."""
+        if not store_path(self.root).exists():
+            return None
+        try:
+            with Store(self.root, readonly=True) as store:
+                counts = store.status_counts(self.run_id)
+        except StorageError:  # not created yet, or a busy store: no news
+            return None
+        return counts[COMPLETE] + counts[FAILED]
 
     def stop(self) -> bool:
         """Stop a running child (the main run failed or was interrupted); True if

@@ -68,12 +68,25 @@ def test_a_control_still_running_when_the_run_ends_is_carried_on_here(tmp_path, 
             pass
         assert time.monotonic() < deadline, (root / main.run_id / "control.log").read_text()
         time.sleep(0.1)
-    result = ctl.wait(main, progress=_quiet(cfg))
+    result = ctl.wait(main, progress=_quiet(cfg), stall_s=0)  # hand it over now
     assert ctl.child_rc is None  # it was stopped, not finished
     assert result.evaluations == 24
     ref_cfg = control_config(_cfg(fresh), "cma")
     ref = start_run(ref_cfg, progress=_quiet(ref_cfg))
     _same_data(root, result.run_id, fresh, ref.run_id)
+
+
+def test_a_child_that_keeps_storing_results_is_left_to_finish(tmp_path, child_env):
+    root, fresh = tmp_path / "a", tmp_path / "b"
+    cfg = _cfg(root)
+    main = start_run(cfg, progress=_quiet(cfg))
+    ctl = ControlRun(control_config(cfg, "cma"), idle=False)
+    ctl.on_iteration(main.run_id, 0)
+    result = ctl.wait(main, progress=_quiet(cfg), stall_s=60)
+    assert ctl.child_rc == 0 and result.evaluations == 24
+    assert "control run" in (root / main.run_id / "control.log").read_text()
+    ref_cfg = control_config(_cfg(fresh), "cma")
+    _same_data(root, result.run_id, fresh, start_run(ref_cfg, progress=_quiet(ref_cfg)).run_id)
 
 
 def test_a_failing_child_is_carried_on_here_where_its_error_shows(tmp_path, child_env):
