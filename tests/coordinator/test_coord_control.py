@@ -78,14 +78,14 @@ def test_a_control_still_running_when_the_run_ends_is_carried_on_here(tmp_path, 
 
 def test_a_child_that_keeps_storing_results_is_left_to_finish(tmp_path, child_env):
     root, fresh = tmp_path / "a", tmp_path / "b"
-    cfg = _cfg(root)
+    cfg = _cfg(root, "objective.kwargs={threshold = 0.3}")  # no delay needed here
     main = start_run(cfg, progress=_quiet(cfg))
     ctl = ControlRun(control_config(cfg, "cma"), idle=False)
     ctl.on_iteration(main.run_id, 0)
     result = ctl.wait(main, progress=_quiet(cfg), stall_s=60)
     assert ctl.child_rc == 0 and result.evaluations == 24
     assert "control run" in (root / main.run_id / "control.log").read_text()
-    ref_cfg = control_config(_cfg(fresh), "cma")
+    ref_cfg = control_config(_cfg(fresh, "objective.kwargs={threshold = 0.3}"), "cma")
     _same_data(root, result.run_id, fresh, start_run(ref_cfg, progress=_quiet(ref_cfg)).run_id)
 
 
