@@ -10,17 +10,15 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
+from support.coord_support import RESULT_FIELDS, assert_same_data, result_rows, subprocess_env
 
 from coordinator.config import load_config
 from coordinator.control import ControlRun, _lowest_priority, control_config, copied_count
 from coordinator.loop import RunResult, start_run
 from coordinator.progress import RunProgress
-from coordinator.read_api import evaluation_arrays, run_progress
-from coordinator.store import NotFoundError, Store
-
-TESTS = Path(__file__).resolve().parents[1]
+from coordinator.read_api import run_progress
+from coordinator.store import NotFoundError
 
 
 def _cfg(root, *extra):
@@ -37,18 +35,10 @@ def _quiet(cfg):
     return RunProgress(cfg.budget.total_evals, quiet=True)
 
 
-def _same_data(root_a, run_a, root_b, run_b):
-    a, b = evaluation_arrays(root_a, run_a), evaluation_arrays(root_b, run_b)
-    for x, y in zip((a.iteration, a.candidate, a.controls, a.y, a.status),
-                    (b.iteration, b.candidate, b.controls, b.y, b.status), strict=True):
-        np.testing.assert_array_equal(x, y)
-
-
 @pytest.fixture
 def child_env(monkeypatch):
     # the child imports the tests' objectives as the Ray workers do
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(TESTS), os.environ.get(
-        "PYTHONPATH", "")]))
+    monkeypatch.setenv("PYTHONPATH", subprocess_env()["PYTHONPATH"])
 
 
 def test_a_control_still_running_when_the_run_ends_is_carried_on_here(tmp_path, child_env):
@@ -73,7 +63,7 @@ def test_a_control_still_running_when_the_run_ends_is_carried_on_here(tmp_path, 
     assert result.evaluations == 24
     ref_cfg = control_config(_cfg(fresh), "cma")
     ref = start_run(ref_cfg, progress=_quiet(ref_cfg))
-    _same_data(root, result.run_id, fresh, ref.run_id)
+    assert_same_data(root, result.run_id, fresh, ref.run_id)
 
 
 def test_a_child_that_keeps_storing_results_is_left_to_finish(tmp_path, child_env):
@@ -86,7 +76,8 @@ def test_a_child_that_keeps_storing_results_is_left_to_finish(tmp_path, child_en
     assert ctl.child_rc == 0 and result.evaluations == 24
     assert "control run" in (root / main.run_id / "control.log").read_text()
     ref_cfg = control_config(_cfg(fresh, "objective.kwargs={threshold = 0.3}"), "cma")
-    _same_data(root, result.run_id, fresh, start_run(ref_cfg, progress=_quiet(ref_cfg)).run_id)
+    ref = start_run(ref_cfg, progress=_quiet(ref_cfg))
+    assert_same_data(root, result.run_id, fresh, ref.run_id)
 
 
 def test_a_failing_child_is_carried_on_here_where_its_error_shows(tmp_path, child_env):
@@ -144,9 +135,7 @@ def test_with_a_cluster_address_the_control_runs_after_the_run_and_copies_what_i
     result = ctl.wait(main, progress=_quiet(cfg))
     assert copied_count(root, result.run_id) == result.evaluations == 24
     assert result.failed > 0  # failed rows are copied as failed, with their reasons
-    _same_data(root, result.run_id, root, main.run_id)
-    fields = ("y", "status", "reason", "dx_m", "dy_m", "dphi_rad", "info", "attempts", "wall_s")
-    with Store(root, readonly=True) as store:
-        rows = [[tuple(getattr(r, f) for f in fields) for r in store.evaluations(run)]
-                for run in (main.run_id, result.run_id)]
+    assert_same_data(root, result.run_id, root, main.run_id)
+    fields = (*RESULT_FIELDS, "wall_s")
+    rows = [result_rows(root, run, fields) for run in (main.run_id, result.run_id)]
     assert rows[0] == rows[1] and any(r[6] for r in rows[0])  # the info extras too

@@ -6,6 +6,7 @@ import hashlib
 
 import numpy as np
 import pytest
+from support.coord_support import assert_same_data, result_rows
 
 from coordinator.checkpoint import CheckpointError
 from coordinator.config import load_config
@@ -52,14 +53,7 @@ def _quiet(cfg) -> RunProgress:
     return RunProgress(cfg.budget.total_evals, quiet=True)
 
 
-def _data(root, run_id):
-    a = evaluation_arrays(root, run_id)
-    return a.iteration, a.candidate, a.controls, a.y, a.status
 
-
-def _assert_same_data(root_a, run_a, root_b, run_b):
-    for x, y in zip(_data(root_a, run_a), _data(root_b, run_b), strict=True):
-        np.testing.assert_array_equal(x, y)
 
 
 @pytest.fixture(scope="module")
@@ -184,7 +178,7 @@ def test_interrupted_dispatch_resumes_to_identical_data(tmp_path, reference):
         tmp_path, run.id, dispatch_overrides=("dispatch.batch_size=5",), progress=_quiet(cfg)
     )
     assert result.evaluations == 26
-    _assert_same_data(tmp_path, run.id, reference[0], reference[1].run_id)
+    assert_same_data(tmp_path, run.id, reference[0], reference[1].run_id)
     assert run_progress(tmp_path, run.id).run.status == "COMPLETE"
     with pytest.raises(StorageError, match="already complete"):
         resume_run(tmp_path, run.id)
@@ -197,7 +191,7 @@ def test_interrupted_training_resumes_to_identical_data(tmp_path, reference):
     (run,) = list_runs(tmp_path)
     assert run_progress(tmp_path, run.id).evals_done == 18
     resume_run(tmp_path, run.id, progress=_quiet(cfg))
-    _assert_same_data(tmp_path, run.id, reference[0], reference[1].run_id)
+    assert_same_data(tmp_path, run.id, reference[0], reference[1].run_id)
 
 
 def test_resume_refuses_corrupt_checkpoint_and_a_second_coordinator(tmp_path):
@@ -251,19 +245,14 @@ def test_a_control_run_copies_the_d0_it_shares_and_equals_a_simulated_one(tmp_pa
     copied = start_run(control, progress=_quiet(control), reuse_from=main.run_id)
     alone = _config(fresh, "optimizer.method=random", "name=c", duo=False)
     simulated = start_run(alone, progress=_quiet(alone))
-    _assert_same_data(root, copied.run_id, fresh, simulated.run_id)
-    with Store(root, readonly=True) as a, Store(fresh, readonly=True) as b:
-        fields = ("y", "status", "reason", "dx_m", "dy_m", "dphi_rad", "info", "attempts")
-        pick = lambda r: tuple(getattr(r, f) for f in fields)  # noqa: E731
-        assert [pick(r) for r in a.evaluations(copied.run_id)] == [
-            pick(r) for r in b.evaluations(simulated.run_id)
-        ]
+    assert_same_data(root, copied.run_id, fresh, simulated.run_id)
+    assert result_rows(root, copied.run_id) == result_rows(fresh, simulated.run_id)
     workers = _workers(root, copied.run_id)
     assert [w for i, w in workers if i == 0] == [f"reused:{main.run_id}"] * 10
     assert not any(w.startswith("reused:") for i, w in workers if i > 0)
     # the broken variant: a donor whose D_0 is another draw copies nothing
     none = start_run(control, progress=_quiet(control), reuse_from=other_seed.run_id)
-    _assert_same_data(root, none.run_id, fresh, simulated.run_id)
+    assert_same_data(root, none.run_id, fresh, simulated.run_id)
     assert not any(w.startswith("reused:") for _, w in _workers(root, none.run_id))
     n_runs = len(list_runs(root))
     with pytest.raises(ValueError, match="another objective"):
@@ -299,14 +288,14 @@ def test_baseline_methods_run_and_resume_exactly(tmp_path, method, cls):
         start_run(cfg, evaluator=_CrashAfter(cfg.objective, it=1, n=1), progress=_quiet(cfg))
     (run,) = list_runs(root)
     resume_run(root, run.id, progress=_quiet(cfg))
-    _assert_same_data(root, run.id, ref_root, ref.run_id)
+    assert_same_data(root, run.id, ref_root, ref.run_id)
     # a complete run of one iteration, extended to two, is the two-iteration run
     short_root = tmp_path / "extended"
     cfg = _config(short_root, *extra, "budget.iterations=1", duo=duo)
     short = start_run(cfg, progress=_quiet(cfg))
     assert short.evaluations == 18
     resume_run(short_root, short.run_id, progress=_quiet(cfg), extend_to=2)
-    _assert_same_data(short_root, short.run_id, ref_root, ref.run_id)
+    assert_same_data(short_root, short.run_id, ref_root, ref.run_id)
 
 
 def test_a_complete_run_extended_equals_a_run_started_with_the_larger_budget(tmp_path, reference):
@@ -327,7 +316,7 @@ def test_a_complete_run_extended_equals_a_run_started_with_the_larger_budget(tmp
     assert hashlib.sha256(db.read_bytes()).hexdigest() == before
     result = resume_run(tmp_path, short.run_id, progress=_quiet(cfg), extend_to=2)
     assert result.evaluations == 26
-    _assert_same_data(tmp_path, short.run_id, reference[0], reference[1].run_id)
+    assert_same_data(tmp_path, short.run_id, reference[0], reference[1].run_id)
     p = run_progress(tmp_path, short.run_id)
     assert p.run.status == "COMPLETE"
     assert (p.iterations_planned, p.evals_planned) == (2, 26)
