@@ -118,6 +118,28 @@ def test_the_child_is_put_at_sched_idle_before_it_can_start_ray(tmp_path):
         proc.wait()
 
 
+@pytest.mark.parametrize("missing", ["policy", "permission"])
+def test_without_sched_idle_the_child_falls_back_to_nice_19(missing, monkeypatch):
+    """Where SCHED_IDLE does not exist (not Linux) or is refused, the child is
+    niced to 19 instead; a child left at this process's nice would fail this."""
+    if os.getpriority(os.PRIO_PROCESS, 0) >= 19:
+        pytest.skip("this process already runs at nice 19: the check could not fail")
+    if missing == "policy":
+        monkeypatch.delattr(os, "SCHED_IDLE", raising=False)
+    else:
+        def refuse(*args):
+            raise PermissionError("not permitted")
+        monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(10)"])
+    try:
+        assert os.getpriority(os.PRIO_PROCESS, proc.pid) == os.getpriority(os.PRIO_PROCESS, 0)
+        assert _lowest_priority(proc.pid)
+        assert os.getpriority(os.PRIO_PROCESS, proc.pid) == 19
+    finally:
+        proc.kill()
+        proc.wait()
+
+
 def test_with_a_cluster_address_the_control_runs_after_the_run_and_copies_what_it_can(
     tmp_path,
 ):
