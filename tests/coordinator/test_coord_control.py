@@ -121,19 +121,25 @@ def test_the_child_is_put_at_sched_idle_before_it_can_start_ray(tmp_path):
 @pytest.mark.parametrize("missing", ["policy", "permission"])
 def test_without_sched_idle_the_child_falls_back_to_nice_19(missing, monkeypatch):
     """Where SCHED_IDLE does not exist (not Linux) or is refused, the child is
-    niced to 19 instead; a child left at this process's nice would fail this."""
-    if os.getpriority(os.PRIO_PROCESS, 0) >= 19:
-        pytest.skip("this process already runs at nice 19: the check could not fail")
+    niced to 19 instead. The real call is recorded too, so a child left at another
+    nice fails this even where the tests themselves already run at nice 19."""
     if missing == "policy":
         monkeypatch.delattr(os, "SCHED_IDLE", raising=False)
     else:
         def refuse(*args):
             raise PermissionError("not permitted")
         monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    calls, real = [], os.setpriority
+
+    def record(which, who, prio):
+        calls.append((which, who, prio))
+        real(which, who, prio)
+
+    monkeypatch.setattr(os, "setpriority", record)
     proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(10)"])
     try:
-        assert os.getpriority(os.PRIO_PROCESS, proc.pid) == os.getpriority(os.PRIO_PROCESS, 0)
         assert _lowest_priority(proc.pid)
+        assert calls == [(os.PRIO_PROCESS, proc.pid, 19)]
         assert os.getpriority(os.PRIO_PROCESS, proc.pid) == 19
     finally:
         proc.kill()

@@ -53,9 +53,6 @@ def _quiet(cfg) -> RunProgress:
     return RunProgress(cfg.budget.total_evals, quiet=True)
 
 
-
-
-
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     """One uninterrupted run that the interrupted ones must reproduce exactly."""
