@@ -48,6 +48,28 @@ def test_workstation_preset_is_the_reference_run_sized_to_an_hour():
     assert ref.model_dump(exclude={"run_dir"}) == longer.model_dump(exclude={"run_dir"})
 
 
+@pytest.mark.parametrize(
+    ("name", "options"),
+    [
+        ("reference_w4", {"guidance_scale": 4.0}),
+        ("reference_w4_eff", {"guidance_scale": 4.0, "noise_target": "effective"}),
+    ],
+)
+def test_reference_variants_are_the_reference_run_with_their_one_change(name, options):
+    # the committed comparisons pair these runs with reference.toml's seed and D_0:
+    # they must differ from it only in their name and the optimiser options they name
+    ref = load_config(CONFIGS / "reference.toml").model_dump(exclude={"run_dir", "name"})
+    cfg = load_config(CONFIGS / f"{name}.toml")
+    assert cfg.name == name.replace("_", "-")
+    dumped = cfg.model_dump(exclude={"run_dir", "name"})
+    assert dumped["optimizer"]["options"] == options
+    dumped["optimizer"]["options"] = ref["optimizer"]["options"]
+    assert dumped == ref
+    duo = build_optimizer(cfg, 216).config
+    for key, value in options.items():
+        assert getattr(duo, key) == value
+
+
 def test_example_files_validate_and_match_presets():
     assert load_config(CONFIGS / "local.toml") == load_config(preset_name="local")
     paper = load_config(CONFIGS / "paper_cluster.yaml", preset_name="paper")
