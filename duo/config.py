@@ -27,6 +27,7 @@ FAILED_RULES = ("impute_min", "drop")
 Y_TRANSFORMS = ("minmax", "rank")
 WEIGHTINGS = ("uniform", "rank")
 NOISE_TARGETS = ("drawn", "effective")
+FIT_WINDOWS = ("recent", "top")
 DEVICES = ("cpu", "cuda", "cuda:N", "auto")
 _DEVICE = re.compile(r"cpu|auto|cuda(:\d+)?")
 
@@ -121,6 +122,16 @@ class DUOConfig:
     #: control carries, (u_k - √ᾱ_k u_0)/√(1-ᾱ_k); with "drawn" the clip makes
     #: the sampler contract, benchmarks.sampler_contraction)
     noise_target: str = "drawn"
+    #: fit both ensembles on at most this many rows (ours); None (paper) fits
+    #: on every row so far. A fit on all the data moves less with every
+    #: batch (at 6,000 rows a batch of 100 is 1/60 of it): DUO's batches stop
+    #: travelling after about 3,000 evaluations on the octopus, while CMA-ES,
+    #: which keeps one population, goes on (docs/results/reference_w4)
+    fit_window: int | None = None
+    #: which rows the window keeps: "recent" (the last fit_window told, like
+    #: an evolution strategy's population) or "top" (the best fit_window, an
+    #: elite set as in the cross-entropy method); failed rows count as told
+    fit_window_rule: str = "recent"
     #: None (full DUO) or one of the paper's ablations
     ablation: str | None = None
     #: what failed (NaN) evaluations become for training: "impute_min" (the
@@ -202,6 +213,19 @@ class DUOConfig:
             raise ValueError(
                 f"DUOConfig.noise_target must be one of {NOISE_TARGETS}, "
                 f"got {self.noise_target!r}"
+            )
+        if self.fit_window is not None and (
+            not isinstance(self.fit_window, int)
+            or isinstance(self.fit_window, bool)
+            or self.fit_window < 2
+        ):
+            raise ValueError(
+                f"DUOConfig.fit_window must be None or an integer >= 2, got {self.fit_window!r}"
+            )
+        if self.fit_window_rule not in FIT_WINDOWS:
+            raise ValueError(
+                f"DUOConfig.fit_window_rule must be one of {FIT_WINDOWS}, "
+                f"got {self.fit_window_rule!r}"
             )
         if self.failed_rule not in FAILED_RULES:
             raise ValueError(

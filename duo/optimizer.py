@@ -128,12 +128,24 @@ class DUO(Optimizer):
 
     # ---------------------------------------------------------------- models
     def _training_set(self) -> tuple[np.ndarray, np.ndarray]:
+        """(u, y) the ensembles are fitted on: the window of the data, failed rows
+        imputed with the smallest successful value in all the data, or dropped."""
         ok = np.isfinite(self._y)
         if not ok.any():
             raise ValueError("fit: no successful evaluation to train on")
-        if self.config.failed_rule == "drop":
-            return self._u[ok], self._y[ok]
-        return self._u, np.where(ok, self._y, self._y[ok].min())
+        y = np.where(ok, self._y, self._y[ok].min())
+        rows = np.arange(len(y))
+        c = self.config
+        if c.fit_window is not None and len(y) > c.fit_window:
+            if c.fit_window_rule == "recent":
+                rows = rows[-c.fit_window :]
+            else:  # "top": the best rows, ties broken by the earlier row (stable)
+                rows = np.sort(np.argsort(-y, kind="stable")[: c.fit_window])
+        if c.failed_rule == "drop":
+            rows = rows[ok[rows]]
+            if rows.size == 0:
+                raise ValueError("fit: no successful evaluation in the fit window")
+        return self._u[rows], y[rows]
 
     def _new_models(self) -> None:
         c = self.config
@@ -170,8 +182,9 @@ class DUO(Optimizer):
         """
         c = self.config
         u_np, y_np = self._training_set()
-        ok = np.isfinite(self._y)
-        y_min, y_max = float(self._y[ok].min()), float(self._y[ok].max())
+        # the range of the rows fitted on (all successful values unless a
+        # fit_window leaves some out: the model knows only its window)
+        y_min, y_max = float(y_np.min()), float(y_np.max())
         mean, std = float(y_np.mean()), float(y_np.std())
         self._stats = {
             "y_min": y_min,

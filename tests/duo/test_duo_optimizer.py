@@ -114,6 +114,75 @@ def test_failed_evaluations_follow_the_rule(rule):
     assert opt.ask(5).shape == (5, DIM)  # one failure never stops a run
 
 
+def _told(opt, n=30, seed=0):
+    """Tell n rows with distinct values in a shuffled order; returns (u, y)."""
+    rng = np.random.default_rng(seed)
+    u = rng.uniform(-1, 1, (n, DIM))
+    y = rng.permutation(np.linspace(-2.0, 1.0, n))
+    opt.tell(u, y)
+    return u, y
+
+
+def test_fit_window_recent_fits_the_last_rows_and_their_range():
+    opt = DUO(tiny(fit_window=10))
+    u, y = _told(opt)
+    uu, yy = opt._training_set()
+    assert np.array_equal(uu, u[-10:]) and np.array_equal(yy, y[-10:])
+    info = opt.fit()
+    assert info["rows"] == 10
+    # the model's range is its window's, not the data's
+    assert (opt._stats["y_min"], opt._stats["y_max"]) == (y[-10:].min(), y[-10:].max())
+    assert opt.y_range == (y.min(), y.max())  # the data keep every row
+    assert opt.ask(4).shape == (4, DIM)
+
+
+def test_fit_window_top_fits_the_best_rows_in_told_order():
+    opt = DUO(tiny(fit_window=10, fit_window_rule="top"))
+    u, y = _told(opt)
+    keep = np.sort(np.argsort(-y)[:10])
+    uu, yy = opt._training_set()
+    assert np.array_equal(uu, u[keep]) and np.array_equal(yy, y[keep])
+    assert yy.min() == np.sort(y)[-10]
+    assert opt.fit()["rows"] == 10
+
+
+def test_without_a_fit_window_every_row_is_fitted():
+    opt = DUO(tiny())
+    u, y = _told(opt)
+    uu, yy = opt._training_set()
+    assert np.array_equal(uu, u) and np.array_equal(yy, y)
+    # a window at least as large as the data changes nothing
+    big = DUO(tiny(fit_window=30))
+    _told(big)
+    assert np.array_equal(big._training_set()[0], u)
+
+
+def test_fit_window_keeps_failed_rows_by_the_failure_rule():
+    for rule, n_rows in (("impute_min", 5), ("drop", 3)):
+        opt = DUO(tiny(fit_window=5, failed_rule=rule))
+        u, y = _told(opt, n=12)
+        y2 = np.array([0.5, np.nan, 0.7, np.nan, 0.9])
+        opt.tell(u[:5], y2)
+        _, yy = opt._training_set()
+        assert len(yy) == n_rows
+        if rule == "impute_min":  # imputed with the smallest value of all the data
+            assert np.array_equal(yy[[1, 3]], [y.min(), y.min()])
+    opt = DUO(tiny(fit_window=2, failed_rule="drop"))
+    u, _ = _told(opt, n=4)
+    opt.tell(u[:2], np.array([np.nan, np.nan]))
+    with pytest.raises(ValueError, match="no successful evaluation in the fit window"):
+        opt.fit()
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [{"fit_window": 1}, {"fit_window": 10.0}, {"fit_window": True}, {"fit_window_rule": "old"}],
+)
+def test_fit_window_is_validated(bad):
+    with pytest.raises(ValueError, match="fit_window"):
+        DUOConfig(dim=3, **bad)
+
+
 def test_all_failed_keeps_exploring_uniformly():
     opt = DUO(tiny())
     u = opt.ask(4)
