@@ -64,6 +64,7 @@ VARIANTS = {
     "rank+weight-k1e-3": {"y_transform": "rank", "weighting": "rank", "weight_k": 1e-3},
     "rank-eff": {"y_transform": "rank", "noise_target": "effective"},
     "rank-w4-eff": {"y_transform": "rank", "guidance_scale": 4.0, "noise_target": "effective"},
+    "rank-top500": {"y_transform": "rank", "fit_window": 500, "fit_window_rule": "top"},
     "rank-w4-eff-recent2000": {"y_transform": "rank", "guidance_scale": 4.0,
                                "noise_target": "effective", "fit_window": 2000},
     "rank-w4-eff-top2000": {"y_transform": "rank", "guidance_scale": 4.0,
