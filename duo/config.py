@@ -29,6 +29,15 @@ WEIGHTINGS = ("uniform", "rank")
 NOISE_TARGETS = ("drawn", "effective")
 FIT_WINDOWS = ("recent", "top")
 DEVICES = ("cpu", "cuda", "cuda:N", "auto")
+#: the fields that take one of a fixed set of values, checked in __post_init__
+_CHOICES = {
+    "ablation": ABLATIONS,
+    "y_transform": Y_TRANSFORMS,
+    "weighting": WEIGHTINGS,
+    "noise_target": NOISE_TARGETS,
+    "fit_window_rule": FIT_WINDOWS,
+    "failed_rule": FAILED_RULES,
+}
 _DEVICE = re.compile(r"cpu|auto|cuda(:\d+)?")
 
 
@@ -182,10 +191,11 @@ class DUOConfig:
             raise ValueError(f"DUOConfig.proposal_ratio must be >= 1, got {self.proposal_ratio}")
         if not 0.0 <= self.target_low <= 1.0:
             raise ValueError(f"DUOConfig.target_low must be in [0, 1], got {self.target_low}")
-        if self.ablation not in ABLATIONS:
-            raise ValueError(
-                f"DUOConfig.ablation must be one of {ABLATIONS}, got {self.ablation!r}"
-            )
+        for name, allowed in _CHOICES.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(
+                    f"DUOConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}"
+                )
         if self.denoiser_skip is not None and not isinstance(self.denoiser_skip, bool):
             raise ValueError(
                 f"DUOConfig.denoiser_skip must be None or a bool, got {self.denoiser_skip!r}"
@@ -195,25 +205,12 @@ class DUOConfig:
                 f"DUOConfig: denoiser_width {self.denoiser_width} < dim {self.dim} needs "
                 "denoiser_skip = True (otherwise ε̂ is rank-deficient: issue 13)"
             )
-        if self.y_transform not in Y_TRANSFORMS:
-            raise ValueError(
-                f"DUOConfig.y_transform must be one of {Y_TRANSFORMS}, got {self.y_transform!r}"
-            )
-        if self.weighting not in WEIGHTINGS:
-            raise ValueError(
-                f"DUOConfig.weighting must be one of {WEIGHTINGS}, got {self.weighting!r}"
-            )
         if not 0.0 <= self.target_quantile <= 1.0:
             raise ValueError(
                 f"DUOConfig.target_quantile must be in [0, 1], got {self.target_quantile}"
             )
         if not self.weight_k > 0:
             raise ValueError(f"DUOConfig.weight_k must be > 0, got {self.weight_k}")
-        if self.noise_target not in NOISE_TARGETS:
-            raise ValueError(
-                f"DUOConfig.noise_target must be one of {NOISE_TARGETS}, "
-                f"got {self.noise_target!r}"
-            )
         if self.fit_window is not None and (
             not isinstance(self.fit_window, int)
             or isinstance(self.fit_window, bool)
@@ -221,15 +218,6 @@ class DUOConfig:
         ):
             raise ValueError(
                 f"DUOConfig.fit_window must be None or an integer >= 2, got {self.fit_window!r}"
-            )
-        if self.fit_window_rule not in FIT_WINDOWS:
-            raise ValueError(
-                f"DUOConfig.fit_window_rule must be one of {FIT_WINDOWS}, "
-                f"got {self.fit_window_rule!r}"
-            )
-        if self.failed_rule not in FAILED_RULES:
-            raise ValueError(
-                f"DUOConfig.failed_rule must be one of {FAILED_RULES}, got {self.failed_rule!r}"
             )
         if self.threads is not None and (not isinstance(self.threads, int) or self.threads < 1):
             raise ValueError(
