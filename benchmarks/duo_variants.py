@@ -25,7 +25,10 @@ pressure), ``rank-pr6`` (more), ``rank-q97`` (targets the top 3 %),
 ``rank+weight-k1e-3`` (a sharper rank weighting), ``rank-long`` (10,000 /
 5,000 Adam steps, the paper's count, whatever ``--steps`` says),
 ``rank-w256-long`` (the same at width 256), ``rank-eff`` (the denoiser
-taught the noise the clipped state carries, ``noise_target = "effective"``), and
+taught the noise the clipped state carries, ``noise_target = "effective"``),
+the fit-window variants (``rank-top500``, ``rank-w4-top500``,
+``rank-w4-eff-top500``: both ensembles fitted on the best 500 rows;
+``rank-w4-eff-recent2000`` / ``-top2000``: the last / best 2,000), and
 ``diffbbo-rank`` (Diff-BBO: every sample at the one UaE-chosen target, no
 surrogate). Each cell also prints how far the batch lies from the data's best
 control (smallest and median distance / sqrt(d)): whether the sampler can
@@ -65,6 +68,11 @@ VARIANTS = {
     "rank-eff": {"y_transform": "rank", "noise_target": "effective"},
     "rank-w4-eff": {"y_transform": "rank", "guidance_scale": 4.0, "noise_target": "effective"},
     "rank-top500": {"y_transform": "rank", "fit_window": 500, "fit_window_rule": "top"},
+    "rank-w4-top500": {"y_transform": "rank", "guidance_scale": 4.0,
+                       "fit_window": 500, "fit_window_rule": "top"},
+    "rank-w4-eff-top500": {"y_transform": "rank", "guidance_scale": 4.0,
+                           "noise_target": "effective", "fit_window": 500,
+                           "fit_window_rule": "top"},
     "rank-w4-eff-recent2000": {"y_transform": "rank", "guidance_scale": 4.0,
                                "noise_target": "effective", "fit_window": 2000},
     "rank-w4-eff-top2000": {"y_transform": "rank", "guidance_scale": 4.0,

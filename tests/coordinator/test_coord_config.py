@@ -55,6 +55,9 @@ def test_workstation_preset_is_the_reference_run_sized_to_an_hour():
         ("reference_w4_eff", {"guidance_scale": 4.0, "noise_target": "effective"}),
         ("reference_w4_top500",
          {"guidance_scale": 4.0, "fit_window": 500, "fit_window_rule": "top"}),
+        ("reference_w4_top500_eff",
+         {"guidance_scale": 4.0, "fit_window": 500, "fit_window_rule": "top",
+          "noise_target": "effective"}),
     ],
 )
 def test_reference_variants_are_the_reference_run_with_their_one_change(name, options):

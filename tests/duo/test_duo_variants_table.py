@@ -1,0 +1,23 @@
+"""The variant table of ``benchmarks.duo_variants`` (also ``duo_learning --methods duo:NAME``)."""
+
+import pytest
+
+from benchmarks.duo_variants import VARIANTS
+from duo import DUOConfig
+
+
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+def test_every_variant_is_a_valid_config_with_its_fields(name):
+    # a misspelt field or value must fail here, not an hour into a screen
+    fields = dict(VARIANTS[name])
+    assert fields.pop("method", "duo") in ("duo", "diffbbo")
+    cfg = DUOConfig.preset("local", dim=216, seed=0, **fields)
+    for key, value in fields.items():
+        assert getattr(cfg, key) == value
+
+
+def test_a_misspelt_variant_field_is_refused():
+    with pytest.raises((TypeError, ValueError)):
+        DUOConfig.preset("local", dim=216, seed=0, fit_windw=500)
+    with pytest.raises(ValueError):
+        DUOConfig.preset("local", dim=216, seed=0, fit_window_rule="best")
