@@ -17,7 +17,6 @@ def test_every_variant_is_a_valid_config_with_its_fields(name):
 
 
 def test_a_misspelt_variant_field_is_refused():
+    # (a bad value is test_duo_optimizer.py's test_fit_window_is_validated)
     with pytest.raises((TypeError, ValueError)):
         DUOConfig.preset("local", dim=216, seed=0, fit_windw=500)
-    with pytest.raises(ValueError):
-        DUOConfig.preset("local", dim=216, seed=0, fit_window_rule="best")
