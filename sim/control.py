@@ -32,6 +32,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from sim._libm import exp, power
+
 N_ARMS = 8
 N_ELEMENTS = 9
 N_PARAMS = 3
@@ -130,7 +132,7 @@ def pulse_parameters(
 def window(phase) -> np.ndarray:
     """Cycle window ``1 - (2 phi - 1)^8`` for the phase phi in [0, 1] (0 at both ends)."""
     x = 2.0 * np.asarray(phase, dtype=np.float64) - 1.0
-    return 1.0 - x**8
+    return 1.0 - power(x, 8.0)
 
 
 def activation(
@@ -146,7 +148,7 @@ def activation(
     """
     t = np.mod(np.asarray(t_s, dtype=np.float64), cycle_time_s)
     d = t - np.asarray(peak_s)
-    g = np.exp(-0.5 * (d / np.asarray(width_s)) ** 2)
+    g = exp(-0.5 * (d / np.asarray(width_s)) ** 2)
     return np.asarray(amplitude) * g * window(t / cycle_time_s)
 
 

@@ -32,6 +32,7 @@ import numpy as np
 
 from contract.objective import BatchObjective, EvalStatus, EvaluationBatch
 from contract.threads import numba_threads
+from sim._libm import arctan2
 from sim.control import DIM
 from sim.symmetry import DPHI_RAD, blend
 
@@ -56,8 +57,8 @@ def j_rad(dx_m, dy_m, phi_rad):
 
 def j_ang(dx_m, dy_m, phi_rad):
     """|bearing - phi| wrapped into [0, pi] [rad]; broadcasts."""
-    d = np.arctan2(dy_m, dx_m) - phi_rad
-    return np.abs(np.arctan2(np.sin(d), np.cos(d)))
+    d = arctan2(dy_m, dx_m) - phi_rad
+    return np.abs(arctan2(np.sin(d), np.cos(d)))
 
 
 def j_rot(dphi_rad):

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim._libm import exp
 from sim._rod_layout import (
     N_PRM,
     N_WS,
@@ -262,13 +263,13 @@ def damping_factors(
     _positive("dt_s", dt_s)
     if uniform_per_s is not None and translational is None and rotational is None:
         _positive_or_zero("uniform_per_s", uniform_per_s)
-        c = np.exp(-uniform_per_s * dt_s)
+        c = exp(-uniform_per_s * dt_s)
         return np.full(rod.n + 1, c), np.full((3, rod.n), c)
     if uniform_per_s is None and translational is not None and rotational is not None:
         _positive_or_zero("translational", translational)
         _positive_or_zero("rotational", rotational)
-        c_v = np.exp(-translational / rod.mass * dt_s)
-        c_w = np.exp(-rotational * rod.inv_inertia * dt_s)
+        c_v = exp(-translational / rod.mass * dt_s)
+        c_w = exp(-rotational * rod.inv_inertia * dt_s)
         return c_v, c_w
     raise ValueError(
         "damping: give either uniform_per_s, or both translational and rotational constants"

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim._libm import arctan2
 from sim.octopus import PlantModifiers, initial_state, run_cycles
 from sim.symmetry import direction_control
 
@@ -80,8 +81,8 @@ def track_waypoints(
         if target == len(wp):
             break
         d = wp[target] - path[-1]
-        phi_body = float(np.arctan2(d[1], d[0]) - yaw[-1])
-        commanded.append(np.arctan2(np.sin(phi_body), np.cos(phi_body)))
+        phi_body = float(arctan2(d[1], d[0]) - yaw[-1])
+        commanded.append(arctan2(np.sin(phi_body), np.cos(phi_body)))
         targets.append(target)
         res = run_cycles(state, direction_control(u, phi_body)[None], preset, modifiers, 1, record)
         if res.status[0] != "ok":

@@ -34,6 +34,8 @@ an exception that would abort the whole batch (and it lets loops vectorise).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit, prange
 
@@ -89,7 +91,7 @@ N_CST = 22
 
 #: pulses are cut where they fall below 1e-4 of their amplitude, |d| > 4.29 w
 #: (ours): the muscle and sucker kernels then skip the element entirely
-PULSE_CUT_Z2 = 2.0 * np.log(1.0e4)
+PULSE_CUT_Z2 = 2.0 * math.log(1.0e4)
 
 
 @njit(cache=True, error_model="numpy")

@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from sim._libm import arctan2
+
 #: numbers per state-action sample (see the module docstring)
 SAMPLE_DIM = 28
 #: default embedding size D and kernel bandwidth sigma (in the units of z)
@@ -63,7 +65,7 @@ def state_action_samples(frames: dict, arm_length_m: float) -> np.ndarray:
         raise ValueError(f"frames['activation'] must have shape (B, F, 8, 9), got {act.shape}")
     pos = body[..., :2]
     q = body[..., 3:].reshape(b, f, 3, 3)
-    yaw = np.arctan2(q[..., 0, 1], q[..., 0, 0])
+    yaw = arctan2(q[..., 0, 1], q[..., 0, 0])
     dyaw = yaw - yaw[:, :1]
     disp = (pos - pos[:, :1]) / arm_length_m
     c, s = np.cos(yaw), np.sin(yaw)

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim._libm import arctan2, exp
 from sim.control import DIM, N_ARMS, N_ELEMENTS, pulse_parameters, window
 from sim.octopus.modifiers import PlantModifiers
 from sim.octopus.simulate import evaluate_batch
@@ -51,7 +52,7 @@ def activation_patterns(controls: np.ndarray, n_phase: int = N_PHASE) -> np.ndar
     amp, width, peak = pulse_parameters(u, 1.0)
     phi = (np.arange(n_phase) + 0.5) / n_phase
     d = phi[None, None, None, :] - peak[..., None]
-    nu = amp[..., None] * np.exp(-0.5 * (d / width[..., None]) ** 2) * window(phi)
+    nu = amp[..., None] * exp(-0.5 * (d / width[..., None]) ** 2) * window(phi)
     return nu.reshape(u.shape[0], N_ARMS * N_ELEMENTS * n_phase)
 
 
@@ -153,7 +154,7 @@ def gait_clusters(
 
 
 def _wrap(a):
-    return np.arctan2(np.sin(a), np.cos(a))
+    return arctan2(np.sin(a), np.cos(a))
 
 
 @dataclass
@@ -185,6 +186,6 @@ def direction_sweep(
     shape = (len(u), n_directions)
     dx, dy = res.dx_m.reshape(shape), res.dy_m.reshape(shape)
     prog = np.cos(phi) * dx + np.sin(phi) * dy
-    ang = np.abs(_wrap(np.arctan2(dy, dx) - phi))
+    ang = np.abs(_wrap(arctan2(dy, dx) - phi))
     rot = np.abs(res.dphi_rad.reshape(shape))
     return DirectionSweep(phi, prog, ang, rot, res.ok.reshape(shape))

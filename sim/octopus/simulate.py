@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim._libm import arctan2
 from sim._rod_layout import (
     DIV_CURVATURE,
     DIV_NONFINITE,
@@ -77,7 +78,7 @@ class State:
 
     def yaw_rad(self) -> np.ndarray:
         """(B,) mantle yaw [rad]."""
-        return np.arctan2(self.sQ[:, 0, 1], self.sQ[:, 0, 0])
+        return arctan2(self.sQ[:, 0, 1], self.sQ[:, 0, 0])
 
 
 @dataclass
@@ -307,7 +308,7 @@ def run_cycles(
     state.t_s += p.cycle_steps * n_cycles * p.dt_s
     ok = status == DIV_OK
     dyaw = state.yaw_rad() - yaw0
-    dphi = np.arctan2(np.sin(dyaw), np.cos(dyaw))
+    dphi = arctan2(np.sin(dyaw), np.cos(dyaw))
     nan = np.full(b, np.nan)
     reasons = tuple(
         "" if ok[i] else _reason(int(status[i]), int(fail_step[i]), int(fail_arm[i]), p.dt_s, t0)

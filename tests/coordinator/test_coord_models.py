@@ -127,3 +127,17 @@ def test_the_shipped_model_serves_the_crawl_on_a_fresh_clone(tmp_path):
     got = json.loads(js.read_text())
     assert got["simulated"]["status"] == ["ok", "ok"]
     assert got["model"] == shipped.name
+
+
+def test_the_shipped_models_best_control_is_worth_here_what_its_run_stored():
+    """The shipped model was trained on another machine (an AMD Zen 3, without
+    AVX-512); its best stored control, simulated here on the model's own
+    objective, is worth exactly the value its run stored. The simulator gives
+    the same numbers on every x86-64 CPU (sim/_libm.py: before it, an AVX-512
+    CPU gave +0.36219 for this +0.36262)."""
+    from workers.objectives import build_objective
+
+    shipped = from_bundle(SHIPPED_MODEL)
+    best = shipped.model.best_u[:2]
+    values = build_objective(shipped.objective).evaluate(best).values
+    np.testing.assert_array_equal(values, shipped.model.best_y[:2])
