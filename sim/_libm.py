@@ -26,35 +26,70 @@ Simulator code outside jitted functions must use these instead of numpy's
 from __future__ import annotations
 
 import math
+from functools import cache
 
-from numba import vectorize
+import numpy as np
+
+# The kernels' scalar bodies; numba turns each into a ufunc on first use
+# (importing this module does not import numba: the light modules that
+# import sim.control, e.g. api.schemas, stay light).
 
 
-@vectorize(["float64(float64)"], cache=True)
-def exp(x):
-    """e**x [same units as numpy's], the C library's result."""
+def _exp(x):
     return math.exp(x)
 
 
-@vectorize(["float64(float64)"], cache=True)
-def log(x):
-    """Natural logarithm, the C library's result."""
+def _log(x):
     return math.log(x)
 
 
-@vectorize(["float64(float64)"], cache=True)
-def arccos(x):
-    """Inverse cosine [rad] in [0, pi], the C library's result (NaN outside [-1, 1])."""
+def _arccos(x):
     return math.acos(x) if -1.0 <= x <= 1.0 else math.nan
 
 
-@vectorize(["float64(float64, float64)"], cache=True)
-def arctan2(y, x):
-    """Angle of the point (x, y) [rad] in [-pi, pi], the C library's result."""
+def _arctan2(y, x):
     return math.atan2(y, x)
 
 
-@vectorize(["float64(float64, float64)"], cache=True)
-def power(x, p):
-    """x**p, the C library's ``pow``."""
+def _power(x, p):
     return math.pow(x, p)
+
+
+@cache
+def _ufuncs() -> dict:
+    """The five numba ufuncs, compiled (or loaded from numba's cache) once per process."""
+    from numba import vectorize
+
+    one, two = ["float64(float64)"], ["float64(float64, float64)"]
+    return {
+        "exp": vectorize(one, cache=True)(_exp),
+        "log": vectorize(one, cache=True)(_log),
+        "arccos": vectorize(one, cache=True)(_arccos),
+        "arctan2": vectorize(two, cache=True)(_arctan2),
+        "power": vectorize(two, cache=True)(_power),
+    }
+
+
+def exp(x) -> np.ndarray:
+    """e**x elementwise, the C library's result."""
+    return _ufuncs()["exp"](x)
+
+
+def log(x) -> np.ndarray:
+    """Natural logarithm elementwise, the C library's result."""
+    return _ufuncs()["log"](x)
+
+
+def arccos(x) -> np.ndarray:
+    """Inverse cosine [rad] in [0, pi] elementwise, the C library's result (NaN outside [-1, 1])."""
+    return _ufuncs()["arccos"](x)
+
+
+def arctan2(y, x) -> np.ndarray:
+    """Angle of the point (x, y) [rad] in [-pi, pi] elementwise, the C library's result."""
+    return _ufuncs()["arctan2"](y, x)
+
+
+def power(x, p) -> np.ndarray:
+    """x**p elementwise, the C library's ``pow``."""
+    return _ufuncs()["power"](x, p)

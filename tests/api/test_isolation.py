@@ -57,7 +57,8 @@ def test_timeout_cancel_errors_and_a_dead_child(jobs):
     assert late.status == "failed" and "timed out after 2 s" in late.error
     assert time.monotonic() - t0 < 10.0
     again = _wait(jobs, _submit(jobs, 0.0))
-    assert again.status == "done" and again.results[0].info["pid"] != pid
+    assert again.status == "done", again.error
+    assert again.results[0].info["pid"] != pid
     pid = again.results[0].info["pid"]
     # cancelling a running job kills its process at once
     job_id = _submit(jobs, 60.0)
