@@ -3,8 +3,8 @@
 Why: numpy picks its ufunc loops at run time by the CPU's features. On a
 CPU with AVX-512, ``np.exp``, ``np.log``, ``np.arccos``, ``np.arctan2`` and
 ``np.power`` run numpy's own vector implementations, which differ from the C
-library's in the last bit for about 5 % of arguments (measured 2026-12-18 on
-an Intel Xeon with AVX-512, numpy 2.4.6: 200,000 uniform arguments each;
+library's in the last bit for 3–9 % of arguments (log: 0.07 %; measured
+2026-12-18 on an Intel Xeon with AVX-512, numpy 2.4.6: 200,000 arguments each;
 ``sin``, ``cos`` and ``sqrt`` agreed everywhere). On a CPU without AVX-512
 (e.g. AMD Zen 3) numpy calls the C library. The robot's contact dynamics
 amplify a last-bit difference in a damping constant or a cut-off to about
