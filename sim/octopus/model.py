@@ -125,7 +125,9 @@ def build_model(
         rods.append(rod)
         attach.append(a)
     r0 = rods[0]
-    c_v = np.full(r0.n + 1, exp(-p.damping_translational_1_s * p.dt_s))
+    # one decay factor per step for node and mantle velocities (preset: damping_translational_1_s)
+    c_trans = exp(-p.damping_translational_1_s * p.dt_s)
+    c_v = np.full(r0.n + 1, c_trans)
     c_w = np.full((3, r0.n), exp(-p.damping_rotational_1_s * p.dt_s))
     prm = pack_params(r0, c_v, c_w)
     geom, fib, tm_fmax = muscle_geometry(p, r0.radius)
@@ -164,8 +166,8 @@ def build_model(
     cst[L.K_ARM_K] = p.arm_contact_k_n_m
     cst[L.K_ARM_NU] = p.arm_contact_nu_ns_m
     cst[L.K_BOUND] = p.divergence_bound_m
-    cst[L.K_BODY_DAMP_V] = exp(-p.damping_translational_1_s * p.dt_s)
-    cst[L.K_BODY_DAMP_W] = exp(-p.damping_translational_1_s * p.dt_s)
+    cst[L.K_BODY_DAMP_V] = c_trans
+    cst[L.K_BODY_DAMP_W] = c_trans
     cst[L.K_ACT_END] = np.inf
     cst[L.K_DRAG_N] = 0.5 * p.water_density_kg_m3 * p.drag_normal
     cst[L.K_DRAG_T] = 0.5 * p.water_density_kg_m3 * p.drag_tangential
