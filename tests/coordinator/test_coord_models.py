@@ -130,14 +130,36 @@ def test_the_shipped_model_serves_the_crawl_on_a_fresh_clone(tmp_path):
 
 
 def test_the_shipped_models_best_control_is_worth_here_what_its_run_stored():
-    """The shipped model was trained on another machine (an AMD Zen 3, without
-    AVX-512); its best stored control, simulated here on the model's own
-    objective, is worth exactly the value its run stored. The simulator gives
-    the same numbers on every x86-64 CPU (sim/_libm.py: before it, an AVX-512
-    CPU gave +0.36219 for this +0.36262)."""
+    """The shipped model's best stored controls, simulated here on the model's
+    own objective, are worth exactly the values its run stored, whatever CPU
+    the run and this test ran on. The simulator gives the same numbers on
+    every x86-64 CPU (sim/_libm.py). The model shipped before today's was
+    trained on an AMD Zen 3 without AVX-512, and before sim/_libm.py an
+    AVX-512 Xeon gave +0.36219 for its best +0.36262; today's was trained on
+    an AVX-512 Xeon, so on CI's AMD machines this test is the check the other
+    way round."""
     from workers.objectives import build_objective
 
     shipped = from_bundle(SHIPPED_MODEL)
     best = shipped.model.best_u[:2]
     values = build_objective(shipped.objective).evaluate(best).values
     np.testing.assert_array_equal(values, shipped.model.best_y[:2])
+
+
+def test_the_shipped_models_best_control_crawls_the_issue_13_distance():
+    """Issue 13's crawl criterion, held by the shipped model: its best control,
+    simulated once on the model's own objective (its preset and plant), moves
+    the mantle at least 0.2 arm lengths (L0 = 0.2 m) with a bearing
+    |atan2(dy, dx)| under 10° from the commanded +x. (The model shipped before
+    it, w = 4 seed 0, made 0.173 L0 and fails this test.)"""
+    from sim.objective import UNITS_M
+    from sim.octopus import evaluate_batch
+
+    shipped = from_bundle(SHIPPED_MODEL)
+    spec = shipped.objective
+    one = evaluate_batch(shipped.model.best_u[:1], spec.preset, spec.modifiers.to_plant())
+    assert one.status == ("ok",), one.reasons
+    dx_l0 = one.dx_m[0] / UNITS_M["arm_length"]
+    bearing_deg = abs(np.degrees(np.arctan2(one.dy_m[0], one.dx_m[0])))
+    assert dx_l0 >= 0.2, f"the best control crawls {dx_l0:.3f} L0"
+    assert bearing_deg < 10.0, f"its bearing is {bearing_deg:.1f}°"
