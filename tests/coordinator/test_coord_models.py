@@ -133,11 +133,11 @@ def test_the_shipped_models_best_control_is_worth_here_what_its_run_stored():
     """The shipped model's best stored controls, simulated here on the model's
     own objective, are worth exactly the values its run stored, whatever CPU
     the run and this test ran on. The simulator gives the same numbers on
-    every x86-64 CPU (sim/_libm.py). The model shipped before today's was
-    trained on an AMD Zen 3 without AVX-512, and before sim/_libm.py an
-    AVX-512 Xeon gave +0.36219 for its best +0.36262; today's was trained on
-    an AVX-512 Xeon, so on CI's AMD machines this test is the check the other
-    way round."""
+    every x86-64 CPU (sim/_libm.py). The w = 4 seed-0 model shipped until
+    2026-12-18 was trained on an AMD Zen 3 without AVX-512, and before
+    sim/_libm.py an AVX-512 Xeon gave +0.36219 for its best +0.36262; the
+    top-500 seed-3 model shipped since was trained on an AVX-512 Xeon, so on
+    an AMD machine this test checks the other direction."""
     from workers.objectives import build_objective
 
     shipped = from_bundle(SHIPPED_MODEL)
