@@ -152,14 +152,14 @@ def test_the_shipped_models_best_control_crawls_the_issue_13_distance():
     the mantle at least 0.2 arm lengths (L0 = 0.2 m) with a bearing
     |atan2(dy, dx)| under 10° from the commanded +x. (The model shipped before
     it, w = 4 seed 0, made 0.173 L0 and fails this test.)"""
-    from sim.objective import UNITS_M
+    from sim.objective import j_ang, unit_length_m
     from sim.octopus import evaluate_batch
 
     shipped = from_bundle(SHIPPED_MODEL)
     spec = shipped.objective
     one = evaluate_batch(shipped.model.best_u[:1], spec.preset, spec.modifiers.to_plant())
     assert one.status == ("ok",), one.reasons
-    dx_l0 = one.dx_m[0] / UNITS_M["arm_length"]
-    bearing_deg = abs(np.degrees(np.arctan2(one.dy_m[0], one.dx_m[0])))
+    dx_l0 = one.dx_m[0] / unit_length_m("arm_length")
+    bearing_deg = float(np.degrees(j_ang(one.dx_m[0], one.dy_m[0], 0.0)))
     assert dx_l0 >= 0.2, f"the best control crawls {dx_l0:.3f} L0"
     assert bearing_deg < 10.0, f"its bearing is {bearing_deg:.1f}°"
