@@ -16,7 +16,9 @@ Two models of the groups, both printed:
 
 - ``normal``: each group N(mean, sd) with its sample mean and sd;
 - ``smoothed bootstrap``: draws from the observed values plus Gaussian
-  jitter of Silverman's bandwidth (so draws do not tie).
+  jitter of Silverman's bandwidth (so draws do not tie). The jitter widens
+  the groups (at n = 4 the draws' sd is about 1.18 times the sample sd),
+  so this model is the more pessimistic of the two.
 
 Each model is also run at half the observed difference in means (the
 observed difference from four seeds is itself uncertain; half is a
@@ -46,6 +48,12 @@ def _floats(text: str, flag: str) -> np.ndarray:
         raise SystemExit(f"{flag}: not a comma-separated list of numbers: {text!r}") from exc
     if v.size < 2 or not np.all(np.isfinite(v)):
         raise SystemExit(f"{flag}: need at least 2 finite values, got {text!r}")
+    return _spread(v, flag)
+
+
+def _spread(v: np.ndarray, flag: str) -> np.ndarray:
+    if np.std(v) == 0:
+        raise SystemExit(f"{flag}: all values are equal ({v[0]}): no spread to model")
     return v
 
 
@@ -68,7 +76,7 @@ def _from_compare(path: Path, keys: str, at: int, flag: str) -> np.ndarray:
         out.append(float(row[k]))
     if len(out) < 2:
         raise SystemExit(f"{flag}: need at least 2 runs")
-    return np.array(out)
+    return _spread(np.array(out), flag)
 
 
 def _draw(model: str, vals: np.ndarray, shift: float, n: int, reps: int,
@@ -172,7 +180,7 @@ def main() -> None:
             if need is not None and args.cost_a_min and args.cost_b_min:
                 hours = need * (args.cost_a_min + args.cost_b_min) / 60
                 row["machine_hours_for_80pct"] = hours
-                line += f" ({hours:.0f} h of this machine for n seeds of both)"
+                line += f" ({hours:.0f} h of this machine for {need} seeds of both)"
             figures["models"][key] = row
             print(line)
     emit(figures, args.json)

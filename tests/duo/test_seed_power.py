@@ -58,7 +58,8 @@ def test_cli_reads_a_compare_json_and_refuses_missing_runs(tmp_path, monkeypatch
     assert "Cohen's d 0.82" in capsys.readouterr().out
     for bad, msg in ((["--a", "a0,nope"], "no run 'nope'"),
                      (["--a", "a0,short"], "did not reach 8000"),
-                     (["--at", "2000"], "has budgets")):
+                     (["--at", "2000"], "has budgets"),
+                     (["--a", "a0,a0"], "all values are equal")):
         monkeypatch.setattr(sys, "argv", argv[:3] + ["--a", "a0,a1", "--b", "b0,b1"] + bad)
         with pytest.raises(SystemExit, match=msg):
             seed_power.main()
