@@ -69,12 +69,23 @@ def _median_time(fn, dev: torch.device, repeats: int, warmup: int = 3) -> float:
     return statistics.median(times)
 
 
-def _nets(dtype=torch.float32):
+def _paper():
+    """The ``paper`` preset at d = 216: the sizes every part of the check uses."""
+    from duo import DUOConfig
+
+    return DUOConfig.preset("paper", dim=DIM)
+
+
+def _nets():
+    """A float32 denoiser and surrogate ensemble of the ``paper`` preset's sizes."""
     from duo.networks import EnsembleDenoiser, EnsembleSurrogate
 
-    g = torch.Generator().manual_seed(11)
-    den = EnsembleDenoiser(8, DIM, 512, 2, 64, 64, generator=g).to(dtype)
-    sur = EnsembleSurrogate(8, DIM, 512, 2, generator=torch.Generator().manual_seed(12)).to(dtype)
+    c = _paper()
+    den = EnsembleDenoiser(c.n_denoisers, DIM, c.denoiser_width, c.denoiser_blocks,
+                           c.diffusion_steps, c.step_embedding_dim,
+                           generator=torch.Generator().manual_seed(11), skip=c.denoiser_skip)
+    sur = EnsembleSurrogate(c.n_surrogates, DIM, c.surrogate_width, c.surrogate_blocks,
+                            generator=torch.Generator().manual_seed(12))
     return den, sur
 
 
@@ -82,12 +93,16 @@ def agreement(dev: torch.device) -> dict[str, float]:
     """Relative errors of CUDA float32 forwards and a loss gradient against CPU float64."""
     import copy
 
+    from duo.schedule import DDPMScheduler
+
+    c = _paper()
     den, sur = _nets()
+    sched = DDPMScheduler(c.diffusion_steps)
     g = torch.Generator().manual_seed(13)
-    e, b = 8, 256
+    e, b = c.n_denoisers, c.batch_size
     u = torch.rand(e, b, DIM, generator=g) * 2 - 1
     y = torch.rand(e, b, generator=g)
-    k = torch.randint(1, 65, (e, b), generator=g)
+    k = torch.randint(1, c.diffusion_steps + 1, (e, b), generator=g)
     drop = torch.rand(e, b, generator=g) < 0.15
     eps = torch.randn(e, b, DIM, generator=g)
     den64, sur64 = copy.deepcopy(den).double(), copy.deepcopy(sur).double()
@@ -96,10 +111,6 @@ def agreement(dev: torch.device) -> dict[str, float]:
         f_den = _rel(den_c(u.to(dev), y.to(dev), k.to(dev), drop.to(dev)),
                      den64(u.double(), y.double(), k, drop))
         f_sur = _rel(sur_c(u.to(dev)), sur64(u.double()))
-
-    from duo.schedule import DDPMScheduler
-
-    sched = DDPMScheduler(64)
 
     def grads(net, uu, yy, ee):
         # the DDPM loss with explicit noise, steps and drop mask: the noising
@@ -122,38 +133,39 @@ def speed(dev: torch.device, repeats: int, rows: int = 128) -> dict[str, float]:
     from duo.schedule import DDPMScheduler
     from duo.training import denoiser_loss, make_adam
 
+    c = _paper()
     den, sur = (n.to(dev) for n in _nets())
-    sched = DDPMScheduler(64)
+    sched = DDPMScheduler(c.diffusion_steps)
     gen = torch.Generator(device=dev).manual_seed(0)
     u = torch.rand(2048, DIM, generator=gen, device=dev) * 2 - 1
     y = torch.rand(2048, generator=gen, device=dev)
-    opt_d, opt_s = make_adam(den.parameters(), 1e-3), make_adam(sur.parameters(), 1e-3)
+    opt_d, opt_s = make_adam(den.parameters(), c.lr), make_adam(sur.parameters(), c.lr)
 
     def den_step() -> None:
-        loss = denoiser_loss(den, sched, u, y, 256, 0.15, gen).sum()
+        loss = denoiser_loss(den, sched, u, y, c.batch_size, c.cond_dropout, gen).sum()
         opt_d.zero_grad(set_to_none=True)
         loss.backward()
         opt_d.step()
 
     def sur_step() -> None:
-        idx = torch.randint(0, 2048, (8, 256), generator=gen, device=dev)
+        idx = torch.randint(0, 2048, (c.n_surrogates, c.batch_size), generator=gen, device=dev)
         loss = (sur(u[idx]) - y[idx]).pow(2).mean(dim=1).sum()
         opt_s.zero_grad(set_to_none=True)
         loss.backward()
         opt_s.step()
 
     den_eval = den.eval()
-    yy = torch.ones(8, rows, device=dev)
+    yy = torch.ones(c.n_denoisers, rows, device=dev)
 
     def draw() -> None:
         with torch.no_grad():
-            sample(den_eval, sched, yy, guidance_scale=2.0, generator=gen)
+            sample(den_eval, sched, yy, guidance_scale=c.guidance_scale, generator=gen)
 
     t_d = _median_time(den_step, dev, repeats)
     t_s = _median_time(sur_step, dev, repeats)
     t_x = _median_time(draw, dev, max(3, repeats // 10), warmup=1)
     return {"denoiser_step_s": t_d, "surrogate_step_s": t_s, "sample_s": t_x,
-            "sample_rows": 8 * rows}
+            "sample_rows": c.n_denoisers * rows}
 
 
 def iteration(device: str, steps: int, preset: str = "paper", n_data: int = 2000,
