@@ -343,7 +343,7 @@ class Modifiers(Strict):
 class EvaluateRequest(Strict):
     controls: Annotated[list[Control], Field(min_length=1, max_length=MAX_BATCH)]
     modifiers: Modifiers | None = None
-    sim_preset: Literal["fast", "medium", "paper"] | None = Field(
+    sim_preset: Literal["fast", "medium", "medium40", "paper"] | None = Field(
         None, description="simulator fidelity; default: the served run's, else fast"
     )
     run: Annotated[str, Field(min_length=1, max_length=MAX_RUN_TEXT)] | None = Field(
@@ -472,7 +472,7 @@ class TrajectoryRequest(Strict):
     direction_deg: Finite = Field(
         0.0, ge=-360.0, le=360.0, description="commanded crawling direction [deg]"
     )
-    sim_preset: Literal["fast", "medium", "paper"] | None = Field(
+    sim_preset: Literal["fast", "medium", "medium40", "paper"] | None = Field(
         None, description="simulator fidelity; default: the served run's, else fast"
     )
     modifiers: Modifiers | None = None

@@ -161,7 +161,7 @@ def trajectories(
     from sim.symmetry import direction_control
 
     preset = req.sim_preset or (model.sim_preset() if model else None) or "fast"
-    if preset not in ("fast", "medium", "paper"):
+    if preset not in ("fast", "medium", "medium40", "paper"):
         preset = "fast"
     if preset == "paper" and not settings.may_run_paper(key):
         raise Forbidden(

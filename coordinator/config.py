@@ -173,11 +173,12 @@ class RunConfig(_Spec):
 # --------------------------------------------------------------------------- presets
 
 PRESETS: dict[str, dict[str, Any]] = {
-    # The two-core demo: the CyberOctopus at the medium fidelity preset, DUO's
-    # small "local" networks, sized to finish in under 10 minutes here.
+    # The two-core demo: the CyberOctopus at the optimisation fidelity preset
+    # (medium40), DUO's small "local" networks, sized to finish in under 10
+    # minutes here.
     "local": {
         "name": "local-demo",
-        "objective": {"kind": "octopus", "preset": "medium"},
+        "objective": {"kind": "octopus", "preset": "medium40"},
         "optimizer": {"method": "duo", "preset": "local"},
         "budget": {"iterations": 6, "evals_per_iteration": 32, "initial_evals": 64},
         "dispatch": {"backend": "ray", "num_workers": 2, "batch_size": 4},
@@ -187,14 +188,15 @@ PRESETS: dict[str, dict[str, Any]] = {
         "torch_threads": 1,
     },
     # The largest DUO run that fits about an hour on 2 cores: the
-    # CyberOctopus at medium, DUO's "local" networks (fit + propose ~15 s of
+    # CyberOctopus at medium40, DUO's "local" networks (fit + propose ~15 s of
     # an iteration's ~60 s; wider nets cost iterations, experiments/workstation_preset),
     # a D_0 of 200, then 56 iterations of 100 (5,800 evaluations). Measured
     # on the project's 2-core VM: about 1 min per iteration. configs/reference.toml
     # is the same run carried on to 78 iterations (8,000 evaluations).
     "workstation": {
         "name": "workstation",
-        "objective": {"kind": "octopus", "preset": "medium", "lam": 0.5, "units": "arm_length"},
+        "objective": {"kind": "octopus", "preset": "medium40", "lam": 0.5,
+                      "units": "arm_length"},
         "optimizer": {"method": "duo", "preset": "local"},
         "budget": {"iterations": 56, "evals_per_iteration": 100, "initial_evals": 200},
         "dispatch": {"backend": "ray", "num_workers": 2, "batch_size": 5},

@@ -55,7 +55,7 @@ def _build_cma(config: RunConfig, dim: int) -> Optimizer:
     from duo.cma_es import CMAES, MultiCMAES
 
     opt = config.optimizer
-    allowed = {"popsize"} | ({"n_instances"} if opt.method == "multi_cma" else set())
+    allowed = {"popsize", "sigma0"} | ({"n_instances"} if opt.method == "multi_cma" else set())
     unknown = set(opt.options) - allowed
     if unknown:
         raise ConfigError(
@@ -156,8 +156,8 @@ METHODS: dict[str, MethodSpec] = {
                    _build_dibo, preset_options=True),
         MethodSpec("random", "uniform random search (duo.random_search; no options)",
                    _build_random, baseline=True),
-        MethodSpec("cma", "CMA-ES (duo.cma_es; options: popsize)", _build_cma, baseline=True),
-        MethodSpec("multi_cma", "Multi-CMA-ES (duo.cma_es; options: popsize, n_instances)",
+        MethodSpec("cma", "CMA-ES (duo.cma_es; options: popsize, sigma0)", _build_cma, baseline=True),
+        MethodSpec("multi_cma", "Multi-CMA-ES (duo.cma_es; options: popsize, sigma0, n_instances)",
                    _build_cma, baseline=True),
         MethodSpec("autoqd", "AutoQD (duo.autoqd: CMA-MAE over learned behaviour descriptors; "
                    "options are AutoQDConfig's; on the octopus it needs objective.embedding, "

@@ -1,7 +1,8 @@
 """CMA-ES and Multi-CMA-ES behind DUO's ask/tell contract (pycma).
 
 * :class:`CMAES` — one CMA-ES (Hansen's pycma, ``cma.CMAEvolutionStrategy``)
-  on the box [-1, 1]^d: x0 = 0, sigma0 = 0.3, population ``popsize``
+  on the box [-1, 1]^d: x0 = 0, step size ``sigma0`` (default 0.3),
+  population ``popsize``
   (default: the caller's batch, set on the first ``ask``), pycma's
   box handling (``bounds``), restarted from a fresh seeded x0 when pycma's
   own stopping rules fire.
@@ -140,10 +141,11 @@ def _decode_es(state: dict[str, Any]):
 class _Instance:
     """One CMA-ES and its generations drawn but not yet told to it."""
 
-    def __init__(self, dim: int, popsize: int, x0: np.ndarray, seed: int) -> None:
+    def __init__(self, dim: int, popsize: int, x0: np.ndarray, seed: int,
+                 sigma0: float = SIGMA0) -> None:
         import cma
 
-        self.es = cma.CMAEvolutionStrategy(x0, SIGMA0, _options(dim, popsize, int(seed) + 1))
+        self.es = cma.CMAEvolutionStrategy(x0, sigma0, _options(dim, popsize, int(seed) + 1))
         #: oldest first; each: ``x`` (candidates), ``handed`` (how many were
         #: handed out), ``values`` (told so far, in order), ``dead`` (drawn by
         #: a strategy that has since restarted: collected, told to nobody)
@@ -159,11 +161,16 @@ class MultiCMAES(Optimizer):
         seed: seeds the starts, pycma's seeds and the numpy stream.
         n_instances: K (1 = plain CMA-ES from x0 = 0).
         popsize: population of each instance; None = the first ``ask``'s n
-            divided by K (at least 4).
+            divided by K (at least 4). A population smaller than the batch
+            hands out several generations drawn from one distribution (the
+            delay of the module docstring): for a true population p, ask
+            batches of p.
+        sigma0: initial step size on [-1, 1] (each instance and restart).
     """
 
     def __init__(
-        self, dim: int, seed: int = 0, n_instances: int = 4, popsize: int | None = None
+        self, dim: int, seed: int = 0, n_instances: int = 4, popsize: int | None = None,
+        sigma0: float = SIGMA0,
     ) -> None:
         if dim < 1:
             raise ValueError(f"dim must be >= 1, got {dim}")
@@ -171,6 +178,9 @@ class MultiCMAES(Optimizer):
             raise ValueError(f"n_instances must be >= 1, got {n_instances}")
         if popsize is not None and popsize < 2:
             raise ValueError(f"popsize must be >= 2, got {popsize}")
+        if not (isinstance(sigma0, (int, float)) and 0.0 < float(sigma0) <= 2.0):
+            raise ValueError(f"sigma0 must be in (0, 2] (the box is [-1, 1]), got {sigma0!r}")
+        self.sigma0 = float(sigma0)
         self.dim = int(dim)
         self.seed = int(seed)
         self.n_instances = int(n_instances)
@@ -201,7 +211,8 @@ class MultiCMAES(Optimizer):
 
     def _make(self, k: int, restarts: int = 0) -> _Instance:
         seed = self.seed * 1000 + k * 37 + restarts
-        inst = self._with_own_stream(lambda: _Instance(self.dim, self.popsize, self._x0(k), seed))
+        inst = self._with_own_stream(
+            lambda: _Instance(self.dim, self.popsize, self._x0(k), seed, self.sigma0))
         inst.restarts = restarts
         return inst
 
@@ -312,6 +323,7 @@ class MultiCMAES(Optimizer):
             },
             "starts": statetree.encode(self._starts.bit_generator.state, classes=()),
             "popsize": None if self.popsize is None else int(self.popsize),
+            "sigma0": float(self.sigma0),
             "u": self._u.copy(),
             "y": self._y.copy(),
         }
@@ -343,6 +355,7 @@ class MultiCMAES(Optimizer):
                           int(ns["pos"]), int(ns["has_gauss"]), float(ns["cached_gaussian"]))
         self._starts.bit_generator.state = statetree.decode(state["starts"], classes=())
         self.popsize = None if state["popsize"] is None else int(state["popsize"])
+        self.sigma0 = float(state.get("sigma0", SIGMA0))  # states before the option: 0.3
         self._u = np.asarray(state["u"], dtype=np.float64)
         self._y = np.asarray(state["y"], dtype=np.float64)
 
@@ -350,5 +363,7 @@ class MultiCMAES(Optimizer):
 class CMAES(MultiCMAES):
     """Plain CMA-ES: one instance from x0 = 0 (population = the first batch by default)."""
 
-    def __init__(self, dim: int, seed: int = 0, popsize: int | None = None) -> None:
-        super().__init__(dim, seed=seed, n_instances=1, popsize=popsize)
+    def __init__(
+        self, dim: int, seed: int = 0, popsize: int | None = None, sigma0: float = SIGMA0
+    ) -> None:
+        super().__init__(dim, seed=seed, n_instances=1, popsize=popsize, sigma0=sigma0)

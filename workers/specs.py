@@ -70,9 +70,9 @@ class OctopusObjective(Spec):
 
     kind: Literal["octopus"] = "octopus"
     preset: str = Field(
-        "medium",
-        description="simulator fidelity preset (sim.octopus presets); medium is the cheapest "
-        "that ranks optimised controls like paper (docs/simulator.md)",
+        "medium40",
+        description="simulator fidelity preset (sim.octopus presets); medium40 is the cheapest "
+        "that scores and ranks near-optimal controls like paper (docs/simulator.md)",
     )
     lam: float = Field(
         0.5, ge=0.0, description="penalty weight λ on angular deviation and rotation"

@@ -217,17 +217,23 @@ PAPER = OctopusPreset(name="paper", n_elements=50, dt_s=2.0e-5)
 #: for tests and quick looks: cheapest, but it does not rank optimised controls
 #: like ``paper`` (Spearman 0.889 on the validation set, docs/simulator.md)
 FAST = OctopusPreset(name="fast", n_elements=16, dt_s=2.0e-4)
-#: the default for optimisation: the cheapest preset measured that
-#: ranks the validation set like ``paper`` (Spearman 0.959, top-10 overlap 8;
-#: 16 elements at dt 1e-4 gave 0.890, 20 at 1e-4 0.935); 0.66 s CPU per f.
-#: On near-optimal controls it over-rates f against ``paper`` (median 10 %,
-#: 17 % on the shipped model's best); ``medium40`` does not
-#: (docs/simulator.md "Fidelity on near-optimal controls"). Kept as the
-#: default in this round: the shipped model and the committed results are
-#: measured with it
+#: the default until the near-optimal validation: ranks the mixed validation
+#: set like ``paper`` (Spearman 0.959) but over-rates near-optimal controls
+#: (median 10 %, 17 % on the shipped model's best) and its pick among them
+#: loses 4 % at ``paper`` (docs/simulator.md "Fidelity on near-optimal
+#: controls"). The shipped model and the runs before the confirmation are
+#: measured with it; 0.42 s CPU per f
 MEDIUM = OctopusPreset(name="medium", n_elements=24, dt_s=2.0e-4)
+#: the default for optimisation: the cheapest preset measured that meets the
+#: near-optimal goals against ``paper`` (median error 1.7 % against the goal
+#: of 5 %, no selection regret against 3 %, Spearman 0.995 against 0.8;
+#: ``medium32`` and ``medium36`` fail controls ``paper`` scores);
+#: 0.64 s CPU per f (docs/simulator.md "Fidelity on near-optimal controls")
+MEDIUM40 = OctopusPreset(name="medium40", n_elements=40, dt_s=2.0e-4)
 
-PRESETS: dict[str, OctopusPreset] = {"paper": PAPER, "medium": MEDIUM, "fast": FAST}
+PRESETS: dict[str, OctopusPreset] = {
+    "paper": PAPER, "medium40": MEDIUM40, "medium": MEDIUM, "fast": FAST,
+}
 #: candidate optimisation presets measured against ``paper`` on the
 #: near-optimal validation set (benchmarks/octopus.py, docs/simulator.md
 #: "Measured speed and fidelity"); resolved by name by :func:`get_preset`,
@@ -237,11 +243,10 @@ CANDIDATE_PRESETS: dict[str, OctopusPreset] = {
     for p in (
         OctopusPreset(name="medium32", n_elements=32, dt_s=2.0e-4),
         OctopusPreset(name="medium36", n_elements=36, dt_s=2.0e-4),
-        OctopusPreset(name="medium40", n_elements=40, dt_s=2.0e-4),
     )
 }
 #: the preset optimisation runs use unless told otherwise
-DEFAULT_OPTIMISATION_PRESET = "medium"
+DEFAULT_OPTIMISATION_PRESET = "medium40"
 
 
 def get_preset(preset: str | OctopusPreset) -> OctopusPreset:

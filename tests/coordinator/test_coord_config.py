@@ -31,20 +31,22 @@ def test_paper_preset_has_the_papers_scale():
 
 def test_local_preset_is_the_two_core_octopus_demo():
     cfg = load_config(preset_name="local")
-    assert cfg.objective.kind == "octopus" and cfg.objective.preset == "medium"
+    assert cfg.objective.kind == "octopus" and cfg.objective.preset == "medium40"
     assert cfg.dispatch.backend == "ray" and cfg.dispatch.num_workers == 2
     assert cfg.optimizer.preset == "local"
 
 
 def test_workstation_preset_is_the_reference_run_sized_to_an_hour():
     cfg = load_config(preset_name="workstation")
-    assert cfg.objective.kind == "octopus" and cfg.objective.preset == "medium"
+    assert cfg.objective.kind == "octopus" and cfg.objective.preset == "medium40"
     assert cfg.optimizer.method == "duo" and cfg.optimizer.preset == "local"
     assert cfg.budget.total_evals == 5_800
     assert cfg.dispatch.num_workers == 2 and cfg.torch_threads == 1
-    # the committed reference run is this preset carried on to 8,000 evaluations
+    # the committed reference run is this preset carried on to 8,000
+    # evaluations, at the fidelity preset of its time (medium)
     ref = load_config(CONFIGS / "reference.toml")
-    longer = load_config(None, "workstation", ["budget.iterations=78", "name=reference"])
+    longer = load_config(None, "workstation", ["budget.iterations=78", "name=reference",
+                                               "objective.preset=medium"])
     assert ref.model_dump(exclude={"run_dir"}) == longer.model_dump(exclude={"run_dir"})
 
 

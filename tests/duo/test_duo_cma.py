@@ -174,3 +174,22 @@ def test_a_checkpoint_resumes_exactly_in_another_process(tmp_path):
         subprocess.run([sys.executable, "-c", _XPROC, mode, str(tmp_path)], env=env,
                        check=True, timeout=300, cwd=os.getcwd())
     np.testing.assert_array_equal(np.load(tmp_path / "load.npy"), np.load(tmp_path / "save.npy"))
+
+
+def test_sigma0_sets_the_first_generations_spread_and_survives_a_resume():
+    """``sigma0`` is the first generation's per-coordinate standard deviation
+    around x0 = 0 (before the box clip, which 0.05 never reaches), it is kept
+    in the state, and bad values are refused. Fails if the option is ignored
+    (the module's 0.3 would give a spread six times larger) or not stored
+    (the resumed strategy's restarts would use 0.3)."""
+    es = CMAES(200, seed=3, popsize=50, sigma0=0.05)
+    x = es.ask(50)
+    assert np.std(x) == pytest.approx(0.05, rel=0.05)
+    state = es.state_dict()
+    assert state["sigma0"] == 0.05
+    again = CMAES(200, seed=3)
+    again.load_state_dict(state)
+    assert again.sigma0 == 0.05
+    for bad in (0.0, -0.1, 2.5, float("nan")):
+        with pytest.raises(ValueError, match="sigma0"):
+            CMAES(10, sigma0=bad)

@@ -10,7 +10,7 @@ from sim.octopus.suckers import sucker_lengths
 
 
 def test_presets_named_and_valid():
-    assert set(PRESETS) == {"paper", "medium", "fast"}
+    assert set(PRESETS) == {"paper", "medium40", "medium", "fast"}
     assert get_preset("fast").n_elements < get_preset("paper").n_elements
     assert get_preset("paper").dt_s < get_preset("fast").dt_s
     with pytest.raises(ValueError):
