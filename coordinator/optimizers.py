@@ -156,7 +156,8 @@ METHODS: dict[str, MethodSpec] = {
                    _build_dibo, preset_options=True),
         MethodSpec("random", "uniform random search (duo.random_search; no options)",
                    _build_random, baseline=True),
-        MethodSpec("cma", "CMA-ES (duo.cma_es; options: popsize, sigma0)", _build_cma, baseline=True),
+        MethodSpec("cma", "CMA-ES (duo.cma_es; options: popsize, sigma0)", _build_cma,
+                   baseline=True),
         MethodSpec("multi_cma", "Multi-CMA-ES (duo.cma_es; options: popsize, sigma0, n_instances)",
                    _build_cma, baseline=True),
         MethodSpec("autoqd", "AutoQD (duo.autoqd: CMA-MAE over learned behaviour descriptors; "
