@@ -1,0 +1,204 @@
+"""The pre-registered analysis of the confirmation runs (PROTOCOL.md), exactly.
+
+    python -m experiments.confirmation.queue analyse
+
+Reads ``results/*.json`` (written by the queue as each run ends), writes
+``README.md`` (the table per seed and method, the Holm-adjusted one-sided
+exact Mann–Whitney p-values, the best controls' f at ``paper``), the figures
+``best_vs_evals.png`` and ``best_vs_wall.png``, and ``analysis.json``.
+A comparison whose seeds are not all in is shown as incomplete, without a
+test (the protocol allows no interim test).
+"""
+
+from __future__ import annotations
+
+import json
+from itertools import combinations
+from math import comb
+from pathlib import Path
+
+import numpy as np
+
+from experiments.confirmation.queue import (
+    BASELINES, HERE, RESULTS, SEEDS_MAIN, SEEDS_OTHER, chosen_cma, confirm_entries,
+)
+
+ALPHA = 0.05
+OURS = "duo"
+LABELS = (OURS, *BASELINES)
+
+
+def planned_seeds(label: str) -> tuple[int, ...]:
+    return SEEDS_MAIN if label in ("duo", "cma") else SEEDS_OTHER
+
+
+def u_statistic(a, b) -> float:
+    """Mann–Whitney U of ``a`` over ``b``: pairs with a > b, ties count 1/2."""
+    a, b = np.asarray(a, float)[:, None], np.asarray(b, float)[None, :]
+    return float(np.sum(a > b) + 0.5 * np.sum(a == b))
+
+
+def exact_mw_greater(a, b) -> float:
+    """One-sided exact p of H1 "a stochastically larger than b": the share of
+    all C(n_a + n_b, n_a) splits of the pooled values whose U is at least the
+    observed one (the permutation distribution; with ties it is the exact
+    conditional test, without ties it equals scipy's ``method="exact"``)."""
+    a, b = list(map(float, a)), list(map(float, b))
+    pooled = np.array(a + b)
+    na = len(a)
+    if na == 0 or not b:
+        raise ValueError("both groups need at least one value")
+    observed = u_statistic(a, b)
+    idx = np.arange(len(pooled))
+    hits = 0
+    for chosen in combinations(idx, na):
+        mask = np.zeros(len(pooled), bool)
+        mask[list(chosen)] = True
+        if u_statistic(pooled[mask], pooled[~mask]) >= observed - 1e-12:
+            hits += 1
+    return hits / comb(len(pooled), na)
+
+
+def holm(pvalues: dict[str, float]) -> dict[str, float]:
+    """Holm's step-down adjusted p-values (family-wise error at any level)."""
+    order = sorted(pvalues, key=pvalues.get)
+    m, running, out = len(order), 0.0, {}
+    for i, key in enumerate(order):
+        running = max(running, min(1.0, (m - i) * pvalues[key]))
+        out[key] = running
+    return out
+
+
+def verdicts(ours: list[float], others: dict[str, list[float]]) -> dict[str, dict]:
+    """Win / tie / loss per baseline by the protocol (Holm over the family)."""
+    greater = holm({k: exact_mw_greater(ours, v) for k, v in others.items()})
+    less = holm({k: exact_mw_greater(v, ours) for k, v in others.items()})
+    out = {}
+    for k in others:
+        verdict = "win" if greater[k] < ALPHA else "loss" if less[k] < ALPHA else "tie"
+        out[k] = {"p_holm": greater[k], "p_holm_reverse": less[k], "verdict": verdict}
+    return out
+
+
+def load() -> dict[str, list[dict]]:
+    by_label: dict[str, list[dict]] = {k: [] for k in LABELS}
+    for e in confirm_entries():
+        if e.evals == 2000 and e.result.is_file():
+            by_label[e.label].append(json.loads(e.result.read_text()))
+    return by_label
+
+
+def _reference_gait() -> dict:
+    """The hand-made gait's f at medium40 and paper (cached beside the results)."""
+    path = RESULTS / "reference_gait.json"
+    if path.is_file():
+        return json.loads(path.read_text())
+    from sim.objective import CrawlObjective
+    from sim.octopus.gaits import reference_gait
+
+    u = np.asarray(reference_gait(1.0), float)[None]
+    out = {p: float(CrawlObjective(p, threads=1).evaluate(u).values[0])
+           for p in ("medium40", "paper")}
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=1) + "\n")
+    return out
+
+
+def _figures(by_label: dict[str, list[dict]], ref: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colours = dict(zip(LABELS, ("C3", "C1", "C0", "C2", "C4", "C7"), strict=True))
+    for kind in ("evals", "wall"):
+        fig, ax = plt.subplots(figsize=(7.5, 4.5))
+        for label, runs in by_label.items():
+            for i, r in enumerate(runs):
+                best = np.array([np.nan if v is None else v for v in r["best_so_far"]])
+                if kind == "evals":
+                    x, y = np.arange(1, len(best) + 1), best
+                else:
+                    ends = np.cumsum([it["n"] for it in r["iterations"]])
+                    x = np.array([it["finished_wall_s"] or np.nan for it in r["iterations"]]) / 60
+                    y = best[np.minimum(ends, len(best)) - 1]
+                ax.plot(x, y, color=colours[label], lw=1.0, alpha=0.8,
+                        label=f"{label} ({len(runs)})" if i == 0 else None)
+        ax.axhline(ref["medium40"], color="k", ls="--", lw=1,
+                   label=f"hand-made gait {ref['medium40']:.3f}")
+        ax.set_xlabel("evaluations" if kind == "evals" else "wall time [min] (shared machine)")
+        ax.set_ylabel("best f so far (medium40)")
+        ax.legend(fontsize=8, loc="lower right")
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(HERE / f"best_vs_{kind}.png", dpi=110)
+        plt.close(fig)
+
+
+def analyse() -> dict:
+    by_label = load()
+    ref = _reference_gait()
+    complete = {k: len(v) == len(planned_seeds(k)) for k, v in by_label.items()}
+    out: dict = {"reference_gait": ref, "cma_config": chosen_cma(), "complete": complete,
+                 "runs": {k: [{"seed": r["seed"], "best_f": r["best_f"],
+                               "best_f_paper": r.get("best_f_paper"), "void": r["void"]}
+                              for r in v] for k, v in by_label.items()}}
+    tests: dict = {}
+    if all(complete.values()):
+        ours = by_label[OURS]
+        for metric in ("best_f", "best_f_paper"):
+            tests[metric] = verdicts([r[metric] for r in ours],
+                                     {k: [r[metric] for r in by_label[k]] for k in BASELINES})
+    out["tests"] = tests
+    (HERE / "analysis.json").write_text(json.dumps(out, indent=1) + "\n")
+    if any(by_label.values()):
+        _figures(by_label, ref)
+    return out
+
+
+def table(out: dict) -> str:
+    """The pre-registered table (markdown) of :func:`analyse`'s output."""
+    lines = ["| method | seeds in | best f (medium40) per seed | median | best f at paper per seed "
+             "| median at paper |", "|---|---|---|---|---|---|"]
+    for label in LABELS:
+        runs = sorted(out["runs"][label], key=lambda r: r["seed"])
+        if not runs:
+            lines.append(f"| `{label}` | 0 of {len(planned_seeds(label))} | | | | |")
+            continue
+        f = [r["best_f"] for r in runs]
+        fp = [r["best_f_paper"] for r in runs]
+        lines.append(
+            f"| `{label}` | {len(runs)} of {len(planned_seeds(label))} | "
+            + ", ".join(f"{r['seed']}: {v:.4f}" for r, v in zip(runs, f, strict=True))
+            + f" | {np.median(f):.4f} | " + ", ".join(f"{v:.4f}" for v in fp)
+            + f" | {np.median(fp):.4f} |")
+    ref = out["reference_gait"]
+    lines.append(f"| hand-made gait | | {ref['medium40']:.4f} | | {ref['paper']:.4f} | |")
+    lines.append("")
+    if out["tests"]:
+        lines += ["| ours against | p (Holm), medium40 | verdict | p (Holm), paper | verdict |",
+                  "|---|---|---|---|---|"]
+        for k in BASELINES:
+            a, b = out["tests"]["best_f"][k], out["tests"]["best_f_paper"][k]
+            lines.append(f"| `{k}` | {a['p_holm']:.4g} | {a['verdict']} | "
+                         f"{b['p_holm']:.4g} | {b['verdict']} |")
+    else:
+        missing = [k for k, done in out["complete"].items() if not done]
+        lines.append("**Incomplete** (no test before every seed is in, as pre-registered): "
+                     + ", ".join(f"`{k}`" for k in missing) + " still running or queued.")
+    return "\n".join(lines) + "\n"
+
+
+def write_readme_table(out: dict) -> None:
+    path = HERE / "README.md"
+    begin, end = "<!-- table:begin -->", "<!-- table:end -->"
+    text = path.read_text()
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    path.write_text(f"{head}{begin}\n{table(out)}{end}{tail}")
+
+
+def main() -> None:
+    out = analyse()
+    write_readme_table(out)
+    print(json.dumps({k: v for k, v in out.items() if k != "runs"}, indent=1))

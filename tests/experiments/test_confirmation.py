@@ -1,0 +1,89 @@
+"""The confirmation's statistics and queue (experiments/confirmation)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.stats import mannwhitneyu
+
+from experiments.confirmation import analyse as an
+from experiments.confirmation import queue as q
+
+
+def test_the_exact_test_is_scipys_without_ties_and_conditional_with_them():
+    """Without ties the enumeration equals scipy's exact one-sided p; with
+    ties it stays a valid p (all values equal gives 1). Fails on a test that
+    counts only U strictly above the observed one (p too small), or on a
+    two-sided p."""
+    rng = np.random.default_rng(0)
+    for na, nb in ((8, 8), (8, 4), (3, 3)):
+        for shift in (0.0, 0.7, 2.0):
+            a, b = rng.normal(shift, 1, na), rng.normal(0, 1, nb)
+            want = mannwhitneyu(a, b, alternative="greater", method="exact").pvalue
+            assert an.exact_mw_greater(a, b) == pytest.approx(want, abs=1e-12)
+    assert an.exact_mw_greater([1.0] * 4, [1.0] * 4) == 1.0
+    # the floor for 8 against 4 is 1/495, for 3 against 3 it is 1/20
+    assert an.exact_mw_greater(range(10, 18), range(4)) == pytest.approx(1 / 495)
+    assert an.exact_mw_greater([4, 5, 6], [1, 2, 3]) == pytest.approx(1 / 20)
+
+
+def test_holm_steps_down_and_stays_monotone():
+    """Holm on (0.01, 0.04, 0.03, 0.2, 0.001) over m = 5: 0.005, 0.04, 0.09,
+    0.09 (monotone: 2 × 0.04 = 0.08 < 0.09), 0.2. Fails on Bonferroni (every
+    p × 5) or without the running maximum."""
+    got = an.holm({"a": 0.01, "b": 0.04, "c": 0.03, "d": 0.2, "e": 0.001})
+    assert got == pytest.approx({"e": 0.005, "a": 0.04, "c": 0.09, "b": 0.09, "d": 0.2})
+
+
+def test_verdicts_name_a_win_a_loss_and_a_tie():
+    ours = [10, 11, 12, 13, 14, 15, 16, 17]
+    others = {"worse": [0, 1, 2, 3], "better": [30, 31, 32, 33], "same": [11.5, 13.5, 15.5, 9]}
+    v = an.verdicts(ours, others)
+    assert {k: x["verdict"] for k, x in v.items()} == {"worse": "win", "better": "loss",
+                                                       "same": "tie"}
+
+
+def test_the_queue_runs_the_protocols_seeds_in_its_order():
+    entries = q.confirm_entries()
+    names = [e.name for e in entries]
+    assert len(names) == len(set(names))
+    seeds = lambda label, n=2000: sorted(e.seed for e in entries  # noqa: E731
+                                         if e.label == label and e.evals == n)
+    assert seeds("duo") == seeds("cma") == list(range(100, 108))
+    for label in ("duo_paper", "diffbbo", "random", "dibo_faithful"):
+        assert seeds(label) == list(range(100, 104))
+    assert seeds("duo", 8000) == seeds("cma", 8000) == [200]
+    assert names[:4] == ["confirm-duo-s100", "confirm-duo-s101", "confirm-cma-s100",
+                         "confirm-duo-s102"]
+    # no seed of the confirmation was used for development
+    assert not {e.seed for e in entries} & set(q.DEV_SEEDS)
+
+
+def test_screen_runs_are_medium_and_in_process_and_confirmation_runs_are_not():
+    screen = q.command(q.screen_entries()[0])
+    assert "objective.preset=medium" in screen and "dispatch.backend=inprocess" in screen
+    duo = q.command(q.confirm_entries()[0])
+    assert "seed=100" in duo and not any("objective.preset" in s for s in duo)
+    from coordinator.config import load_config
+
+    cfg = load_config(q.HERE / "configs" / "duo.toml")
+    assert cfg.objective.preset == "medium40" and cfg.budget.total_evals == 2000
+
+
+def test_the_screen_rule_picks_the_best_mean_and_breaks_ties_to_the_larger_population(
+        tmp_path, monkeypatch):
+    monkeypatch.setattr(q, "SCREEN", tmp_path)
+    monkeypatch.setattr(q, "CHOICE", tmp_path / "choice.json")
+    values = {"cma_p100_s03": (0.20, 0.10), "cma_p20_s03": (0.16, 0.14),
+              "cma_p20_s05": (0.12, 0.10)}
+    for e in q.screen_entries():
+        e.result.write_text(json.dumps({"best_f": values[e.config][e.seed]}))
+    assert q.choose() == "cma_p100_s03"  # 0.15 against 0.15: the larger population
+    (tmp_path / "choice.json").unlink()
+    values["cma_p20_s03"] = (0.17, 0.14)
+    for e in q.screen_entries():
+        e.result.write_text(json.dumps({"best_f": values[e.config][e.seed]}))
+    assert q.choose() == "cma_p20_s03"
+    assert json.loads((tmp_path / "choice.json").read_text())["chosen"] == "cma_p20_s03"
