@@ -1,6 +1,7 @@
 """How novel are the served samples? Distance to the nearest of the model's best controls.
 
-    python -m experiments.served_samples.novelty [--samples experiments/served_samples/served_samples.json]
+    python -m experiments.served_samples.novelty
+        [--samples experiments/served_samples/served_samples.json]
         [--model models/octopus-medium.pt]
 
 Reads the held-out samples' ``scores.nearest`` (minus the Euclidean distance
