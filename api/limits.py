@@ -1,23 +1,29 @@
-"""Per-key queue limits and the bounded wait for a model's lock.
+"""Per-key queue limits, the bounded wait for a model's lock, and the pools.
 
 Samples and edits run one at a time per model (:class:`FairLock`); evaluation
-jobs queue in :class:`api.service.JobManager`. Without a bound per key, one
-client's requests filled the shared queue and every other key waited behind
-them (or got 429). Here:
+jobs queue in :class:`api.service.JobManager`; trajectories take one of the
+``eval_workers`` simulator slots (:class:`FairSemaphore`,
+:mod:`api.trajectories`). Without a bound per key, one client's requests
+filled the shared queue and every other key waited behind them (or got 429).
+Here:
 
-* :class:`KeyQueues` counts the samples and edits each key has in progress
-  (waiting for the model or running); a key at its limit
-  (``max_pending_samples_per_key``, ``max_pending_edits_per_key``) gets 429
-  with ``Retry-After``, and the other keys are unaffected. Evaluation jobs are
-  counted the same way by the job manager (``max_pending_jobs_per_key``);
+* :class:`KeyQueues` counts the samples, edits and trajectories each key has
+  in progress (waiting or running); a key at its limit
+  (``max_pending_samples_per_key``, ``max_pending_edits_per_key``,
+  ``max_pending_trajectories_per_key``) gets 429 with ``Retry-After``, and the
+  other keys are unaffected. Evaluation jobs are counted the same way by the
+  job manager (``max_pending_jobs_per_key``);
 * a request waits at most ``model_lock_wait_s`` for the model
   (:meth:`api.service.ServedModel.locked`), then gets 503 with
   ``Retry-After``: the queue in front of it was at least that long;
-* :func:`run_model_work` runs the work in a thread of a pool of its own, so
-  neither the event loop (health, readiness) nor the request thread pool that
-  the other routes share waits for the model. The response is serialised in
-  that thread too: FastAPI validates an ``async`` route's returned model on the
-  event loop, which for 256 samples is tens of milliseconds.
+* :func:`run_model_work` and :func:`run_pooled` run the work in a thread of a
+  pool of its own (one for the model's work, one for trajectories), with a
+  thread for every request that can be admitted, so neither the event loop
+  (health, readiness) nor the request thread pool that the other routes
+  share waits for the model or the simulator. The response is serialised in
+  that thread too: FastAPI validates an ``async`` route's returned model and
+  encodes it on the event loop, which for 256 samples is tens of
+  milliseconds and for a 2 MB trajectory answer about 80.
 
 Keys are counted by a digest, never kept as they are.
 """
@@ -41,7 +47,9 @@ from pydantic import BaseModel
 from api.errors import KeyOverLimit
 from api.settings import ApiSettings
 
-Kind = Literal["samples", "edits", "evaluations"]
+Kind = Literal["samples", "edits", "evaluations", "trajectories"]
+#: most threads of one pool (keys x per-key limit beyond this wait for a thread)
+MAX_POOL_THREADS = 256
 
 
 def key_id(key: str | None) -> str:
@@ -49,24 +57,29 @@ def key_id(key: str | None) -> str:
     return hashlib.sha256((key or "").encode()).hexdigest()[:16]
 
 
-class FairLock:
-    """A lock whose waiters get it in arrival order, with a timeout.
+class FairSemaphore:
+    """A semaphore of ``permits`` whose waiters get a permit in arrival order,
+    with a timeout.
 
-    ``threading.Lock`` wakes an arbitrary waiter, so with a bounded wait an
-    early request could time out while later ones went first. A release hands
-    the lock to the first waiter and wakes only that one: with a condition
-    variable and ``notify_all``, every release woke all 60 waiting threads of a
-    deep queue, which then fought the event loop for the GIL."""
+    ``threading.Semaphore`` lets a newly arriving thread take a permit that a
+    release meant for a waiter, so with a bounded wait an early request could
+    time out while later ones went first. A release hands the permit to the
+    first waiter and wakes only that one: with a condition variable and
+    ``notify_all``, every release woke all 60 waiting threads of a deep queue,
+    which then fought the event loop for the GIL."""
 
-    def __init__(self) -> None:
+    def __init__(self, permits: int = 1) -> None:
+        if permits < 1:
+            raise ValueError(f"permits must be >= 1, got {permits}")
+        self.permits = permits
         self._mutex = threading.Lock()
         self._waiting: deque[threading.Event] = deque()
-        self._held = False
+        self._free = permits
 
-    def acquire(self, blocking: bool = True, timeout: float = -1) -> bool:
+    def acquire(self, blocking: bool = True, timeout: float | None = -1) -> bool:
         with self._mutex:
-            if not self._held and not self._waiting:
-                self._held = True
+            if self._free and not self._waiting:
+                self._free -= 1
                 return True
             if not blocking:
                 return False
@@ -81,17 +94,18 @@ class FairLock:
 
     def release(self) -> None:
         with self._mutex:
-            if not self._held:
-                raise RuntimeError("release of an unheld FairLock")
+            if self._free >= self.permits:
+                raise RuntimeError(f"release of an unheld {type(self).__name__}")
             if self._waiting:
-                self._waiting.popleft().set()  # the lock passes on, still held
+                self._waiting.popleft().set()  # the permit passes on, still taken
             else:
-                self._held = False
+                self._free += 1
 
     def locked(self) -> bool:
-        return self._held
+        """Whether no permit is free."""
+        return self._free == 0
 
-    def __enter__(self) -> FairLock:
+    def __enter__(self) -> FairSemaphore:
         self.acquire()
         return self
 
@@ -99,22 +113,40 @@ class FairLock:
         self.release()
 
 
+class FairLock(FairSemaphore):
+    """A lock whose waiters get it in arrival order, with a timeout (a
+    :class:`FairSemaphore` of one permit)."""
+
+    def __init__(self) -> None:
+        super().__init__(1)
+
+
 class KeyQueues:
-    """Samples and edits in progress per key, bounded per key (see the module)."""
+    """Samples, edits and trajectories in progress per key, bounded per key, and
+    the thread pools they run in (see the module)."""
 
     def __init__(self, settings: ApiSettings) -> None:
         self.limits: dict[str, int] = {
             "samples": settings.max_pending_samples_per_key,
             "edits": settings.max_pending_edits_per_key,
+            "trajectories": settings.max_pending_trajectories_per_key,
         }
         self.lock_wait_s = settings.model_lock_wait_s
         self._counts: dict[tuple[str, str], int] = {}
         self._lock = threading.Lock()
         # as many threads as requests can be admitted (keys x per-key limits),
         # so that an admitted request never waits for a thread; its wait for
-        # the model is the bounded one
-        admitted = len(settings.accepted_keys()) * sum(self.limits.values())
-        self.limiter = CapacityLimiter(max(1, min(admitted, 256)))
+        # the model (or a simulator slot) is the bounded one
+        keys = len(settings.accepted_keys())
+        admitted = keys * (self.limits["samples"] + self.limits["edits"])
+        self.limiter = CapacityLimiter(max(1, min(admitted, MAX_POOL_THREADS)))
+        self.trajectory_limiter = CapacityLimiter(
+            max(1, min(keys * self.limits["trajectories"], MAX_POOL_THREADS))
+        )
+
+    def pool(self, kind: str) -> CapacityLimiter:
+        """The thread pool ``kind``'s work runs in."""
+        return self.trajectory_limiter if kind == "trajectories" else self.limiter
 
     def in_progress(self, kind: str, key: str | None) -> int:
         with self._lock:
@@ -151,17 +183,26 @@ def retry_after_s(wait_s: float) -> int:
     return max(1, min(60, math.ceil(wait_s)))
 
 
+async def run_pooled(
+    queues: KeyQueues, kind: Kind, key: str | None, work: Callable[[], BaseModel]
+) -> Response:
+    """Run ``work()`` in ``kind``'s pool while ``key`` holds a ``kind`` slot
+    (:class:`KeyOverLimit`, 429, if it has none free); answer its result as
+    JSON, serialised in that thread."""
+    with queues.slot(kind, key):
+
+        def call() -> bytes:
+            return work().model_dump_json().encode()
+
+        body = await anyio.to_thread.run_sync(call, limiter=queues.pool(kind))
+    return Response(body, media_type="application/json")
+
+
 async def run_model_work(
     queues: KeyQueues, kind: Kind, key: str | None, work: Callable[[float], BaseModel]
 ) -> Response:
-    """Run ``work(deadline)`` (``deadline``: ``time.monotonic()`` by which it must
-    hold the model's lock) in the model pool while ``key`` holds a ``kind``
-    slot; answer its result as JSON, serialised in that thread."""
-    with queues.slot(kind, key):
-        deadline = time.monotonic() + queues.lock_wait_s
-
-        def call() -> bytes:
-            return work(deadline).model_dump_json().encode()
-
-        body = await anyio.to_thread.run_sync(call, limiter=queues.limiter)
-    return Response(body, media_type="application/json")
+    """:func:`run_pooled` of ``work(deadline)``, ``deadline`` being the
+    ``time.monotonic()`` by which it must hold the model's lock
+    (``model_lock_wait_s`` after the request was admitted)."""
+    deadline = time.monotonic() + queues.lock_wait_s
+    return await run_pooled(queues, kind, key, lambda: work(deadline))

@@ -7,7 +7,11 @@ before anything runs, with the same rules as an evaluation job: at most
 equivalents (:func:`api.service.eval_cost`, 2 simulations per control at
 direction 0, 3 otherwise) at most ``max_eval_cost``, the ``paper`` preset only
 for the keys that may run it, and at most ``eval_workers`` requests
-simulating at once (others wait up to :data:`BUSY_WAIT_S`, then 429).
+simulating at once (others wait up to :data:`BUSY_WAIT_S`, in arrival order,
+then 429). The route (:mod:`api.routers.studio`) runs :func:`trajectories` in
+a thread pool of its own with at most ``max_pending_trajectories_per_key``
+requests per key (429 beyond), and serialises the answer (up to about 2 MB)
+there, off the event loop.
 
 Sucker contacts are not state the simulator records (its capture weight
 needs the element directors, which are not kept per frame): a group counts
@@ -27,6 +31,7 @@ import numpy as np
 
 from api import schemas
 from api.errors import Forbidden, InvalidRequest, NotFound, TooManyJobs
+from api.limits import FairSemaphore
 from api.service import ModelRegistry, RunCatalog, ServedModel, check_limit, eval_cost
 from api.settings import ApiSettings
 
@@ -47,12 +52,13 @@ CONTACTS_NOTE = (
 )
 
 _slots_lock = threading.Lock()
-_slots: dict[int, threading.BoundedSemaphore] = {}
+_slots: dict[int, FairSemaphore] = {}
 
 
-def _slot(workers: int) -> threading.BoundedSemaphore:
+def _slot(workers: int) -> FairSemaphore:
+    """The process's ``workers`` simulator slots, handed out in arrival order."""
     with _slots_lock:
-        return _slots.setdefault(workers, threading.BoundedSemaphore(workers))
+        return _slots.setdefault(workers, FairSemaphore(workers))
 
 
 def resolve_model(models: ModelRegistry, run: str | None) -> ServedModel | None:

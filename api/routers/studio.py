@@ -15,8 +15,9 @@ from fastapi.responses import Response
 
 from api import schemas, trajectories
 from api.controls import short
-from api.deps import ApiKeyDep, ServicesDep, SettingsDep, require_api_key
+from api.deps import ApiKeyDep, QueuesDep, ServicesDep, SettingsDep, require_api_key
 from api.errors import InvalidRequest, NotFound
+from api.limits import run_pooled
 from api.routers._responses import problems
 
 router = APIRouter(
@@ -33,18 +34,28 @@ router = APIRouter(
     summary="Simulate controls and answer their recorded crawls",
     responses=problems(403, 429),
 )
-def create_trajectories(
-    req: schemas.TrajectoryRequest, settings: SettingsDep, services: ServicesDep, key: ApiKeyDep
-) -> schemas.TrajectoryResponse:
+async def create_trajectories(
+    req: schemas.TrajectoryRequest,
+    settings: SettingsDep,
+    services: ServicesDep,
+    queues: QueuesDep,
+    key: ApiKeyDep,
+) -> Response:
     """Simulate each control once with trajectory recording (toward
     ``direction_deg``) and once more (twice at a direction other than 0) for
     its objective f; answer the downsampled frames (arm nodes, mantle path,
     sucker grips, the nine activations of each arm) and f, dx, dy, bearing
     error and rotation. Synchronous, bounded like an evaluation job: 422
     above ``max_eval_controls`` or ``max_eval_cost``, 403 for ``paper``
-    without a paper key, 429 while the simulator is busy."""
+    without a paper key; 429 (``Retry-After``) when the key already has
+    ``max_pending_trajectories_per_key`` in progress, or while the simulator
+    stays busy with other trajectories. Runs in a thread pool of its own,
+    never in the one the other routes share."""
     model = trajectories.resolve_model(services.models, req.run)
-    return trajectories.trajectories(settings, model, req, key)
+    return await run_pooled(
+        queues, "trajectories", key,
+        lambda: trajectories.trajectories(settings, model, req, key),
+    )
 
 
 def _only(*names: str):

@@ -1,0 +1,266 @@
+"""``POST /v1/trajectories`` cannot starve the server: over real HTTP (the app
+under uvicorn, ``api.server.serve_in_thread``) with the in-process fakes and a
+stand-in for the simulation that blocks until the test lets it go, so what is
+in progress is known exactly. Each test notes the broken variant it was run
+against and failed on.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import statistics
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from typing import ClassVar
+
+import httpx
+import pytest
+from api_fakes import KEY, fake_services
+from pydantic import model_serializer
+
+from api import schemas
+from api import trajectories as traj_module
+from api.app import create_app
+from api.server import serve_in_thread
+from api.settings import ApiSettings
+
+pytestmark = pytest.mark.timeout(150)
+
+OTHER = "another-trajectory-key-9876"
+PROBLEM = "application/problem+json"
+#: threads of Starlette's shared request pool (anyio's default thread limiter)
+SHARED_POOL = 40
+#: key A's concurrent requests: more than the shared pool has threads, as in
+#: the review (45 requests of one key held ``/v1/models`` for 17.5 s)
+N_REQUESTS = SHARED_POOL + 5
+PER_KEY = 2
+BODY = {"controls": [[0.0] * 216], "sim_preset": "fast", "max_frames": 2}
+
+
+def _answer(**changes) -> schemas.TrajectoryResponse:
+    fields = dict(
+        run=None, sim_preset="fast", direction_deg=0.0, modifiers=schemas.Modifiers(),
+        lam=0.5, units="body", cost=0.67, frames=2, t_s=[0.0, 1.0], cycle_time_s=1.0,
+        n_nodes=2, channels=["c"] * 9, sucker_nodes=[[0, 1], [1, 2]], body_radius_m=0.1,
+        contacts_note="", wall_s=0.0, trajectories=[],
+    )
+    fields.update(changes)
+    return schemas.TrajectoryResponse(**fields)
+
+
+class Gate:
+    """Stands in for :func:`api.trajectories.trajectories`: key A's calls block
+    until ``release`` (counted in ``started``), other keys' answer at once."""
+
+    def __init__(self) -> None:
+        self.released = threading.Event()
+        self.started = 0
+        self._lock = threading.Lock()
+
+    def __call__(self, settings, model, req, key):
+        if key == KEY:
+            with self._lock:
+                self.started += 1
+            assert self.released.wait(90)
+        return _answer()
+
+
+def _wait_for(cond, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+def _raw(url: str, method: str, path: str, key: str | None = None,
+         body: dict | None = None) -> tuple[int | str, float]:
+    """(status or "timeout", seconds) of one request on a new connection, on a
+    raw socket: httpx's keep-alive connections add a 40 ms delayed-ACK stall to
+    every loopback request here, and a new ``httpx`` client costs 25 ms."""
+    host, _, port = url.removeprefix("http://").partition(":")
+    data = json.dumps(body).encode() if body is not None else b""
+    head = f"{method} {path} HTTP/1.1\r\nHost: t\r\nConnection: close\r\n"
+    if key is not None:
+        head += f"X-API-Key: {key}\r\n"
+    if body is not None:
+        head += f"Content-Type: application/json\r\nContent-Length: {len(data)}\r\n"
+    t0 = time.monotonic()
+    try:
+        with socket.create_connection((host, int(port)), timeout=2.0) as sock:
+            sock.sendall(head.encode() + b"\r\n" + data)
+            answer = b""
+            while chunk := sock.recv(65536):
+                answer += chunk
+    except TimeoutError:
+        return "timeout", time.monotonic() - t0
+    return int(answer.split(b" ", 2)[1]), time.monotonic() - t0
+
+
+@pytest.fixture
+def server(monkeypatch):
+    """(base URL, gate, key queues) of the app with two keys and at most
+    ``PER_KEY`` trajectories per key: its trajectory pool has 2 x 2 threads."""
+    gate = Gate()
+    monkeypatch.setattr(traj_module, "trajectories", gate)
+    settings = ApiSettings(api_keys=(KEY, OTHER), max_pending_trajectories_per_key=PER_KEY)
+    services = fake_services(settings)
+    app = create_app(settings, services)
+    try:
+        with serve_in_thread(app) as url:
+            yield url, gate, app.state.key_queues
+    finally:
+        gate.released.set()
+        services.jobs.shutdown()
+
+
+def test_one_keys_trajectories_leave_health_and_other_keys_fast(server):
+    """Key A sends 45 trajectory requests at once, more than the 40 threads of
+    Starlette's shared pool: 2 (its limit) are admitted and held in the
+    simulation, the other 43 get 429 with ``Retry-After: 2`` at once. While
+    A's two are held, ``/v1/health``, ``/v1/models`` (no key), key B's
+    ``/v1/best-controls`` and B's own trajectory each answer 200, every probe
+    under 250 ms and their median under 100 ms (alone: 2-5 ms); then A's two
+    answer 200.
+
+    The trajectory pool has keys x per-key limit = 4 threads, so A's 2 never
+    wait for a thread and B's request finds one free.
+
+    Failed on two broken variants: (a) the code before this change (a
+    synchronous route in Starlette's shared pool, no per-key limit): no 429,
+    40 of A's requests held the shared pool's 40 threads (5 more waited for
+    one), and ``/v1/models``, B's best controls and B's trajectory got no
+    answer within their 2 s socket timeout (health, on the event loop, stayed
+    fast); (b) the per-key check switched off (``KeyQueues.slot`` admitting
+    every request): no 429, A's requests took all 4 threads of the trajectory
+    pool and B's trajectory got no answer within 2 s."""
+    url, gate, queues = server
+    codes: list[httpx.Response] = []
+    lock = threading.Lock()
+    limits = httpx.Limits(max_connections=N_REQUESTS + 10, max_keepalive_connections=N_REQUESTS)
+    with httpx.Client(base_url=url, headers={"X-API-Key": KEY}, timeout=90.0,
+                      limits=limits) as a, ThreadPoolExecutor(N_REQUESTS) as pool:
+        idle = [_raw(url, "GET", "/v1/health")[1] for _ in range(3)]
+
+        def send() -> None:
+            r = a.post("/v1/trajectories", json=BODY)
+            with lock:
+                codes.append(r)
+
+        futures = [pool.submit(send) for _ in range(N_REQUESTS)]
+        # the fix answers the 43 at once; a broken server is given 10 s, then probed
+        _wait_for(lambda: gate.started >= PER_KEY and len(codes) >= N_REQUESTS - PER_KEY, 10)
+        started, in_progress = gate.started, queues.in_progress("trajectories", KEY)
+        probes = {"health": [], "models": [], "best-controls": [], "trajectory": []}
+        for _ in range(5):
+            probes["health"].append(_raw(url, "GET", "/v1/health"))
+            probes["models"].append(_raw(url, "GET", "/v1/models"))
+            probes["best-controls"].append(_raw(url, "GET", "/v1/best-controls", OTHER))
+            probes["trajectory"].append(_raw(url, "POST", "/v1/trajectories", OTHER, BODY))
+        held = len(codes)
+        gate.released.set()
+        for f in futures:
+            f.result(60)
+    statuses = sorted(r.status_code for r in codes)
+    over = [r for r in codes if r.status_code == 429]
+    times = [t for p in probes.values() for _, t in p]
+    print(f"A: {started} in the simulation, {in_progress} in progress, {held} answered while "
+          f"held, answers {statuses.count(200)} x 200 + {len(over)} x 429; idle health "
+          f"{min(idle) * 1000:.1f} ms; while held, median (slowest) per probe: "
+          + ", ".join(f"{k} {statistics.median(t for _, t in v) * 1000:.1f} "
+                      f"({max(t for _, t in v) * 1000:.1f}) ms" for k, v in probes.items()))
+    assert {k: [c for c, _ in v] for k, v in probes.items()} == {k: [200] * 5 for k in probes}
+    assert max(times) < 0.250 and statistics.median(times) < 0.100
+    assert started == PER_KEY and in_progress == PER_KEY
+    assert statuses == [200] * PER_KEY + [429] * (N_REQUESTS - PER_KEY)
+    assert all(r.headers["retry-after"] == "2" and r.headers["content-type"] == PROBLEM
+               for r in over)
+    assert "trajectories requests in progress" in over[0].json()["detail"]
+    assert queues.in_progress("trajectories", KEY) == 0
+
+
+class RecordingAnswer(schemas.TrajectoryResponse):
+    """A trajectory answer that notes the thread it is serialised in."""
+
+    threads: ClassVar[list[str]] = []
+
+    @model_serializer(mode="wrap")
+    def _record(self, handler):
+        RecordingAnswer.threads.append(threading.current_thread().name)
+        return handler(self)
+
+
+def test_the_trajectory_answer_is_serialised_off_the_event_loop(monkeypatch):
+    """The answer is serialised (once) in a thread of the trajectory pool, not
+    in the server's event-loop thread (``serve_in_thread`` runs uvicorn's loop
+    in the thread named ``uvicorn``), and arrives whole. A 2 MB answer costs
+    FastAPI about 80 ms of encoding on the event loop (measured, see
+    docs/api.md), during which nothing else is answered.
+
+    Failed on two broken variants: (a) the route returning the model for
+    FastAPI to serialise (``return trajectories.trajectories(...)`` from an
+    ``async`` route): FastAPI encodes it with its own serializer on the loop,
+    so this answer's serializer never ran; (b) the answer serialised in the
+    ``async`` route itself (``Response(answer.model_dump_json())`` after the
+    pool's work): it ran in the ``uvicorn`` thread."""
+    RecordingAnswer.threads = []
+
+    def work(settings, model, req, key):
+        fields = _answer().model_dump()
+        fields["modifiers"] = schemas.Modifiers()
+        return RecordingAnswer(**fields)
+
+    monkeypatch.setattr(traj_module, "trajectories", work)
+    settings = ApiSettings(api_keys=(KEY,))
+    services = fake_services(settings)
+    try:
+        with serve_in_thread(create_app(settings, services)) as url:
+            r = httpx.post(f"{url}/v1/trajectories", json=BODY, headers={"X-API-Key": KEY},
+                           timeout=30)
+    finally:
+        services.jobs.shutdown()
+    assert r.status_code == 200, r.text
+    assert r.json() == _answer().model_dump(mode="json")
+    assert len(RecordingAnswer.threads) == 1, RecordingAnswer.threads
+    assert RecordingAnswer.threads[0] != "uvicorn", RecordingAnswer.threads
+
+
+def test_the_simulator_slots_are_handed_out_in_arrival_order():
+    """Two permits, both taken, four waiters: each release hands a permit to
+    the longest waiter (a newcomer cannot take it: ``acquire(blocking=False)``
+    fails while anyone waits); a waiter whose timeout passes leaves the line;
+    releasing a free permit is an error.
+
+    Failed with the release handing the permit to the newest waiter
+    (``self._waiting.pop()``): the waiters came out as [3, 2, 1, 0]."""
+    from api.limits import FairSemaphore
+
+    slots, order = FairSemaphore(2), []
+    assert slots.acquire() and slots.acquire() and slots.locked()
+    waiters = []
+    for i in range(4):
+        def take(i=i):
+            assert slots.acquire(timeout=30)
+            order.append(i)
+        t = threading.Thread(target=take)
+        t.start()
+        waiters.append(t)
+        assert _wait_for(lambda n=i + 1: len(slots._waiting) == n, 10)
+    for i in range(4):
+        assert not slots.acquire(blocking=False)
+        slots.release()
+        assert _wait_for(lambda n=i + 1: len(order) == n, 10)
+    for t in waiters:
+        t.join(10)
+    assert order == [0, 1, 2, 3]
+    t0 = time.monotonic()
+    assert not slots.acquire(timeout=0.05) and time.monotonic() - t0 >= 0.05
+    assert not slots._waiting
+    for _ in range(2):
+        slots.release()
+    assert not slots.locked()
+    with pytest.raises(RuntimeError, match="unheld"):
+        slots.release()
