@@ -28,6 +28,9 @@ from contract.threads import set_torch_threads
 
 log = logging.getLogger(__name__)
 
+#: runs whose best stored controls a catalog keeps (:meth:`StoreCatalog.best_controls`)
+BEST_CACHE_RUNS = 16
+
 
 def _opt(x: float | None) -> float | None:
     return None if x is None or not np.isfinite(x) else float(x)
@@ -47,8 +50,12 @@ class StoreCatalog(RunCatalog):
     first run exists becomes ready once the coordinator has created it.
     """
 
-    def __init__(self, runs_dir: Path) -> None:
+    def __init__(self, runs_dir: Path, best_cache_runs: int = BEST_CACHE_RUNS) -> None:
         self.runs_dir = Path(runs_dir)
+        # run id -> (evaluations version, k, answer), least recently used first
+        self._best: OrderedDict[str, tuple[tuple, int, schemas.ControlList]] = OrderedDict()
+        self._best_lock = threading.Lock()
+        self.best_cache_runs = best_cache_runs
 
     @contextmanager
     def _errors(self) -> Iterator[None]:
@@ -143,6 +150,39 @@ class StoreCatalog(RunCatalog):
             for i in records
         ]
         return schemas.RunDetail(summary=self._summary(run_id), iterations=iterations)
+
+    def best_controls(self, name: str, k: int) -> schemas.ControlList:
+        """The ``k`` best stored evaluations of run ``name``, best first.
+
+        Loading a run's evaluations decodes every control (8,000 evaluations
+        are 14 MB); the answer is kept per run, for at most
+        ``best_cache_runs`` runs (least recently used dropped first), and
+        reused while the run's evaluations version
+        (:func:`coordinator.read_api.evaluations_version`: rows, largest id,
+        finished rows) is the same. A name resolves to its newest run on
+        every request, so a new run of that name is never answered from the
+        old one's entry."""
+        from api.trajectories import store_control_list
+        from coordinator import read_api
+
+        run_id = self._run_id(name)
+        with self._errors():
+            version = read_api.evaluations_version(self.runs_dir, run_id)
+        with self._best_lock:
+            hit = self._best.get(run_id)
+            if hit is not None and hit[:2] == (version, k):
+                self._best.move_to_end(run_id)
+                return hit[2]
+        # read after the version: rows added meanwhile only cost one more load
+        with self._errors():
+            arrays = read_api.evaluation_arrays(self.runs_dir, run_id)
+        answer = store_control_list(run_id, arrays, k)
+        with self._best_lock:
+            self._best[run_id] = (version, k, answer)
+            self._best.move_to_end(run_id)
+            while len(self._best) > self.best_cache_runs:
+                self._best.popitem(last=False)
+        return answer
 
     def load_model(self, name: str, device: str = "cpu") -> ServedModel:
         from coordinator.bundles import from_run

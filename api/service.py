@@ -139,6 +139,11 @@ class RunCatalog(abc.ABC):
     def load_model(self, name: str, device: str = "cpu") -> ServedModel:
         """The run's latest optimizer checkpoint as a servable model."""
 
+    def best_controls(self, name: str, k: int) -> schemas.ControlList:
+        """The ``k`` best stored evaluations of run ``name``, best first;
+        :class:`NotFound` for a catalog without stored evaluations (the default)."""
+        raise NotFound(f"run {name!r} is not served and this server has no run store")
+
     def close(self) -> None:  # noqa: B027 - optional hook, most catalogs hold nothing
         """Release connections (nothing by default)."""
 

@@ -298,14 +298,16 @@ def best_controls(
 
 
 def _store_best(catalog: RunCatalog | None, run: str, k: int) -> schemas.ControlList:
-    root = getattr(catalog, "runs_dir", None)
-    if catalog is None or root is None:
+    if catalog is None:
         raise NotFound(f"run {run!r} is not served and this server has no run store")
-    run_id = catalog.run(run).summary.run  # NotFound / NotReady as the runs endpoints
-    from coordinator.read_api import evaluation_arrays
+    return catalog.best_controls(run, k)  # NotFound / NotReady as the runs endpoints
+
+
+def store_control_list(run_id: str, arrays, k: int) -> schemas.ControlList:
+    """The ``k`` best successful evaluations of ``arrays``
+    (:class:`coordinator.store.EvaluationArrays`), best first."""
     from coordinator.store import COMPLETE
 
-    arrays = evaluation_arrays(root, run_id)
     ok = np.flatnonzero((arrays.status == COMPLETE) & np.isfinite(arrays.y))
     order = ok[np.argsort(-arrays.y[ok], kind="stable")][:k]
     return schemas.ControlList(

@@ -40,6 +40,7 @@ __all__ = [
     "best_evaluations",
     "evaluation_arrays",
     "evaluations",
+    "evaluations_version",
     "get_run",
     "iteration_stats",
     "list_runs",
@@ -186,6 +187,14 @@ def evaluation_arrays(root: Path | str, run_id: str) -> EvaluationArrays:
     """All evaluations as arrays: controls (N, d), y (N,), iteration, candidate, status."""
     with _store(root) as s:
         return s.arrays(run_id)
+
+
+def evaluations_version(root: Path | str, run_id: str) -> tuple[int, int, int, int]:
+    """A key that changes whenever the run's evaluations change (a candidate
+    added, a result written): ``Store.evaluations_version``. Cheap next to
+    :func:`evaluation_arrays`, so a reader can cache what it derives from them."""
+    with _store(root) as s:
+        return s.evaluations_version(run_id)
 
 
 def best_evaluations(root: Path | str, run_id: str, k: int = 10) -> list[EvaluationRecord]:

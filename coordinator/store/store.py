@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import TypeVar
 
 import numpy as np
-from sqlalchemy import func, select, update
+from sqlalchemy import Integer, func, select, update
 
 from contract.objective import EvalStatus, EvaluationBatch
 from coordinator.store.db import SessionFactory, StorageError, check_schema, make_engine, upgrade
@@ -441,6 +441,25 @@ class Store:
             y=np.array([np.nan if r.y is None else r.y for r in rows], dtype=np.float64),
             status=np.array([r.status for r in rows], dtype=object),
         )
+
+    def evaluations_version(self, run_id: str) -> tuple[int, int, int, int]:
+        """(rows, largest row id, COMPLETE rows, FAILED rows) of the run's
+        evaluations: one indexed query that changes whenever a candidate is
+        added or a result is written (results are only written over PENDING
+        rows, so a stored value never changes under the same version). For
+        readers that cache what they derive from :meth:`arrays`."""
+        with self.session() as s:
+            self._run_row(s, run_id)
+            n, last, done, failed = s.execute(
+                select(
+                    func.count(),
+                    func.max(EvaluationRow.id),
+                    # typed: a sum of a comparison is read back as a Boolean otherwise
+                    func.sum(EvaluationRow.status == COMPLETE, type_=Integer),
+                    func.sum(EvaluationRow.status == FAILED, type_=Integer),
+                ).filter_by(run_id=run_id)
+            ).one()
+            return int(n), int(last or 0), int(done or 0), int(failed or 0)
 
     def status_counts(self, run_id: str) -> dict[str, int]:
         with self.session() as s:
