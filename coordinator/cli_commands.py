@@ -100,6 +100,7 @@ def run(
 ) -> None:
     """Run an optimisation (or resume one); results go to RUN_DIR/duo.sqlite."""
     from coordinator.loop import (
+        INTERRUPTED_BY_SIGINT,
         InfrastructureError,
         ProposalError,
         RunInterrupted,
@@ -174,6 +175,10 @@ def run(
     except RunInterrupted as err:
         typer.echo(f"interrupted: {err}", err=True)
         raise typer.Exit(128 + err.signum) from None
+    except KeyboardInterrupt:
+        # SIGINT: a run being driven is marked INTERRUPTED (coordinator.loop)
+        typer.echo(f"interrupted: {INTERRUPTED_BY_SIGINT}", err=True)
+        raise typer.Exit(128 + 2) from None
     typer.echo(
         f"run {result.run_id}: {result.evaluations} evaluations ({result.failed} failed), "
         f"best y {result.best_y}"

@@ -477,12 +477,17 @@ def _drive(
         store.set_run_status(run_id, RUN_COMPLETE)
     except BaseException as err:
         # An exception is a failure (FAILED, with the reason); SIGTERM
-        # (RunInterrupted) is an interruption (INTERRUPTED); both resume with
-        # `duo run --resume`. Anything else that ends the process (SIGKILL, a
-        # lost machine, a KeyboardInterrupt) leaves it RUNNING without
-        # heartbeats: readers report STALE, and a resume takes it over.
+        # (RunInterrupted) and SIGINT (KeyboardInterrupt: Ctrl-C, or a parent
+        # stopping a baseline child) are interruptions (INTERRUPTED); all
+        # resume with `duo run --resume`. Anything else that ends the process
+        # (SIGKILL, a lost machine) leaves it RUNNING without heartbeats:
+        # readers report STALE, and a resume takes it over.
+        error = f"{type(err).__name__}: {err}"
         if isinstance(err, Exception):
             status = RUN_FAILED
+        elif isinstance(err, KeyboardInterrupt):
+            status = RUN_INTERRUPTED
+            error = f"KeyboardInterrupt: {INTERRUPTED_BY_SIGINT}"
         elif isinstance(err, RunInterrupted) or (
             # SIGTERM in the instant between ray.init and our handler's
             # reinstallation: Ray's driver handler calls sys.exit(SIGTERM)
@@ -492,7 +497,7 @@ def _drive(
         else:
             status = RUNNING
         try:
-            store.set_run_status(run_id, status, error=f"{type(err).__name__}: {err}")
+            store.set_run_status(run_id, status, error=error)
         except StorageError:
             # e.g. a full disk: the row stays RUNNING, the heartbeat stops with
             # this process, and readers report STALE (resumable)
@@ -533,6 +538,10 @@ class RunInterrupted(BaseException):  # noqa: N818 - like KeyboardInterrupt, not
 
 
 _SIGTERM = 15  # signal.SIGTERM on every POSIX system this runs on
+#: the stored reason of a run stopped by SIGINT (a ``KeyboardInterrupt``)
+INTERRUPTED_BY_SIGINT = (
+    "received SIGINT (Ctrl-C): the run is interrupted; `duo run --resume RUN` continues it"
+)
 
 
 class _SigtermGuard:

@@ -176,7 +176,7 @@ def test_a_changed_simulator_is_refused_on_resume_unless_accepted(tmp_path, monk
     out = CliRunner().invoke(app, ["run", "--resume", run.id, "--run-dir", str(tmp_path), "-q"])
     assert out.exit_code == 1 and "accept-code-change" in out.output
     assert (tmp_path / run.id / "versions.json").read_text() == before  # nothing written
-    assert get_run(tmp_path, run.id).status == "RUNNING"
+    assert get_run(tmp_path, run.id).status == "INTERRUPTED"  # as the crash left it
     out = CliRunner().invoke(app, ["run", "--resume", run.id, "--run-dir", str(tmp_path), "-q",
                                    "--accept-code-change"])
     assert out.exit_code == 0, out.output

@@ -138,18 +138,25 @@ def test_failed_controls_are_recorded_and_the_run_goes_on(tmp_path):
     assert np.isnan(y).sum() == len(failed)
 
 
-class _CrashAfter(InProcessEvaluator):
-    """Raises (like a crash) after ``n`` batches of iteration ``it`` were delivered."""
+class _Killed(BaseException):  # noqa: N818 - stands for a SIGKILL, not an error
+    """Ends a run the way a SIGKILL does, as far as the store sees it: neither an
+    error (FAILED) nor an interruption (INTERRUPTED), so the row stays RUNNING."""
 
-    def __init__(self, spec, it: int, n: int):
+
+class _CrashAfter(InProcessEvaluator):
+    """Raises (like a crash; ``crash``, a KeyboardInterrupt by default) after
+    ``n`` batches of iteration ``it`` were delivered."""
+
+    def __init__(self, spec, it: int, n: int, crash: type[BaseException] = KeyboardInterrupt):
         super().__init__(spec)
         self.it, self.n, self.calls, self.iteration = it, n, 0, -1
+        self.crash = crash
 
     def map_batches(self, batches):
         self.iteration += 1
         for res in super().map_batches(batches):
             if self.iteration == self.it and self.calls == self.n:
-                raise KeyboardInterrupt("simulated crash during dispatch")
+                raise self.crash("simulated crash during dispatch")
             self.calls += self.iteration == self.it
             yield res
 
@@ -341,8 +348,9 @@ def test_a_dead_coordinator_shows_as_stale_and_resume_takes_it_over(tmp_path):
     from coordinator.read_api import get_run
 
     cfg = _config(tmp_path, "optimizer.method=random", duo=False)
-    with pytest.raises(KeyboardInterrupt):
-        start_run(cfg, evaluator=_CrashAfter(cfg.objective, it=1, n=1), progress=_quiet(cfg))
+    with pytest.raises(_Killed):
+        start_run(cfg, evaluator=_CrashAfter(cfg.objective, it=1, n=1, crash=_Killed),
+                  progress=_quiet(cfg))
     (run,) = list_runs(tmp_path)
     assert run.status == "RUNNING" and liveness(run) == "RUNNING"  # just died: not yet stale
     with sqlite3.connect(tmp_path / "duo.sqlite") as conn:

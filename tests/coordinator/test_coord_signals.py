@@ -1,6 +1,6 @@
 """Real coordinator processes (`duo run`) stopped by signals: SIGKILL reads
-STALE by the heartbeat counter; SIGTERM marks the run INTERRUPTED and
-`duo run --resume` finishes it with the data of an uninterrupted run."""
+STALE by the heartbeat counter; SIGTERM and SIGINT mark the run INTERRUPTED
+and `duo run --resume` finishes it with the data of an uninterrupted run."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import pytest
 from support.coord_support import assert_same_data, subprocess_env
 
 from coordinator.config import load_config
-from coordinator.loop import LivenessWatch, liveness, start_run
+from coordinator.loop import LivenessWatch, liveness, resume_run, start_run
 from coordinator.progress import RunProgress
 from coordinator.read_api import get_run, list_runs
 
@@ -49,12 +49,20 @@ def _write(folder: Path, backend: str, delay: float) -> Path:
     return path
 
 
+def _sigint_default() -> None:
+    # a child inheriting an ignored SIGINT (some test runners ignore it) would
+    # keep ignoring it: Python installs its KeyboardInterrupt handler only over
+    # the default disposition
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _duo(*args: str, heartbeat_s: float | None = None) -> subprocess.Popen:
     env = subprocess_env()
     if heartbeat_s is not None:
         env["DUO_HEARTBEAT_S"] = str(heartbeat_s)
     return subprocess.Popen([sys.executable, "-m", "coordinator.cli", *args], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=_sigint_default)
 
 
 def _wait_for(proc: subprocess.Popen, db: Path, sql: str, timeout_s: float = 240.0) -> None:
@@ -140,5 +148,35 @@ def test_sigterm_marks_the_run_interrupted_and_resume_finishes_it(tmp_path, refe
     resume = _duo("run", "--resume", run.id, "--run-dir", str(root), "--quiet")
     out, _ = resume.communicate(timeout=300)
     assert resume.returncode == 0, out
+    assert get_run(root, run.id).status == "COMPLETE"
+    assert_same_data(root, run.id, *reference)
+
+
+@pytest.mark.timeout(400)
+def test_sigint_marks_the_run_interrupted_and_resume_finishes_it(tmp_path, reference):
+    """SIGINT (Ctrl-C) during dispatch of a real in-process `duo run`: the
+    process exits 130 saying it was interrupted, the run is INTERRUPTED with
+    the reason, no temporary file is left, and a resume finishes it with
+    exactly the reference's data (14 s at load 7 on the 2 cores; resuming
+    with a second `duo run` process instead took 28 s). Failed with
+    KeyboardInterrupt handled as before: the run's status was written back
+    as RUNNING (error "KeyboardInterrupt: "), and the process exited 130
+    without a word."""
+    root = tmp_path / "runs"
+    proc = _duo("run", "--config", str(_write(tmp_path, "inprocess", 0.3)), "--run-dir", str(root),
+                "--quiet")
+    _wait_for(proc, root / "duo.sqlite", DISPATCHING_1)
+    os.kill(proc.pid, signal.SIGINT)
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + signal.SIGINT, out
+    (run,) = list_runs(root)
+    assert run.status == "INTERRUPTED", (run.status, run.error)
+    assert run.error.startswith("KeyboardInterrupt: received SIGINT"), run.error
+    assert "interrupted: received SIGINT" in out and "Traceback" not in out, out
+    assert liveness(run) == "INTERRUPTED"
+    assert not list(root.rglob("*.tmp"))
+    # resumed in this process (a second `duo run` start would double the time;
+    # the SIGTERM test above resumes with the command)
+    resume_run(root, run.id, progress=RunProgress(run.evals_planned, quiet=True))
     assert get_run(root, run.id).status == "COMPLETE"
     assert_same_data(root, run.id, *reference)
