@@ -85,6 +85,18 @@ class CheckpointError(StorageError):
     """A checkpoint that is missing, corrupt or does not belong where it is used."""
 
 
+class CheckpointWriteError(CheckpointError, OSError):
+    """A checkpoint that could not be written: a :class:`~coordinator.store.StorageError`
+    (``duo run`` reports it in a line) and still the ``OSError`` it was, with its
+    ``errno`` (its ``__cause__`` is the original)."""
+
+    @classmethod
+    def of(cls, rel: str, err: OSError) -> CheckpointWriteError:
+        out = cls(f"writing checkpoint {rel} failed: {err}")
+        out.errno = err.errno  # not strerror nor filename: str() would show those alone
+        return out
+
+
 def checkpoint_relpath(run_id: str, iteration: int, phase: str) -> str:
     """Where a checkpoint lives, relative to the store's root folder."""
     return f"{run_id}/checkpoints/it{iteration:04d}-{phase.lower()}.pt"
@@ -93,10 +105,15 @@ def checkpoint_relpath(run_id: str, iteration: int, phase: str) -> str:
 def save_checkpoint(
     root: Path, run_id: str, iteration: int, phase: str, method: str, state: dict[str, Any]
 ) -> CheckpointRecord:
-    """Write a checkpoint atomically; return the record to store (not yet stored)."""
+    """Write a checkpoint atomically; return the record to store (not yet stored).
+
+    Raises:
+        CheckpointWriteError: the file could not be written (a full disk, a
+            lost mount); no temporary file is left, an earlier checkpoint
+            under another name is untouched.
+    """
     rel = checkpoint_relpath(run_id, iteration, phase)
     path = Path(root) / rel
-    path.parent.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
     torch.save(
         {
@@ -112,20 +129,24 @@ def save_checkpoint(
     data = buf.getvalue()
     tmp = path.with_name(path.name + ".tmp")
     try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        # a full disk, a signal: leave no half-written temporary file behind
-        tmp.unlink(missing_ok=True)
-        raise
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            with open(tmp, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            # a full disk, a signal: leave no half-written temporary file behind
+            tmp.unlink(missing_ok=True)
+            raise
+        dir_fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)
+        finally:
+            os.close(dir_fd)
+    except OSError as err:
+        raise CheckpointWriteError.of(rel, err) from err
     return CheckpointRecord(
         run_id=run_id,
         iteration=iteration,

@@ -104,6 +104,7 @@ def run(
         InfrastructureError,
         ProposalError,
         RunInterrupted,
+        disk_full,
         load_run_config,
         resume_run,
         start_run,
@@ -179,6 +180,13 @@ def run(
         # SIGINT: a run being driven is marked INTERRUPTED (coordinator.loop)
         typer.echo(f"interrupted: {INTERRUPTED_BY_SIGINT}", err=True)
         raise typer.Exit(128 + 2) from None
+    except OSError as err:
+        # a full disk before the run is driven (its versions file): a run being
+        # driven reports it as DiskFullError (a StorageError, above)
+        if disk_full(err) is None:
+            raise
+        _fail(StorageError(f"disk full: {err}. Nothing else was written; free space and "
+                           "run the command again"), 1)
     typer.echo(
         f"run {result.run_id}: {result.evaluations} evaluations ({result.failed} failed), "
         f"best y {result.best_y}"

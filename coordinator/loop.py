@@ -458,7 +458,9 @@ def _drive(
     owns_evaluator = ctx.evaluator is None
     beat = Heartbeat(root, run_id)
     sigterm = _SigtermGuard()
+    reserve = DiskReserve(run_folder(root, run_id))
     try:
+        reserve.make()
         sigterm.install()
         if owns_evaluator and first <= budget.iterations:
             progress.say(f"starting {config.dispatch.backend} evaluator …")
@@ -483,7 +485,14 @@ def _drive(
         # (SIGKILL, a lost machine) leaves it RUNNING without heartbeats:
         # readers report STALE, and a resume takes it over.
         error = f"{type(err).__name__}: {err}"
-        if isinstance(err, Exception):
+        full = disk_full(err)
+        if full is not None:
+            # the run store (INTERRUPTED: the run did nothing wrong and nothing
+            # stored is lost) or a checkpoint (FAILED, with the reason) could
+            # not be written; _record_stop frees the reserve if it must
+            status = RUN_INTERRUPTED if full.where == "store" else RUN_FAILED
+            error = full.reason(run_id)
+        elif isinstance(err, Exception):
             status = RUN_FAILED
         elif isinstance(err, KeyboardInterrupt):
             status = RUN_INTERRUPTED
@@ -496,14 +505,12 @@ def _drive(
             status = RUN_INTERRUPTED
         else:
             status = RUNNING
-        try:
-            store.set_run_status(run_id, status, error=error)
-        except StorageError:
-            # e.g. a full disk: the row stays RUNNING, the heartbeat stops with
-            # this process, and readers report STALE (resumable)
-            log.exception("could not record the run's failure")
+        recorded = _record_stop(store, run_id, status, error, reserve)
+        if full is not None:
+            raise DiskFullError(full.message(run_id, status, recorded, root)) from err
         raise
     finally:
+        reserve.free()
         sigterm.restore()
         beat.stop()
         if owns_evaluator and ctx.evaluator is not None:
@@ -522,6 +529,135 @@ def _drive(
         counts[COMPLETE] + counts[FAILED],
         counts[FAILED],
     )
+
+
+def _record_stop(
+    store: Store, run_id: str, status: str, error: str, reserve: DiskReserve
+) -> bool:
+    """Write the status of a run that stopped; whether it could be. A write
+    that fails is tried once more after the disk reserve is freed (if it was
+    still there). If it cannot be written the row stays RUNNING, the
+    heartbeat stops with this process, and readers report STALE (resumable)."""
+    for attempt in range(2):
+        try:
+            store.set_run_status(run_id, status, error=error)
+            return True
+        except StorageError:
+            if attempt or not reserve.free():
+                log.exception("could not record the run's status %s", status)
+                return False
+    return False
+
+
+#: bytes kept allocated in a driven run's folder (:class:`DiskReserve`)
+DISK_RESERVE_BYTES = 1 << 20
+
+
+class DiskReserve:
+    """A file of :data:`DISK_RESERVE_BYTES` allocated in the run's folder while
+    the run is driven (``RUN/.disk-reserve``, on the store's file system),
+    freed when the disk fills up so that the run's status can still be
+    written to the store. Best effort: where the file cannot be made (the
+    disk is already full) there is none."""
+
+    NAME = ".disk-reserve"
+
+    def __init__(self, folder: Path) -> None:
+        self.path = Path(folder) / self.NAME
+
+    def make(self) -> None:
+        import os
+
+        try:
+            fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            try:
+                os.posix_fallocate(fd, 0, DISK_RESERVE_BYTES)
+            finally:
+                os.close(fd)
+        except OSError:
+            log.warning("no disk reserve at %s", self.path, exc_info=True)
+            self.path.unlink(missing_ok=True)
+
+    def free(self) -> bool:
+        """Remove the file; whether there was one."""
+        try:
+            self.path.unlink()
+            return True
+        except FileNotFoundError:
+            return False
+
+
+class DiskFullError(StorageError):
+    """The run stopped because the disk is full (a checkpoint or the run store
+    could not be written). The message says how it was recorded and what to
+    do; nothing stored before is lost (each store write is one transaction, a
+    checkpoint is written to a temporary file first)."""
+
+
+#: errno values of a full disk (no space, the user's quota spent)
+_NO_SPACE = {28, 122}  # errno.ENOSPC, errno.EDQUOT on Linux
+_SQLITE_FULL = 13  # sqlite3.SQLITE_FULL
+
+
+@dataclass(frozen=True)
+class DiskFull:
+    """Where a full disk stopped a run (:func:`disk_full`)."""
+
+    #: ``"store"`` (the SQLite store) or ``"file"`` (a checkpoint, another file)
+    where: str
+    #: what could not be written, with the system's words
+    what: str
+
+    def reason(self, run_id: str) -> str:
+        """The stored error of the run."""
+        return (f"disk full: {self.what}; free space, then `duo run --resume {run_id}` "
+                "continues the run")
+
+    def message(self, run_id: str, status: str, recorded: bool, root: Path) -> str:
+        """What ``duo run`` prints."""
+        if recorded:
+            how = f"Run {run_id} is marked {status} in the store"
+        else:
+            how = ("The run's status could not be recorded either: the store still says "
+                   f"RUNNING for run {run_id} (readers show STALE once this process has "
+                   "exited)")
+        return (f"disk full: {self.what}. {how}; every result and checkpoint stored before "
+                f"is kept. Free space under {root}, then `duo run --resume {run_id}` "
+                "continues the run")
+
+
+def disk_full(err: BaseException) -> DiskFull | None:
+    """The full disk behind ``err`` (it, its causes and contexts), if any: an
+    ``OSError`` with ENOSPC or EDQUOT (a file), or SQLite's SQLITE_FULL
+    ("database or disk is full", the store)."""
+    import sqlite3
+
+    seen: set[int] = set()
+    todo: list[BaseException | None] = [err]
+    while todo:
+        e = todo.pop()
+        if e is None or id(e) in seen:
+            continue
+        seen.add(id(e))
+        if isinstance(e, sqlite3.Error) and (
+            getattr(e, "sqlite_errorcode", None) == _SQLITE_FULL or "disk is full" in str(e)
+        ):
+            # a StorageError's message starts "store PATH: "
+            store = next((str(x).split(": ", 1)[0] for x in _chain(err)
+                          if isinstance(x, StorageError)), "store")
+            return DiskFull("store", f"the run {store} could not be written ({e})")
+        if isinstance(e, OSError) and e.errno in _NO_SPACE:
+            return DiskFull("file", str(e))
+        todo += [e.__cause__, e.__context__, getattr(e, "orig", None)]
+    return None
+
+
+def _chain(err: BaseException) -> list[BaseException]:
+    out, e = [], err
+    while e is not None and e not in out:
+        out.append(e)
+        e = e.__cause__ or e.__context__
+    return out
 
 
 class RunInterrupted(BaseException):  # noqa: N818 - like KeyboardInterrupt, not an error
