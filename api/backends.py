@@ -146,6 +146,11 @@ class StoreCatalog(RunCatalog):
                 checkpoint_s=i.checkpoint_s,
                 started_at=_utc(i.started_at),
                 finished_at=_utc(i.finished_at),
+                versions=(
+                    schemas.IterationVersions(**i.versions)
+                    if any(v is not None for v in i.versions.values())
+                    else None
+                ),
             )
             for i in records
         ]

@@ -412,6 +412,15 @@ class RunList(Strict):
     runs: list[RunSummary]
 
 
+class IterationVersions(Strict):
+    """The code an iteration was made with (``coordinator.versions``)."""
+
+    package_version: str | None = Field(description="the duo-cyberoctopus package version")
+    sim_digest: str | None = Field(description="SHA-256 of the simulator's sources (sim/)")
+    git_describe: str | None = Field(description="`git describe --dirty` of the checkout")
+    deps_digest: str | None = Field(description="digest of the installed dependencies' versions")
+
+
 class IterationStats(Strict):
     """One iteration: timings [s] and statistics of the successful evaluations' y."""
 
@@ -431,6 +440,10 @@ class IterationStats(Strict):
     checkpoint_s: float | None
     started_at: datetime
     finished_at: datetime | None
+    versions: IterationVersions | None = Field(
+        None, description="the code versions it was made with; null for iterations stored "
+        "before the store recorded them"
+    )
 
 
 class RunDetail(Strict):

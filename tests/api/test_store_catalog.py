@@ -1,7 +1,8 @@
-"""``GET /v1/best-controls/{run}`` of a run in the store: the answer is kept per
-run and reused until the run's evaluations change, for a bounded number of
-runs. In process (TestClient) over a real store written with the
-coordinator's ``Store``; the loads of the run's evaluations are counted.
+"""The API over a real store written with the coordinator's ``Store``, in
+process (TestClient): ``GET /v1/best-controls/{run}`` of a run in the store is
+kept per run and reused until the run's evaluations change, for a bounded
+number of runs (the loads of the run's evaluations are counted); ``GET
+/v1/runs/{run}`` shows each iteration's code versions.
 """
 
 from __future__ import annotations
@@ -142,3 +143,25 @@ def test_the_cache_keeps_a_bounded_number_of_runs(served):
     assert loads == ["r1", "r2", "r3", "r1"]
     assert client.get("/v1/best-controls/nope").status_code == 404
     assert len(loads) == 4
+
+
+def test_the_run_detail_shows_each_iterations_versions(served):
+    """Iteration 0 recorded its versions (as every iteration since store
+    revision 0002 does): the run detail shows them as stored; iteration 1,
+    stored without (as before that revision), shows null.
+
+    Failed with the versions left out of ``StoreCatalog.run`` (the field at
+    its default): iteration 0's versions were null."""
+    client, store, _ = served
+    made_with = {"package_version": "0.9.1", "sim_digest": "a" * 64,
+                 "git_describe": "v0.9.1-3-gabcdef0-dirty", "deps_digest": "b" * 64}
+    store.set_iteration_versions("r2", 0, made_with)
+    _add(store, "r2", 1, [0.2, 0.4])
+    r = client.get("/v1/runs/r2")
+    assert r.status_code == 200, r.text
+    its = r.json()["iterations"]
+    assert [i["iteration"] for i in its] == [0, 1]
+    assert its[0]["versions"] == made_with
+    assert its[1]["versions"] is None
+    stored = [i.versions for i in read_api.iteration_stats(store.root, "r2")]
+    assert stored[0] == made_with and set(stored[1].values()) == {None}
