@@ -185,8 +185,8 @@ def run(
         # driven reports it as DiskFullError (a StorageError, above)
         if disk_full(err) is None:
             raise
-        _fail(StorageError(f"disk full: {err}. Nothing else was written; free space and "
-                           "run the command again"), 1)
+        _fail(StorageError(f"disk full: {err}. The run was not started or resumed; free "
+                           "space and run the command again"), 1)
     typer.echo(
         f"run {result.run_id}: {result.evaluations} evaluations ({result.failed} failed), "
         f"best y {result.best_y}"

@@ -19,6 +19,7 @@ interrupted and an uninterrupted run feed the optimizer identical data.
 
 from __future__ import annotations
 
+import errno
 import json
 import logging
 import secrets
@@ -574,8 +575,8 @@ class DiskReserve:
                 os.posix_fallocate(fd, 0, DISK_RESERVE_BYTES)
             finally:
                 os.close(fd)
-        except OSError:
-            log.warning("no disk reserve at %s", self.path, exc_info=True)
+        except OSError as err:
+            log.warning("no disk reserve at %s: %s", self.path, err)
             self.path.unlink(missing_ok=True)
 
     def free(self) -> bool:
@@ -595,8 +596,7 @@ class DiskFullError(StorageError):
 
 
 #: errno values of a full disk (no space, the user's quota spent)
-_NO_SPACE = {28, 122}  # errno.ENOSPC, errno.EDQUOT on Linux
-_SQLITE_FULL = 13  # sqlite3.SQLITE_FULL
+_NO_SPACE = {errno.ENOSPC, errno.EDQUOT}
 
 
 @dataclass(frozen=True)
@@ -640,7 +640,8 @@ def disk_full(err: BaseException) -> DiskFull | None:
             continue
         seen.add(id(e))
         if isinstance(e, sqlite3.Error) and (
-            getattr(e, "sqlite_errorcode", None) == _SQLITE_FULL or "disk is full" in str(e)
+            getattr(e, "sqlite_errorcode", None) == sqlite3.SQLITE_FULL
+            or "disk is full" in str(e)
         ):
             # a StorageError's message starts "store PATH: "
             store = next((str(x).split(": ", 1)[0] for x in _chain(err)
