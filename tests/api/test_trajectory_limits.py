@@ -32,8 +32,8 @@ OTHER = "another-trajectory-key-9876"
 PROBLEM = "application/problem+json"
 #: threads of Starlette's shared request pool (anyio's default thread limiter)
 SHARED_POOL = 40
-#: key A's concurrent requests: more than the shared pool has threads, as in
-#: the review (45 requests of one key held ``/v1/models`` for 17.5 s)
+#: key A's concurrent requests: more than the shared pool has threads (before
+#: this pool of their own, 45 requests of one key held ``/v1/models`` for 17.5 s)
 N_REQUESTS = SHARED_POOL + 5
 PER_KEY = 2
 BODY = {"controls": [[0.0] * 216], "sim_preset": "fast", "max_frames": 2}
