@@ -7,7 +7,11 @@ before anything runs, with the same rules as an evaluation job: at most
 equivalents (:func:`api.service.eval_cost`, 2 simulations per control at
 direction 0, 3 otherwise) at most ``max_eval_cost``, the ``paper`` preset only
 for the keys that may run it, and at most ``eval_workers`` requests
-simulating at once (others wait up to :data:`BUSY_WAIT_S`, then 429).
+simulating at once (others wait up to :data:`BUSY_WAIT_S`, in arrival order,
+then 429). The route (:mod:`api.routers.studio`) runs :func:`trajectories` in
+a thread pool of its own with at most ``max_pending_trajectories_per_key``
+requests per key (429 beyond), and serialises the answer (up to about 2 MB)
+there, off the event loop.
 
 Sucker contacts are not state the simulator records (its capture weight
 needs the element directors, which are not kept per frame): a group counts
@@ -27,6 +31,7 @@ import numpy as np
 
 from api import schemas
 from api.errors import Forbidden, InvalidRequest, NotFound, TooManyJobs
+from api.limits import FairSemaphore
 from api.service import ModelRegistry, RunCatalog, ServedModel, check_limit, eval_cost
 from api.settings import ApiSettings
 
@@ -47,12 +52,13 @@ CONTACTS_NOTE = (
 )
 
 _slots_lock = threading.Lock()
-_slots: dict[int, threading.BoundedSemaphore] = {}
+_slots: dict[int, FairSemaphore] = {}
 
 
-def _slot(workers: int) -> threading.BoundedSemaphore:
+def _slot(workers: int) -> FairSemaphore:
+    """The process's ``workers`` simulator slots, handed out in arrival order."""
     with _slots_lock:
-        return _slots.setdefault(workers, threading.BoundedSemaphore(workers))
+        return _slots.setdefault(workers, FairSemaphore(workers))
 
 
 def resolve_model(models: ModelRegistry, run: str | None) -> ServedModel | None:
@@ -292,14 +298,16 @@ def best_controls(
 
 
 def _store_best(catalog: RunCatalog | None, run: str, k: int) -> schemas.ControlList:
-    root = getattr(catalog, "runs_dir", None)
-    if catalog is None or root is None:
+    if catalog is None:
         raise NotFound(f"run {run!r} is not served and this server has no run store")
-    run_id = catalog.run(run).summary.run  # NotFound / NotReady as the runs endpoints
-    from coordinator.read_api import evaluation_arrays
+    return catalog.best_controls(run, k)  # NotFound / NotReady as the runs endpoints
+
+
+def store_control_list(run_id: str, arrays, k: int) -> schemas.ControlList:
+    """The ``k`` best successful evaluations of ``arrays``
+    (:class:`coordinator.store.EvaluationArrays`), best first."""
     from coordinator.store import COMPLETE
 
-    arrays = evaluation_arrays(root, run_id)
     ok = np.flatnonzero((arrays.status == COMPLETE) & np.isfinite(arrays.y))
     order = ok[np.argsort(-arrays.y[ok], kind="stable")][:k]
     return schemas.ControlList(

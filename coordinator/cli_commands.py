@@ -100,9 +100,11 @@ def run(
 ) -> None:
     """Run an optimisation (or resume one); results go to RUN_DIR/duo.sqlite."""
     from coordinator.loop import (
+        INTERRUPTED_BY_SIGINT,
         InfrastructureError,
         ProposalError,
         RunInterrupted,
+        disk_full,
         load_run_config,
         resume_run,
         start_run,
@@ -174,6 +176,17 @@ def run(
     except RunInterrupted as err:
         typer.echo(f"interrupted: {err}", err=True)
         raise typer.Exit(128 + err.signum) from None
+    except KeyboardInterrupt:
+        # SIGINT: a run being driven is marked INTERRUPTED (coordinator.loop)
+        typer.echo(f"interrupted: {INTERRUPTED_BY_SIGINT}", err=True)
+        raise typer.Exit(128 + 2) from None
+    except OSError as err:
+        # a full disk before the run is driven (its versions file): a run being
+        # driven reports it as DiskFullError (a StorageError, above)
+        if disk_full(err) is None:
+            raise
+        _fail(StorageError(f"disk full: {err}. The run was not started or resumed; free "
+                           "space and run the command again"), 1)
     typer.echo(
         f"run {result.run_id}: {result.evaluations} evaluations ({result.failed} failed), "
         f"best y {result.best_y}"
