@@ -478,7 +478,11 @@ def _drive(
             if on_iteration is not None:
                 on_iteration(run_id, index)
         store.set_run_status(run_id, RUN_COMPLETE)
-    except BaseException as err:
+    except BaseException as caught:
+        # A signal handler that raises inside a C extension's call (Ray's
+        # ray.wait polls for signals) comes out as a SystemError whose cause
+        # is the handler's exception: classify and re-raise that one.
+        err = _signal_cause(caught) or caught
         # An exception is a failure (FAILED, with the reason); SIGTERM
         # (RunInterrupted) and SIGINT (KeyboardInterrupt: Ctrl-C, or a parent
         # stopping a baseline child) are interruptions (INTERRUPTED); all
@@ -509,6 +513,8 @@ def _drive(
         recorded = _record_stop(store, run_id, status, error, reserve)
         if full is not None:
             raise DiskFullError(full.message(run_id, status, recorded, root)) from err
+        if err is not caught:
+            raise err from caught
         raise
     finally:
         reserve.free()
@@ -675,6 +681,24 @@ class RunInterrupted(BaseException):  # noqa: N818 - like KeyboardInterrupt, not
 
 
 _SIGTERM = 15  # signal.SIGTERM on every POSIX system this runs on
+
+
+def _signal_cause(err: BaseException) -> BaseException | None:
+    """The interruption (``KeyboardInterrupt`` or :class:`RunInterrupted`)
+    inside ``err`` when ``err`` is the SystemError CPython raises for a C
+    function that "returned a result with an exception set": the exception a
+    signal handler raised while that function ran (seen with SIGINT in
+    ``ray.wait``). None otherwise."""
+    seen = err
+    for _ in range(8):
+        if not isinstance(seen, SystemError):
+            break
+        inner = seen.__cause__ or seen.__context__
+        if inner is None:
+            break
+        seen = inner
+    return seen if seen is not err and isinstance(seen, (KeyboardInterrupt, RunInterrupted)) \
+        else None
 #: the stored reason of a run stopped by SIGINT (a ``KeyboardInterrupt``)
 INTERRUPTED_BY_SIGINT = (
     "received SIGINT (Ctrl-C): the run is interrupted; `duo run --resume RUN` continues it"

@@ -246,3 +246,38 @@ def test_a_full_disk_leaves_no_temporary_checkpoint(tmp_path, monkeypatch):
     with pytest.raises(OSError, match="No space"):
         ckpt.save_checkpoint(tmp_path, "r", 0, "TOLD", "random", {"u": np.ones(3)})
     assert list(tmp_path.rglob("*.tmp")) == []
+
+
+def test_an_interrupt_wrapped_by_a_c_extension_is_an_interruption(tmp_path):
+    """SIGINT while Ray's ``ray.wait`` runs comes out of it as "SystemError:
+    <cyfunction CoreWorker.wait> returned a result with an exception set",
+    caused by the KeyboardInterrupt (seen on a real `duo run`): the run is
+    INTERRUPTED, not FAILED, and the KeyboardInterrupt is what the caller
+    sees. Failed before the unwrap: FAILED with the SystemError's text."""
+    cfg = _config(tmp_path)
+
+    class Wrapped(InProcessEvaluator):
+        def map_batches(self, batches):
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt as inner:
+                raise SystemError("<cyfunction CoreWorker.wait> returned a result with an "
+                                  "exception set") from inner
+            yield
+
+    with pytest.raises(KeyboardInterrupt):
+        start_run(cfg, evaluator=Wrapped(cfg.objective), progress=_quiet(cfg))
+    (run,) = list_runs(tmp_path)
+    assert run.status == "INTERRUPTED"
+    # a SystemError of its own stays a failure
+    cfg2 = _config(tmp_path / "b")
+
+    class Broken(InProcessEvaluator):
+        def map_batches(self, batches):
+            raise SystemError("a real bug")
+            yield
+
+    with pytest.raises(SystemError):
+        start_run(cfg2, evaluator=Broken(cfg2.objective), progress=_quiet(cfg2))
+    (run2,) = list_runs(tmp_path / "b")
+    assert run2.status == "FAILED"
