@@ -41,6 +41,7 @@ TARGET_BANDS = ("guarded", "paper")
 WEIGHTINGS = ("uniform", "rank")
 NOISE_TARGETS = ("drawn", "effective")
 FIT_WINDOWS = ("recent", "top")
+REFINE_SCORES = ("ucb", "mean")
 DEVICES = ("cpu", "cuda", "cuda:N", "auto")
 #: the fields that take one of a fixed set of values, checked in __post_init__
 _CHOICES = {
@@ -51,6 +52,7 @@ _CHOICES = {
     "noise_target": NOISE_TARGETS,
     "fit_window_rule": FIT_WINDOWS,
     "failed_rule": FAILED_RULES,
+    "refine_score": REFINE_SCORES,
 }
 _DEVICE = re.compile(r"cpu|auto|cuda(:\d+)?")
 
@@ -165,6 +167,33 @@ class DUOConfig:
     #: what failed (NaN) evaluations become for training: "impute_min" (the
     #: smallest successful value in the data) or "drop"
     failed_rule: str = "impute_min"
+    #: surrogate-gradient refinement of the proposals (ours, off by default):
+    #: after ``propose`` selects its top n, K Adam steps of gradient ascent on
+    #: the surrogates' score w.r.t. u, each candidate kept in the L2 ball of
+    #: radius refine_radius·√d around where it started and in the box, and the
+    #: best-scoring iterate kept (``duo.refine``). 0 = off (the default)
+    refine_steps: int = 0
+    #: ρ/√d, the trust region's radius in units of √d (uniform controls lie
+    #: 0.816 √d apart)
+    refine_radius: float = 0.1
+    #: Adam's learning rate of the refinement (box units per coordinate)
+    refine_lr: float = 0.02
+    #: what the refinement climbs: "ucb" (μ + κσ, κ = ``kappa``) or "mean" (μ)
+    refine_score: str = "ucb"
+    #: the elite frame (ours, off by default): the denoisers are fitted and
+    #: sample in z = (u - m)/(elite_width·s), m and s the mean and the
+    #: per-coordinate std (floored at elite_floor) of the fit set's best
+    #: elite_fraction rows; training rows are clipped to the frame's box
+    #: |z| <= 1 and samples map back to u = m + elite_width·s·z, clipped to
+    #: [-1, 1]. The frame moves and shrinks with the elite, like CMA-ES's mean
+    #: and step size. The surrogates stay in u
+    elite_frame: bool = False
+    #: fraction of the fit set's rows (best first, at least 2) that define the frame
+    elite_fraction: float = 0.1
+    #: the frame's half-width in elite standard deviations
+    elite_width: float = 2.0
+    #: floor of the elite's per-coordinate std s (box units)
+    elite_floor: float = 0.05
 
     def __post_init__(self) -> None:
         positive_ints = (
@@ -185,7 +214,11 @@ class DUOConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"DUOConfig.{name} must be an integer >= 1, got {v!r}")
-        for name in ("denoiser_steps", "surrogate_steps"):
+        if not isinstance(self.refine_steps, int) or isinstance(self.refine_steps, bool):
+            raise ValueError(
+                f"DUOConfig.refine_steps must be an integer >= 0, got {self.refine_steps!r}"
+            )
+        for name in ("denoiser_steps", "surrogate_steps", "refine_steps"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 0:
                 raise ValueError(f"DUOConfig.{name} must be an integer >= 0, got {v!r}")
@@ -241,6 +274,19 @@ class DUOConfig:
         if self.threads is not None and (not isinstance(self.threads, int) or self.threads < 1):
             raise ValueError(
                 f"DUOConfig.threads must be None or an integer >= 1, got {self.threads!r}"
+            )
+        for name in ("refine_radius", "refine_lr", "elite_width", "elite_floor"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0
+                    and v < float("inf")):
+                raise ValueError(f"DUOConfig.{name} must be a finite number > 0, got {v!r}")
+        if not isinstance(self.elite_frame, bool):
+            raise ValueError(f"DUOConfig.elite_frame must be a bool, got {self.elite_frame!r}")
+        if not (isinstance(self.elite_fraction, (int, float))
+                and not isinstance(self.elite_fraction, bool)
+                and 0.0 < self.elite_fraction <= 1.0):
+            raise ValueError(
+                f"DUOConfig.elite_fraction must be in (0, 1], got {self.elite_fraction!r}"
             )
         if not isinstance(self.device, str) or not _DEVICE.fullmatch(self.device):
             raise ValueError(f"DUOConfig.device must be one of {DEVICES}, got {self.device!r}")
@@ -325,7 +371,8 @@ class DUOConfig:
 #: "Hyperparameters"; diffusion_steps, the β schedule and the ensembles'
 #: sizes are the paper's too). Network widths, blocks, training steps, warm
 #: start, batch, lr, the target grid's size and Δ_epi's samples per member
-#: are not fixed: the paper defers them to its code.
+#: are not fixed: the paper defers them to its code. The project's options
+#: that change the algorithm (refinement, the elite frame) are off in it.
 PAPER_ALGORITHM: dict[str, Any] = {
     "diffusion_steps": 64,
     "beta_start": None,
@@ -343,4 +390,6 @@ PAPER_ALGORITHM: dict[str, Any] = {
     "weighting": "uniform",
     "noise_target": "drawn",
     "fit_window": None,
+    "refine_steps": 0,
+    "elite_frame": False,
 }

@@ -41,6 +41,11 @@ class DiffBBO(DUO):
     """
 
     def __init__(self, config: DUOConfig) -> None:
+        if config.refine_steps > 0:
+            raise ValueError(
+                "DiffBBO has no surrogate to refine with: refine_steps must be 0, "
+                f"got {config.refine_steps}"
+            )
         super().__init__(config.replace(surrogate_steps=0, n_surrogates=2, surrogate_width=8,
                                         surrogate_blocks=1))
 

@@ -15,6 +15,11 @@ Rules that are ours (see docs/optimizer.md):
     torch Generators (initialisation on CPU, training and sampling on the
     device); all are in ``state_dict`` so a resumed run proposes exactly what
     the uninterrupted one would.
+  * Two options, off by default (docs/optimizer.md): ``refine_steps`` > 0
+    climbs the surrogates' score from each selected candidate inside a
+    trust region (``duo.refine``), and ``elite_frame`` fits and samples the
+    denoisers in coordinates standardised by the fit set's elite. With both
+    off the proposals are bit for bit those of the code before them.
 """
 
 from __future__ import annotations
@@ -34,8 +39,18 @@ from duo import sampling
 from duo.base import Optimizer
 from duo.config import DUOConfig
 from duo.networks import EnsembleDenoiser, EnsembleSurrogate
+from duo.refine import refine
 from duo.schedule import DDPMScheduler
-from duo.served import TrainedModel, normalise, quantile_value, rank_knots, top_controls
+from duo.served import (
+    TrainedModel,
+    elite_frame,
+    from_frame,
+    normalise,
+    quantile_value,
+    rank_knots,
+    to_frame,
+    top_controls,
+)
 from duo.training import rank_weights, train_denoisers, train_surrogates
 
 STATE_VERSION = 1
@@ -87,6 +102,8 @@ class DUO(Optimizer):
         self.last_fit: dict[str, Any] = {}
         #: diagnostics of the last propose (per returned candidate and per target)
         self.last_proposal: dict[str, Any] = {}
+        #: diagnostics of the last refinement (``refine_steps`` > 0)
+        self.last_refine: dict[str, Any] = {}
 
     # ------------------------------------------------------------------ data
     @property
@@ -194,6 +211,10 @@ class DUO(Optimizer):
         }
         if c.y_transform == "rank":
             self._stats["y_knots"] = rank_knots(y_np)
+        if c.elite_frame:
+            self._stats.update(
+                elite_frame(u_np, y_np, c.elite_fraction, c.elite_width, c.elite_floor)
+            )
         weights = (
             torch.as_tensor(
                 rank_weights(y_np, c.weight_k), dtype=torch.float32, device=self.device
@@ -205,6 +226,15 @@ class DUO(Optimizer):
             self._new_models()
         t0 = time.perf_counter()
         u_t = torch.as_tensor(u_np, dtype=torch.float32, device=self.device)
+        # the denoisers' rows: u, or with an elite frame z clipped to its box
+        z_t = (
+            torch.as_tensor(
+                np.clip(to_frame(u_np, self._stats), -1.0, 1.0),
+                dtype=torch.float32, device=self.device,
+            )
+            if c.elite_frame
+            else u_t
+        )
         yn = torch.as_tensor(self._normalise(y_np), dtype=torch.float32, device=self.device)
         ys = torch.as_tensor(
             (y_np - mean) / self._stats["y_std"], dtype=torch.float32, device=self.device
@@ -212,7 +242,7 @@ class DUO(Optimizer):
         d_loss = train_denoisers(
             self._denoiser,
             self.scheduler,
-            u_t,
+            z_t,
             yn,
             steps=c.denoiser_steps,
             batch_size=c.batch_size,
@@ -310,6 +340,11 @@ class DUO(Optimizer):
         a_target = a_target_grid[target_idx]
         score = acq.combined_score(a_control, a_target, c.eta, c.ablation)
         top = acq.top_indices(score, n, self._rng)
+        chosen = cand[top]
+        if c.refine_steps > 0:
+            chosen, mu_top, sigma_top = self._refine(chosen)
+        else:
+            mu_top, sigma_top = mu[top], sigma[top]
         self.last_proposal = {
             "pool_size": len(cand),
             "samples": int(g * e * m),
@@ -321,10 +356,32 @@ class DUO(Optimizer):
             "alpha": score[top],
             "alpha_control": a_control[top],
             "alpha_target": a_target[top],
-            "mu": mu[top],
-            "sigma": sigma[top],
+            "mu": mu_top,
+            "sigma": sigma_top,
+            **({"refined": self.last_refine} if c.refine_steps > 0 else {}),
         }
-        return np.clip(cand[top], -1.0, 1.0)
+        return np.clip(chosen, -1.0, 1.0)
+
+    def _refine(self, chosen: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The selected candidates after :func:`duo.refine.refine` (config's K, ρ =
+        refine_radius·√d, lr, κ), with μ, σ at the refined controls; keeps the
+        figures in ``last_refine`` (distance moved / √d, score before and after
+        in the surrogates' standardised units)."""
+        c = self.config
+        start = np.clip(chosen, -1.0, 1.0)
+        kappa = c.kappa if c.refine_score == "ucb" else 0.0
+        out, before, after = refine(
+            self._surrogate, start, steps=c.refine_steps,
+            radius=c.refine_radius * math.sqrt(self.dim), lr=c.refine_lr, kappa=kappa,
+            device=self.device, bf16=c.bf16,
+        )
+        mu, sigma = self.predict(out)
+        self.last_refine = {
+            "moved": np.linalg.norm(out - start, axis=1) / math.sqrt(self.dim),
+            "score_before": before,
+            "score_after": after,
+        }
+        return out, mu, sigma
 
     def _target_grid(self, g: int, ymax_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """The G targets in objective units and as ȳ: the band of
@@ -374,6 +431,8 @@ class DUO(Optimizer):
             bf16=self.config.bf16,
         )
         u = u.cpu().numpy().astype(np.float64).reshape(e, g, m, self.dim).transpose(1, 0, 2, 3)
+        if self.config.elite_frame:  # the samples are in the frame: back to u, in the box
+            u = np.clip(from_frame(u, self._stats), -1.0, 1.0)
         norms = np.linalg.norm(u, axis=-1) / math.sqrt(self.dim)  # (G, E, m)
         return u, acq.epistemic_uncertainty(norms)
 

@@ -12,7 +12,9 @@ A bundle is one ``torch.save`` file of tensors and plain values only (loaded
 with ``weights_only=True``: no pickled code runs on load) holding:
 
 * ``format`` (:data:`BUNDLE_FORMAT`), ``config`` (the :class:`DUOConfig`
-  fields), ``stats`` (y_min, y_max, y_mean, y_std of the training data),
+  fields), ``stats`` (y_min, y_max, y_mean, y_std of the training data; the
+  rank transform's ``y_knots``; with ``DUOConfig.elite_frame`` the frame's
+  ``frame_mean`` and ``frame_scale``, in which the denoisers sample),
   ``denoiser`` and ``surrogate`` weights, ``best_u`` (k, d) / ``best_y`` (k,);
 * ``provenance``: metadata of the caller (run id, iteration, observations,
   the objective's spec and label, and the versions of what it was trained
@@ -104,6 +106,42 @@ def quantile_value(level: np.ndarray, stats: dict[str, Any]) -> np.ndarray:
     if len(vals) < 2:
         return np.full(np.shape(level), vals[0])
     return np.interp(np.asarray(level, dtype=np.float64), levels, vals)
+
+
+def elite_frame(u: np.ndarray, y: np.ndarray, fraction: float, width: float,
+                floor: float) -> dict[str, list[float]]:
+    """The elite frame of a fit set (DUOConfig.elite_frame): ``frame_mean`` m, the
+    mean of the best ⌈fraction·N⌉ rows (at least 2; ties by the earlier row),
+    and ``frame_scale`` width·max(s, floor), s their per-coordinate population
+    std; for ``stats``. u: (N, d), y: (N,) finite."""
+    u = np.asarray(u, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    k = min(len(y), max(2, int(np.ceil(fraction * len(y)))))
+    elite = u[np.argsort(-y, kind="stable")[:k]]
+    scale = width * np.maximum(elite.std(axis=0), floor)
+    return {"frame_mean": [float(v) for v in elite.mean(axis=0)],
+            "frame_scale": [float(v) for v in scale]}
+
+
+def has_frame(stats: dict[str, Any]) -> bool:
+    """True when the fitted statistics carry an elite frame."""
+    return "frame_mean" in stats
+
+
+def to_frame(u: np.ndarray, stats: dict[str, Any]) -> np.ndarray:
+    """u -> z = (u - m)/scale (unclipped); the identity without a frame."""
+    u = np.asarray(u, dtype=np.float64)
+    if not has_frame(stats):
+        return u
+    return (u - np.asarray(stats["frame_mean"])) / np.asarray(stats["frame_scale"])
+
+
+def from_frame(z: np.ndarray, stats: dict[str, Any]) -> np.ndarray:
+    """z -> u = m + scale·z; the identity without a frame (the caller clips)."""
+    z = np.asarray(z, dtype=np.float64)
+    if not has_frame(stats):
+        return z
+    return np.asarray(stats["frame_mean"]) + np.asarray(stats["frame_scale"]) * z
 
 
 class BundleError(ValueError):
@@ -276,7 +314,8 @@ class TrainedModel:
             generator=gen,
             bf16=self.config.bf16,
         )
-        return np.clip(out.cpu().numpy()[member, slot].astype(np.float64), -1.0, 1.0)
+        z = out.cpu().numpy()[member, slot].astype(np.float64)
+        return np.clip(from_frame(z, self.stats), -1.0, 1.0)
 
     def edit(
         self,
@@ -333,13 +372,16 @@ class TrainedModel:
             return torch.as_tensor(out, device=self.device)
 
         f32 = np.float32
+        # with an elite frame the chain runs in z; the constraint's box maps
+        # with it (the final projection below is in u, exact)
+        u0_z, lo_z, hi_z = (to_frame(a, self.stats) for a in (u0, lo, hi))
         out = sampling.inpaint(
             self.denoiser,
             self.scheduler,
-            pad(u0.astype(f32), 0.0),
+            pad(u0_z.astype(f32), 0.0),
             pad(mask_b, False),
-            pad(lo.astype(f32), -1.0),
-            pad(hi.astype(f32), 1.0),
+            pad(lo_z.astype(f32), -1.0),
+            pad(hi_z.astype(f32), 1.0),
             pad(yn.astype(f32), 1.0),
             noise_level=k0,
             resample=int(resample_steps),
@@ -348,7 +390,7 @@ class TrainedModel:
             generator=gen,
             bf16=self.config.bf16,
         )
-        edited = out.cpu().numpy()[member, slot].astype(np.float64)
+        edited = from_frame(out.cpu().numpy()[member, slot].astype(np.float64), self.stats)
         # exact projection in float64: masked channels land exactly on the constraint
         return np.clip(edited, lo, hi)
 
@@ -538,6 +580,10 @@ __all__ = [
     "code_version",
     "normalise",
     "quantile_value",
+    "elite_frame",
+    "has_frame",
+    "to_frame",
+    "from_frame",
     "rank_knots",
     "top_controls",
     "knn_score",
