@@ -241,14 +241,14 @@ def _engine_rate(steps: int, repeat: int) -> float:
     return 8 * N * steps / cpu
 
 
-def _f_seconds(repeat: int) -> tuple[float, int]:
-    """Best-of-``repeat`` CPU seconds of one f at PRESET (reference gait, 1 thread), and
-    the element-steps it integrates."""
+def _f_seconds(repeat: int, preset: str = PRESET) -> tuple[float, int]:
+    """Best-of-``repeat`` CPU seconds of one f at ``preset`` (reference gait, 1 thread),
+    and the element-steps it integrates."""
     from sim.objective import CrawlObjective
     from sim.octopus.gaits import reference_gait
     from sim.octopus.presets import get_preset
 
-    obj = CrawlObjective(PRESET, threads=1)
+    obj = CrawlObjective(preset, threads=1)
     u = reference_gait()[None]
     obj.evaluate(u)  # compile + settle outside the timing
     best = np.inf
@@ -256,7 +256,7 @@ def _f_seconds(repeat: int) -> tuple[float, int]:
         tic = time.process_time()
         obj.evaluate(u)
         best = min(best, time.process_time() - tic)
-    p = get_preset(PRESET)
+    p = get_preset(preset)
     elem_steps = 2 * (p.cycle_steps + p.rest_steps) * 8 * p.n_elements
     return best, elem_steps
 
@@ -274,19 +274,33 @@ def _bits_controls() -> np.ndarray:
     return np.array(cs)
 
 
-def bits_outputs() -> dict:
-    """Every output array of the exactness check's evaluations (see the module doc)."""
+#: the presets the exactness check covers; the first one's arrays keep their bare names,
+#: the others' are prefixed ``<preset>__``
+BITS_PRESETS = ("medium", "medium40")
+
+
+def bits_outputs(presets=BITS_PRESETS) -> dict:
+    """Every output array of the exactness check's evaluations (see the module doc),
+    at each preset of ``presets``."""
+    out = {}
+    for i, p in enumerate(presets):
+        prefix = "" if i == 0 else p + "__"
+        out.update({prefix + k: v for k, v in _bits_outputs_at(p).items()})
+    return out
+
+
+def _bits_outputs_at(preset) -> dict:
     from sim.octopus import PlantModifiers, evaluate_batch, initial_state, run_cycles
 
     u = _bits_controls()
     out = {}
-    r = evaluate_batch(u, PRESET)
+    r = evaluate_batch(u, preset)
     for k in ("dx_m", "dy_m", "dphi_rad", "steps", "rest_speed_m_s"):
         out["eval_" + k] = getattr(r, k)
     out["eval_status"] = np.array(r.status)
     out["eval_reasons"] = np.array(r.reasons)
-    st = initial_state(3, PRESET)
-    r2 = run_cycles(st, u[[0, 5, 9]], PRESET, record=True, rest=True)
+    st = initial_state(3, preset)
+    r2 = run_cycles(st, u[[0, 5, 9]], preset, record=True, rest=True)
     for k, v in r2.frames.items():
         out["rec_" + k] = v
     for k, v in zip(("x", "v", "Q", "w", "sx", "sv", "sQ", "sw", "t_s"), st.astuple(),
@@ -298,14 +312,14 @@ def bits_outputs() -> dict:
     ud = np.concatenate([np.ones((1, 216)), rng.uniform(-1, 1, (3, 216)), u[:1]])
     for name, mods in (("m10", PlantModifiers(muscle_scale=10.0)),
                        ("m6s10", PlantModifiers(muscle_scale=6.0, suction_scale=10.0))):
-        r3 = evaluate_batch(ud, PRESET, mods)
+        r3 = evaluate_batch(ud, preset, mods)
         out[name + "_reasons"] = np.array(r3.reasons)
         out[name + "_steps"] = r3.steps
         out[name + "_dx"] = r3.dx_m
         out[name + "_speed"] = r3.rest_speed_m_s
-    st = initial_state(2, PRESET)
+    st = initial_state(2, preset)
     st.v[1, 3, 0, 5] = np.nan
-    r4 = run_cycles(st, u[:2], PRESET)
+    r4 = run_cycles(st, u[:2], preset)
     out["nan_reasons"] = np.array(r4.reasons)
     out["nan_steps"] = r4.steps
     return out
@@ -338,11 +352,14 @@ def main() -> None:
                     help="save the exactness check's outputs to this .npz (no profile)")
     ap.add_argument("--bits-check", type=Path, default=None,
                     help="compare the exactness check's outputs with this .npz (no profile)")
+    ap.add_argument("--preset", default=PRESET,
+                    help=f"the preset profiled (default {PRESET}; e.g. medium40)")
     args = ap.parse_args()
     if args.bits_save is not None or args.bits_check is not None:
         raise SystemExit(bits(args.bits_save, args.bits_check))
     numba.set_num_threads(1)
-    p = get_preset(PRESET)
+    preset = args.preset
+    p = get_preset(preset)
     model = model_for(p, PlantModifiers())
     state, pls, t_mid = _state_mid_gait(model, p, 0.3)
     (prm, geom, fibre_element, tm_fmax, sucker_len, attach, rest_rot, joint, zero_joint,
@@ -422,9 +439,9 @@ def main() -> None:
     reps = 300 if args.quick else 3000
     repeat = 3 if args.quick else 5
     per = reps * ne * na
-    figures: dict = {"preset": PRESET, "arms": na, "elements": ne,
+    figures: dict = {"preset": preset, "arms": na, "elements": ne,
                      "ns_per_element_step": {}}
-    print(f"octopus step profile: {PRESET}, {na} arms x {ne} elements as the lanes of one "
+    print(f"octopus step profile: {preset}, {na} arms x {ne} elements as the lanes of one "
           "chunk, 1 thread, best of "
           f"{repeat} x {reps} calls")
     total = 0.0
@@ -456,7 +473,7 @@ def main() -> None:
           f"{1e9 / full_mid:.3e} element-steps/s")
     print(f"  {'full step, rest phase (run_batch)':42s} {full_rest:7.2f} ns = "
           f"{1e9 / full_rest:.3e} element-steps/s")
-    f_s, f_elem = _f_seconds(2 if args.quick else 5)
+    f_s, f_elem = _f_seconds(2 if args.quick else 5, preset)
     eng = _engine_rate(500 if args.quick else 2000, repeat)
     figures["f_seconds"] = f_s
     figures["f_element_steps"] = f_elem
@@ -464,7 +481,7 @@ def main() -> None:
     figures["engine_element_steps_per_s"] = eng
     figures["f_seconds_at_engine_rate"] = f_elem / eng
     figures["goal_f_le_0_5_s"] = bool(f_s <= 0.5)
-    print(f"one f at {PRESET} (reference gait, 2 simulations, 1 thread, best of "
+    print(f"one f at {preset} (reference gait, 2 simulations, 1 thread, best of "
           f"{2 if args.quick else 5}): {f_s:.3f} s = {f_elem / f_s:.3e} element-steps/s "
           f"(goal <= 0.5 s: {'met' if f_s <= 0.5 else 'not met'})")
     print(f"bare rod engine, same run (RodSystem, 8 x 50-element rods, 1 thread): "
