@@ -202,19 +202,31 @@ def _t_check(reps, xl, vl, wl, wsl, L, ne, codes, sx, sv, cst):
     return c
 
 
-def _state_mid_gait(model, preset, fraction: float):
-    """The settled robot driven by the reference gait for ``fraction`` of a cycle."""
-    from sim.octopus.gaits import reference_gait
+def _control(name: str) -> np.ndarray:
+    """The profiled control (216,): the reference gait, or (``shipped``) the first of
+    the shipped model's best controls of the near-optimal validation set, as
+    ``benchmarks.octopus_fidelity.speed`` times."""
+    if name == "reference":
+        from sim.octopus.gaits import reference_gait
+
+        return reference_gait()
+    from benchmarks.octopus_fidelity import load_set
+
+    return np.array([it["u"] for it in load_set() if it["kind"] == "shipped_best"][0])
+
+
+def _state_mid_gait(model, preset, fraction: float, control: str = "reference"):
+    """The settled robot driven by the control for ``fraction`` of a cycle."""
     from sim.octopus.modifiers import PlantModifiers
     from sim.octopus.simulate import _advance, initial_state, pulses
 
     state = initial_state(1, preset)
-    amp, width, peak = pulses(reference_gait()[None], preset, PlantModifiers())
+    amp, width, peak = pulses(_control(control)[None], preset, PlantModifiers())
     steps = int(round(fraction * preset.cycle_steps))
     status, _, _ = _advance(model, state, amp, width, peak, steps, 0.0,
                             t_end=preset.cycle_time_s)
     if status[0] != 0:
-        raise RuntimeError("the reference gait diverged")
+        raise RuntimeError(f"the {control} control diverged")
     return state, (amp, width, peak), steps * preset.dt_s
 
 
@@ -241,15 +253,15 @@ def _engine_rate(steps: int, repeat: int) -> float:
     return 8 * N * steps / cpu
 
 
-def _f_seconds(repeat: int, preset: str = PRESET) -> tuple[float, int]:
-    """Best-of-``repeat`` CPU seconds of one f at ``preset`` (reference gait, 1 thread),
+def _f_seconds(repeat: int, preset: str = PRESET, control: str = "reference"
+               ) -> tuple[float, int]:
+    """Best-of-``repeat`` CPU seconds of one f at ``preset`` (the control, 1 thread),
     and the element-steps it integrates."""
     from sim.objective import CrawlObjective
-    from sim.octopus.gaits import reference_gait
     from sim.octopus.presets import get_preset
 
     obj = CrawlObjective(preset, threads=1)
-    u = reference_gait()[None]
+    u = _control(control)[None]
     obj.evaluate(u)  # compile + settle outside the timing
     best = np.inf
     for _ in range(repeat):
@@ -342,26 +354,17 @@ def bits(save, check) -> int:
     return 1 if differ else 0
 
 
-def main() -> None:
+def components(preset: str = PRESET, control: str = "reference"):
+    """(cases, context): the step's components as (name, timing function, its
+    arguments) on the state of ``control`` at 0.3 of its cycle at ``preset``, laid
+    out as the loop lays it out; context: model, state, pulses, t_mid, preset."""
     from sim.octopus.model import model_for
     from sim.octopus.modifiers import PlantModifiers
     from sim.octopus.presets import get_preset
 
-    ap = parser(__doc__.splitlines()[0])
-    ap.add_argument("--bits-save", type=Path, default=None,
-                    help="save the exactness check's outputs to this .npz (no profile)")
-    ap.add_argument("--bits-check", type=Path, default=None,
-                    help="compare the exactness check's outputs with this .npz (no profile)")
-    ap.add_argument("--preset", default=PRESET,
-                    help=f"the preset profiled (default {PRESET}; e.g. medium40)")
-    args = ap.parse_args()
-    if args.bits_save is not None or args.bits_check is not None:
-        raise SystemExit(bits(args.bits_save, args.bits_check))
-    numba.set_num_threads(1)
-    preset = args.preset
     p = get_preset(preset)
     model = model_for(p, PlantModifiers())
-    state, pls, t_mid = _state_mid_gait(model, p, 0.3)
+    state, pls, t_mid = _state_mid_gait(model, p, 0.3, control)
     (prm, geom, fibre_element, tm_fmax, sucker_len, attach, rest_rot, joint, zero_joint,
      sprm, plane, contact, gravity, body_gravity, contact_k0) = model.packed()
     cst = model.cst.copy()
@@ -436,23 +439,56 @@ def main() -> None:
         ("divergence check (per check)", _t_check,
          (xl, vl, wl, wsl, L, une, codes, sx, sv, cst)),
     ]
+    return cases, {"model": model, "state": state, "pulses": pls, "t_mid": t_mid, "p": p,
+                   "na": na, "ne": ne}
+
+
+def time_case(fn, fargs, reps: int, repeat: int) -> float:
+    """Best-of-``repeat`` CPU seconds of ``fn(reps, *fargs)`` (compiled first)."""
+    fn(1, *fargs)
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.process_time()
+        fn(reps, *fargs)
+        best = min(best, time.process_time() - t0)
+    return best
+
+
+def main() -> None:
+    ap = parser(__doc__.splitlines()[0])
+    ap.add_argument("--bits-save", type=Path, default=None,
+                    help="save the exactness check's outputs to this .npz (no profile)")
+    ap.add_argument("--bits-check", type=Path, default=None,
+                    help="compare the exactness check's outputs with this .npz (no profile)")
+    ap.add_argument("--preset", default=PRESET,
+                    help=f"the preset profiled (default {PRESET}; e.g. medium40)")
+    ap.add_argument("--control", choices=("reference", "shipped"), default="reference",
+                    help="the control driving the profiled state and the f timing: the "
+                    "reference gait or the shipped model's best control")
+    ap.add_argument("--only", nargs="*", default=None,
+                    help="time only the components whose names contain one of these "
+                    "strings (and skip the full step, f and engine figures)")
+    args = ap.parse_args()
+    if args.bits_save is not None or args.bits_check is not None:
+        raise SystemExit(bits(args.bits_save, args.bits_check))
+    numba.set_num_threads(1)
+    preset = args.preset
+    cases, ctx = components(preset, args.control)
+    model, state, pls, t_mid, p = (ctx[k] for k in ("model", "state", "pulses", "t_mid", "p"))
+    na, ne = ctx["na"], ctx["ne"]
+    if args.only:
+        cases = [c for c in cases if any(o in c[0] for o in args.only)]
     reps = 300 if args.quick else 3000
     repeat = 3 if args.quick else 5
     per = reps * ne * na
-    figures: dict = {"preset": preset, "arms": na, "elements": ne,
+    figures: dict = {"preset": preset, "control": args.control, "arms": na, "elements": ne,
                      "ns_per_element_step": {}}
-    print(f"octopus step profile: {preset}, {na} arms x {ne} elements as the lanes of one "
-          "chunk, 1 thread, best of "
-          f"{repeat} x {reps} calls")
+    print(f"octopus step profile: {preset}, {args.control} control, {na} arms x {ne} elements "
+          f"as the lanes of one chunk, 1 thread, best of {repeat} x {reps} calls")
     total = 0.0
     for name, fn, fargs in cases:
-        fn(1, *fargs)
-        best = np.inf
-        for _ in range(repeat):
-            t0 = time.process_time()
-            out = fn(reps, *fargs)
-            best = min(best, time.process_time() - t0)
-        ns = best / per * 1e9
+        ns = time_case(fn, fargs, reps, repeat) / per * 1e9
+        out = fn(reps, *fargs) if name.startswith("arm-arm") else None
         if name.startswith("divergence"):
             ns /= LP.CHECK_EVERY
             name = f"divergence check (every {LP.CHECK_EVERY} steps)"
@@ -463,6 +499,9 @@ def main() -> None:
             total += ns
         print(f"  {name:42s} {ns:7.2f} ns")
     print(f"  {'sum (mid-cycle, drift once each way)':42s} {total:7.2f} ns")
+    if args.only:
+        emit(figures, args.json)
+        return
     steps = 200 if args.quick else 1000
     full_mid = _full_step_ns(model, state, pls, t_mid, steps, p.cycle_time_s, repeat)
     full_rest = _full_step_ns(model, state, pls, t_mid, steps, 0.0, repeat)
@@ -473,7 +512,7 @@ def main() -> None:
           f"{1e9 / full_mid:.3e} element-steps/s")
     print(f"  {'full step, rest phase (run_batch)':42s} {full_rest:7.2f} ns = "
           f"{1e9 / full_rest:.3e} element-steps/s")
-    f_s, f_elem = _f_seconds(2 if args.quick else 5, preset)
+    f_s, f_elem = _f_seconds(2 if args.quick else 5, preset, args.control)
     eng = _engine_rate(500 if args.quick else 2000, repeat)
     figures["f_seconds"] = f_s
     figures["f_element_steps"] = f_elem
@@ -481,7 +520,7 @@ def main() -> None:
     figures["engine_element_steps_per_s"] = eng
     figures["f_seconds_at_engine_rate"] = f_elem / eng
     figures["goal_f_le_0_5_s"] = bool(f_s <= 0.5)
-    print(f"one f at {preset} (reference gait, 2 simulations, 1 thread, best of "
+    print(f"one f at {preset} ({args.control} control, 2 simulations, 1 thread, best of "
           f"{2 if args.quick else 5}): {f_s:.3f} s = {f_elem / f_s:.3e} element-steps/s "
           f"(goal <= 0.5 s: {'met' if f_s <= 0.5 else 'not met'})")
     print(f"bare rod engine, same run (RodSystem, 8 x 50-element rods, 1 thread): "

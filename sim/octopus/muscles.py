@@ -259,10 +259,25 @@ def lanes_geometry(geom, tm_fmax, na):
 
 #: rows of the lanes muscle scratch (ML_ROWS, (n+1) L)
 ML_PX = 0  # 2 rows: fibre offset p at the elements (d1, d2) [m]
-ML_V = 2  # 3 rows: kappa × avg(p) + Δp / (D̂ ε) at the Voronoi points [-]
+ML_V = 2  # 3 rows: half of kappa × avg(p) + Δp / (D̂ ε) at the Voronoi points [-]
 ML_COUPLE = 5  # 3 rows: muscle couple p × n at the elements [N m]
 ML_ACT = 8  # (n L) this fibre's activation of each lane's arm [-]
 ML_ROWS = 9
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _fill_lanes(a, row, act, el, L, n):
+    """a[row, j] = act[j mod L, el] for j < n (each arm's activation of element el on
+    its lanes): the first L columns, then copies of what is filled, doubling, in
+    loops that vectorise (an element-by-element fill does not)."""
+    for m in range(act.shape[0]):
+        a[row, m] = act[m, el]
+    w = L
+    while w < n:
+        c = min(w, n - w)
+        for t in range(c):
+            a[row, w + t] = a[row, t]
+        w += c
 
 
 @njit(cache=True, error_model="numpy")
@@ -287,6 +302,7 @@ def muscle_loads_lanes(ws, prml, gl, fibre_element, tml, act, scratch, extra_n, 
         for j in range(nel):
             extra_n[i, j] = 0.0
             scratch[ML_COUPLE + i, j] = 0.0
+    held = -1  # the element whose activations the ML_ACT row holds
     for f in range(gl.shape[0]):
         el = fibre_element[f]
         on = False
@@ -295,9 +311,9 @@ def muscle_loads_lanes(ws, prml, gl, fibre_element, tml, act, scratch, extra_n, 
                 on = True
         if not on:
             continue
-        for k in range(ne):
-            for m in range(na):
-                scratch[ML_ACT, k * L + m] = act[m, el]
+        if el != held:
+            _fill_lanes(scratch, ML_ACT, act, el, L, nel)
+            held = el
         for j in range(nel):
             rad = ws[W_RAD, j]
             scratch[ML_PX + 0, j] = rad * gl[f, G_OX, j]
@@ -314,24 +330,26 @@ def muscle_loads_lanes(ws, prml, gl, fibre_element, tml, act, scratch, extra_n, 
             ky = ws[W_KAPPA + 1, j]
             kz = ws[W_KAPPA + 2, j]
             dvor = prml[P_REST_VOR, j] * ws[W_VDIL, j]
-            scratch[ML_V + 0, j] = -kz * ay + (px1 - px0) / dvor
-            scratch[ML_V + 1, j] = kz * ax + (py1 - py0) / dvor
-            scratch[ML_V + 2, j] = kx * ay - ky * ax
+            # the half that the quadrature gives each neighbouring element,
+            # 0.5 v, computed once per point (muscle_loads' 0.5 * v, the same value)
+            scratch[ML_V + 0, j] = 0.5 * (-kz * ay + (px1 - px0) / dvor)
+            scratch[ML_V + 1, j] = 0.5 * (kz * ax + (py1 - py0) / dvor)
+            scratch[ML_V + 2, j] = 0.5 * (kx * ay - ky * ax)
         for j in range(nel):
             # quadrature: (0.0 + half of Voronoi point k-1) + half of point k,
             # in muscle_loads' order of accumulation
             if j < L:
-                qx = 0.0 + 0.5 * scratch[ML_V + 0, j]
-                qy = 0.0 + 0.5 * scratch[ML_V + 1, j]
-                qz = 0.0 + 0.5 * scratch[ML_V + 2, j]
+                qx = 0.0 + scratch[ML_V + 0, j]
+                qy = 0.0 + scratch[ML_V + 1, j]
+                qz = 0.0 + scratch[ML_V + 2, j]
             elif j < nvl:
-                qx = (0.0 + 0.5 * scratch[ML_V + 0, j - L]) + 0.5 * scratch[ML_V + 0, j]
-                qy = (0.0 + 0.5 * scratch[ML_V + 1, j - L]) + 0.5 * scratch[ML_V + 1, j]
-                qz = (0.0 + 0.5 * scratch[ML_V + 2, j - L]) + 0.5 * scratch[ML_V + 2, j]
+                qx = (0.0 + scratch[ML_V + 0, j - L]) + scratch[ML_V + 0, j]
+                qy = (0.0 + scratch[ML_V + 1, j - L]) + scratch[ML_V + 1, j]
+                qz = (0.0 + scratch[ML_V + 2, j - L]) + scratch[ML_V + 2, j]
             else:
-                qx = 0.0 + 0.5 * scratch[ML_V + 0, j - L]
-                qy = 0.0 + 0.5 * scratch[ML_V + 1, j - L]
-                qz = 0.0 + 0.5 * scratch[ML_V + 2, j - L]
+                qx = 0.0 + scratch[ML_V + 0, j - L]
+                qy = 0.0 + scratch[ML_V + 1, j - L]
+                qz = 0.0 + scratch[ML_V + 2, j - L]
             ex = ws[W_SIGMA + 0, j] + qx
             ey = ws[W_SIGMA + 1, j] + qy
             ez = ws[W_SIGMA + 2, j] + 1.0 + qz
@@ -356,9 +374,7 @@ def muscle_loads_lanes(ws, prml, gl, fibre_element, tml, act, scratch, extra_n, 
         if act[m, TM_ELEMENT] > 0.0:
             on = True
     if on:
-        for k in range(ne):
-            for m in range(na):
-                scratch[ML_ACT, k * L + m] = act[m, TM_ELEMENT]
+        _fill_lanes(scratch, ML_ACT, act, TM_ELEMENT, L, nel)
         for j in range(nel):
             sx = ws[W_SIGMA + 0, j]
             sy = ws[W_SIGMA + 1, j]

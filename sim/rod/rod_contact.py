@@ -19,6 +19,8 @@ from sim.rod.layout import W_LEN, W_RAD, W_TAN
 #: product); not used for reaches so small that their square could underflow
 _FAR = 1.0 + 1.0e-12
 _TINY_REACH = 1.0e-100
+#: the margin of the lanes kernel's box pruning (:func:`_beyond_reach`)
+_BOX_FAR = 1.0 + 1.0e-9
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -224,31 +226,102 @@ def _col_min(a, row, c, count, step):
     return m
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _beyond_reach(p0, p1, p2, reach, b):
+    """Whether point p is certainly farther than ``reach`` from every point of the
+    finite box b = (lo0, hi0, lo1, hi1, lo2, hi2): its squared distance to the box
+    exceeds reach² by the relative margin ``_BOX_FAR``. False for a non-finite
+    point or reach, and for reaches whose square could underflow."""
+    if not (np.isfinite(p0) and np.isfinite(p1) and np.isfinite(p2) and np.isfinite(reach)
+            and reach > _TINY_REACH):
+        return False
+    g0 = b[0] - p0
+    if p0 - b[1] > g0:
+        g0 = p0 - b[1]
+    g1 = b[2] - p1
+    if p1 - b[3] > g1:
+        g1 = p1 - b[3]
+    g2 = b[4] - p2
+    if p2 - b[5] > g2:
+        g2 = p2 - b[5]
+    g0 = max(g0, 0.0)
+    g1 = max(g1, 0.0)
+    g2 = max(g2, 0.0)
+    return g0 * g0 + g1 * g1 + g2 * g2 > (reach * reach) * _BOX_FAR
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _finite_box(b):
+    ok = True
+    for i in range(6):
+        if not np.isfinite(b[i]):
+            ok = False
+    return ok
+
+
 @njit(cache=True, error_model="numpy")
 def rod_rod_contact_lanes(x, v, int_f, ext_f, ws, c1, n1, c2, n2, step, k_c, nu_c):
     """:func:`rod_rod_contact` between two rods stored as columns of the same
     arrays (a chunk's rows, :mod:`sim.rod.kernels`): rod 1's node or element i
     is column ``c1 + i step``, i < n1 elements (n1 + 1 nodes), rod 2's
     ``c2 + j step``; the rods' columns must not overlap. The same operations
-    in the same order, without array views (inside a time step each view
-    costs a reference-count update). Returns True when the AABB test pruned
-    the pair."""
+    in the same order on every element pair that gets past the distance
+    pre-test, without array views (inside a time step each view costs a
+    reference-count update). Returns True when the AABB test pruned the pair.
+
+    Pruning (the same pairs reach the contact force, in the same order, so
+    the same bits): before the element pairs, rod 2's elements whose start
+    node is certainly out of reach of rod 1's node box (grown by the largest
+    reach any element of rod 1 can add, :func:`_beyond_reach`) are cut from
+    the ends of the inner loop, and a row i of rod 1 whose start node is
+    certainly out of reach of rod 2's node box is skipped whole: every pair
+    so skipped fails the squared-distance pre-test, whose node distance is
+    at least the distance to the other rod's box and whose reach
+    (r_i + r_j) + (l_i + l_j) is at most r_i + l_i + max r + max l. The
+    margin 1e-9 is far above the rounding of either computation; nothing
+    is skipped where a value involved is not finite (NaN compares false:
+    such pairs reach the kernel as before)."""
     grow1 = _col_max(ws, W_RAD, c1, n1, step) + _col_max(ws, W_LEN, c1, n1, step)
     grow2 = _col_max(ws, W_RAD, c2, n2, step) + _col_max(ws, W_LEN, c2, n2, step)
+    box1 = (_col_min(x, 0, c1, n1 + 1, step), _col_max(x, 0, c1, n1 + 1, step),
+            _col_min(x, 1, c1, n1 + 1, step), _col_max(x, 1, c1, n1 + 1, step),
+            _col_min(x, 2, c1, n1 + 1, step), _col_max(x, 2, c1, n1 + 1, step))
+    box2 = (_col_min(x, 0, c2, n2 + 1, step), _col_max(x, 0, c2, n2 + 1, step),
+            _col_min(x, 1, c2, n2 + 1, step), _col_max(x, 1, c2, n2 + 1, step),
+            _col_min(x, 2, c2, n2 + 1, step), _col_max(x, 2, c2, n2 + 1, step))
     for i in range(3):
-        lo1 = _col_min(x, i, c1, n1 + 1, step) - grow1
-        hi1 = _col_max(x, i, c1, n1 + 1, step) + grow1
-        lo2 = _col_min(x, i, c2, n2 + 1, step) - grow2
-        hi2 = _col_max(x, i, c2, n2 + 1, step) + grow2
+        lo1 = box1[2 * i] - grow1
+        hi1 = box1[2 * i + 1] + grow1
+        lo2 = box2[2 * i] - grow2
+        hi2 = box2[2 * i + 1] + grow2
         if hi2 < lo1 or lo2 > hi1:
             return True
+    j_first = 0
+    j_end = n2
+    if _finite_box(box1):
+        while j_first < n2:
+            q = c2 + j_first * step
+            if not _beyond_reach(x[0, q], x[1, q], x[2, q], (ws[W_RAD, q] + ws[W_LEN, q]) + grow1,
+                                 box1):
+                break
+            j_first += 1
+        while j_end > j_first:
+            q = c2 + (j_end - 1) * step
+            if not _beyond_reach(x[0, q], x[1, q], x[2, q], (ws[W_RAD, q] + ws[W_LEN, q]) + grow1,
+                                 box1):
+                break
+            j_end -= 1
+    rows = _finite_box(box2)
     for i in range(n1):
         p = c1 + i * step
         pn = p + step
+        if rows and _beyond_reach(x[0, p], x[1, p], x[2, p], (ws[W_RAD, p] + ws[W_LEN, p]) + grow2,
+                                  box2):
+            continue
         l1 = ws[W_LEN, p]
         xa = (x[0, p], x[1, p], x[2, p])
         ea = (l1 * ws[W_TAN + 0, p], l1 * ws[W_TAN + 1, p], l1 * ws[W_TAN + 2, p])
-        for j in range(n2):
+        for j in range(j_first, j_end):
             q = c2 + j * step
             qn = q + step
             l2 = ws[W_LEN, q]
