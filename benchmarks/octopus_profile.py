@@ -48,7 +48,7 @@ from sim.octopus import _loop as LP
 from sim.octopus.body import arm_body_joint_lane, body_floor_contact
 from sim.octopus.medium import arm_drag_lanes, body_drag
 from sim.octopus.muscles import ML_ROWS, lanes_geometry, muscle_loads_lanes
-from sim.octopus.suckers import sucker_grip_lane, sucker_loads_lane
+from sim.octopus.suckers import SL_ROWS, sucker_grip_lanes, sucker_loads_lanes
 from sim.rod import kernels as RK
 from sim.rod.joints import sphere_gravity, sphere_half_drift, sphere_kick
 from sim.rod.layout import DAMP_UNIFORM, N_WS
@@ -97,12 +97,10 @@ def _t_gravity(reps, prml, gravity, sprm, body_gravity, sf, extf, L, ne):
 
 
 @njit(cache=True)
-def _t_suckers(reps, xl, ql, wsl, sucker_len, act, cst, extf, extt, grip):
-    na = act.shape[0]
+def _t_suckers(reps, xl, ql, wsl, sucker_lenl, act, cst, extf, extt, grip, slanes, L, ne):
     for _ in range(reps):
-        for m in range(na):
-            sucker_loads_lane(xl, ql, wsl, sucker_len, act[m, 7], act[m, 8], cst[LP.K_CAPTURE],
-                              cst[LP.K_ADHESION], cst[LP.K_SUCKER_DAMP], extf, extt, grip, m, na)
+        sucker_loads_lanes(xl, ql, wsl, sucker_lenl, act, cst[LP.K_CAPTURE], cst[LP.K_ADHESION],
+                           cst[LP.K_SUCKER_DAMP], extf, extt, grip, slanes, L, ne)
 
 
 @njit(cache=True)
@@ -169,11 +167,9 @@ def _t_kick(reps, vl, wl, intf, extf, intt, extt, prml, ws, L, ne, clamp):
 
 
 @njit(cache=True)
-def _t_grip(reps, vl, wl, ql, prml, wsl, grip, dt):
-    na = grip.shape[0]
+def _t_grip(reps, vl, wl, ql, prml, wsl, grip, dt, slanes, L, ne):
     for _ in range(reps):
-        for m in range(na):
-            sucker_grip_lane(vl, wl, ql, prml, wsl, grip, dt, m, na)
+        sucker_grip_lanes(vl, wl, ql, prml, wsl, grip, dt, slanes, L, ne)
 
 
 @njit(cache=True)
@@ -396,7 +392,11 @@ def components(preset: str = PRESET, control: str = "reference"):
     fe = np.zeros((3, nnl))
     geoml, tm_fmaxl = lanes_geometry(geom, tm_fmax, na)
     act = np.zeros((na, 9))
-    grip = np.zeros((na, ne))
+    grip = np.zeros(nnl)
+    slanes = np.zeros((SL_ROWS, nnl))
+    sucker_lenl = np.empty((2, nnl))
+    for r in range(2):
+        sucker_lenl[r] = np.repeat(np.append(sucker_len[r], 0.0), na)
     boxes = np.zeros((na, 6))
     codes = np.zeros(na, np.int8)
     clamp = np.zeros(na, np.bool_)
@@ -406,7 +406,7 @@ def components(preset: str = PRESET, control: str = "reference"):
     RK.update_geometry(xl, ql, prml, wsl, L, une)
     _t_muscles(1, wsl, prml, geoml, fibre_element, tm_fmaxl, act, mlanes, mn, mt, L, une)
     RK.internal_loads(xl, vl, ql, wl, prml, wsl, intf, intt, L, une, mn, mt)
-    _t_suckers(1, xl, ql, wsl, sucker_len, act, cst, extf, extt, grip)
+    _t_suckers(1, xl, ql, wsl, sucker_lenl, act, cst, extf, extt, grip, slanes, L, une)
     act_rest = np.zeros_like(act)
 
     cases = [
@@ -423,7 +423,7 @@ def components(preset: str = PRESET, control: str = "reference"):
         ("gravity (arms, mantle)", _t_gravity,
          (prml, gravity, sprm, body_gravity, sf, extf, L, une)),
         ("suckers: adhesion (mid-cycle)", _t_suckers,
-         (xl, ql, wsl, sucker_len, act, cst, extf, extt, grip)),
+         (xl, ql, wsl, sucker_lenl, act, cst, extf, extt, grip, slanes, L, une)),
         ("drag (arms)", _t_drag, (vl, wsl, cst, extf, fe, L, une)),
         ("arm-body joints", _t_joints,
          (sx, sv, sQ, sw, sf, st, attach, xl, vl, ql, wl, extf, extt, joint, zero_joint,
@@ -433,7 +433,8 @@ def components(preset: str = PRESET, control: str = "reference"):
          (xl, vl, ql, wl, prml, wsl, intf, intt, extf, extt, plane, contact, L, une)),
         ("mantle: floor contact, drag", _t_body, (sx, sv, sQ, sw, sf, st, cst)),
         ("kick and damping", _t_kick, (vl, wl, intf, extf, intt, extt, prml, wsl, L, une, clamp)),
-        ("suckers: implicit grip (mid-cycle)", _t_grip, (vl, wl, ql, prml, wsl, grip, p.dt_s)),
+        ("suckers: implicit grip (mid-cycle)", _t_grip,
+         (vl, wl, ql, prml, wsl, grip, p.dt_s, slanes, L, une)),
         ("zero loads, mantle kick/drifts", _t_zero_sphere,
          (extf, extt, sx, sv, sQ, sw, sf, st, sprm, cst)),
         ("divergence check (per check)", _t_check,

@@ -73,18 +73,19 @@ def _t_kinetic(reps, Q, w, ws, plane, contact, L, ne):
 
 
 @njit(cache=True)
-def _t_static(reps, Q, ws, intt, extt, plane, contact, L, ne):
+def _t_static(reps, Q, ws, intf, extf, intt, extt, plane, contact, L, ne):
     for _ in range(reps):
-        RK._static_friction(Q, ws, intt, extt, plane[3], plane[4], plane[5], contact, L, ne)
+        RK._static_friction(Q, ws, intf, extf, intt, extt, plane[3], plane[4], plane[5], contact,
+                            L, ne)
 
 
 @njit(cache=True)
 def _t_spread(reps, intf, extf, ws, L, ne):
-    # friction's force bookkeeping: 4 element->node spreads, 1 element total
+    # friction's force bookkeeping: 2 two-row element->node spreads (the element
+    # totals and the rolling torque are inside the contact and static passes)
     for _ in range(reps):
-        for _k in range(4):
-            RK._elements_to_nodes(ws, W_C_FB, extf, L, ne)
-        RK._element_totals(intf, extf, ws, W_C_FB, L, ne)
+        for _k in range(2):
+            RK._elements_to_nodes2(ws, W_C_FA, W_C_FB, extf, L, ne)
 
 
 @njit(cache=True)
@@ -145,7 +146,7 @@ def main() -> None:
         ("plane contact, normal part", _t_normal,
          (x, v, q, w, prm, ws, intf, intt, extf, extt, pl, ct, L, ne)),
         ("kinetic friction", _t_kinetic, (q, w, ws, pl, ct, L, ne)),
-        ("static friction", _t_static, (q, ws, intt, extt, pl, ct, L, ne)),
+        ("static friction", _t_static, (q, ws, intf, extf, intt, extt, pl, ct, L, ne)),
         ("friction force spreading", _t_spread, (intf, extf, ws, L, ne)),
         ("kick and damping", _t_kick, (v, w, intf, extf, intt, extt, prm, ws, L, ne, clamp)),
     ]

@@ -49,7 +49,12 @@ from numba import njit, prange
 from sim.octopus.body import arm_body_joint_lane, body_floor_contact
 from sim.octopus.medium import arm_drag_lanes, body_drag
 from sim.octopus.muscles import ML_ROWS, lanes_geometry, muscle_loads_lanes
-from sim.octopus.suckers import sucker_grip_lane, sucker_grip_ventral, sucker_loads_lane
+from sim.octopus.suckers import (
+    SL_ROWS,
+    sucker_grip_lanes,
+    sucker_grip_ventral,
+    sucker_loads_lanes,
+)
 from sim.rod import kernels as RK
 from sim.rod.joints import sphere_gravity, sphere_half_drift, sphere_kick
 from sim.rod.layout import (
@@ -390,6 +395,12 @@ def run_batch(state, scratch, pulses, model, cst, n_steps, rec_every, frames, st
         for k in range(nn):
             for m in range(na):
                 prml[r, k * na + m] = prm[r, k]
+    # the sucker groups' overlaps on the lanes (every arm has the same)
+    sucker_lenl = np.empty((2, nnl))
+    for r in range(2):
+        for k in range(ne):
+            for m in range(na):
+                sucker_lenl[r, k * na + m] = sucker_len[r, k]
     no_clamp = np.zeros(na, np.bool_)
     geoml, tm_fmaxl = lanes_geometry(geom, tm_fmax, na)
     for b in prange(nb):
@@ -417,7 +428,8 @@ def run_batch(state, scratch, pulses, model, cst, n_steps, rec_every, frames, st
         muscle_n = np.zeros((3, nnl))
         muscle_tau = np.zeros((3, nnl))
         codes = np.zeros(na, np.int8)
-        grip = np.zeros((na, ne))
+        grip = np.zeros(nnl)  # the suckers' element damping on the lanes [N s/m]
+        slanes = np.zeros((SL_ROWS, nnl))
         mlanes = np.zeros((ML_ROWS, nnl))
         drag_f = np.zeros((3, nnl))
         # this candidate's views, made once: inside the step a view costs a
@@ -441,11 +453,9 @@ def run_batch(state, scratch, pulses, model, cst, n_steps, rec_every, frames, st
             # 1. gravity
             sphere_gravity(sprm, body_gravity, sf_b)
             RK.add_gravity(prml, gravity, ext_force, L, une)
-            # 2. suckers
-            for m in range(na):
-                sucker_loads_lane(xl, ql, wsl, sucker_len, act_b[m, 7], act_b[m, 8],
-                                  cst[K_CAPTURE], cst[K_ADHESION], cst[K_SUCKER_DAMP], ext_force,
-                                  ext_torque, grip, m, na)
+            # 2. suckers (all arms at once, each as arm by arm)
+            sucker_loads_lanes(xl, ql, wsl, sucker_lenl, act_b, cst[K_CAPTURE], cst[K_ADHESION],
+                               cst[K_SUCKER_DAMP], ext_force, ext_torque, grip, slanes, L, une)
             # 3. drag (all arms at once: each arm's after its suckers and before
             # its joint, as arm by arm), 3b. joints
             arm_drag_lanes(vl, wsl, cst[K_DRAG_N], cst[K_DRAG_T], ext_force, drag_f, L, une)
@@ -487,13 +497,13 @@ def run_batch(state, scratch, pulses, model, cst, n_steps, rec_every, frames, st
             body_drag(sv_b, cst[K_DRAG_BODY], sf_b)
             RK.kick_and_damp(vl, wl, int_force, ext_force, int_torque, ext_torque, prml, wsl, dt,
                              L, une, no_clamp, DAMP_UNIFORM)
-            for m in range(na):
-                if cst[K_GRIP_VENTRAL] > 0.0:
-                    # the preset variant (off by default): views of arm m's columns
+            if cst[K_GRIP_VENTRAL] > 0.0:
+                # the preset variant (off by default): views of arm m's columns
+                for m in range(na):
                     sucker_grip_ventral(vl[:, m::na], wl[:, m:e_end:na], ql3[:, :, m:e_end:na],
-                                        prm, wsl[:, m::na], grip[m], dt)
-                else:
-                    sucker_grip_lane(vl, wl, ql, prml, wsl, grip, dt, m, na)
+                                        prm, wsl[:, m::na], grip[m:e_end:na], dt)
+            else:
+                sucker_grip_lanes(vl, wl, ql, prml, wsl, grip, dt, slanes, L, une)
             RK.half_drift(xl, vl, ql, wl, half, wsl, L, une, True)
             RK.zero(ext_force)
             RK.zero(ext_torque)

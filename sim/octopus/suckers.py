@@ -36,6 +36,7 @@ import numpy as np
 from numba import njit
 
 from sim.octopus.presets import OctopusPreset
+from sim.octopus.muscles import _fill_lanes
 from sim.rod.layout import P_JINV, P_MASS, W_DIL, W_RAD
 
 
@@ -317,3 +318,154 @@ def sucker_grip_ventral(v, w, Q, prm, ws, grip, dt):
         f3 = d3x * fx + d3y * fy
         w[1, k] += dt * j2 * (-r * f3) * e
         w[2, k] += dt * j3 * (r * f2) * e
+
+
+#: rows of the suckers' lanes scratch (SL_ROWS, (n+1) L)
+SL_AP = 0  # S_p activation of each lane's arm [-]
+SL_AM = 1  # S_m activation [-]
+SL_FZ = 2  # half the element's adhesion force, 0.5 fz [N] (where it holds)
+SL_ON = 3  # 1.0 where the element holds (adhesion applied), else 0.0
+SL_FX = 4  # 2 rows: the grip's node force (x, y) [N] (0.0 where the node is not gripped)
+SL_ROWS = 6
+
+
+@njit(cache=True, error_model="numpy")
+def sucker_loads_lanes(xl, ql, wsl, lengthsl, act, capture_m, adhesion_n_m, damping_ns_m2,
+                       ext_f, ext_t, grip, scratch, L, ne):
+    """:func:`sucker_loads` of the L arms of a chunk at once (lanes layout: column
+    k L + m for node or element k of arm m), the same bits arm by arm.
+
+    lengthsl (2, ≥ ne L): the group overlaps on the lanes; act (L, 9); grip
+    (≥ ne L,) the lanes' element damping b [N s/m], written (0.0 where the
+    element does not grip); scratch (SL_ROWS, ≥ (ne + 1) L); L, ne np.uint64.
+    Each arm performs :func:`sucker_loads`' operations in its order; where an
+    element is skipped there (no activation, out of capture), the loads keep
+    their value (a select of the old value, not an added zero). An arm with
+    both activations <= 0 is skipped there as a whole: here each of its
+    elements has lg <= 0 (the overlaps are >= 0), the same. Only the
+    elements from the first to the last that overlap a group are visited
+    (elsewhere lg = 0), unless an activation is not finite."""
+    nel = ne * L
+    # the elements that overlap a group (the others have lg = 0: never on, grip 0),
+    # unless an activation is not finite (then lg is NaN there, as arm by arm)
+    k0 = ne
+    k1 = np.uint64(0)
+    for k in range(ne):
+        if lengthsl[0, k * L] != 0.0 or lengthsl[1, k * L] != 0.0:
+            k0 = min(k0, k)
+            k1 = k + np.uint64(1)
+    for m in range(act.shape[0]):
+        if not (np.isfinite(act[m, 7]) and np.isfinite(act[m, 8])):
+            k0 = np.uint64(0)
+            k1 = ne
+    if k1 <= k0:
+        k0 = np.uint64(0)
+        k1 = np.uint64(0)
+    j0 = k0 * L
+    j1 = k1 * L
+    for j in range(j0):
+        grip[j] = 0.0
+    for j in range(j1, nel):
+        grip[j] = 0.0
+    _fill_lanes(scratch, SL_AP, act, 7, L, nel)
+    _fill_lanes(scratch, SL_AM, act, 8, L, nel)
+    for j in range(j0, j1):
+        lg = scratch[SL_AP, j] * lengthsl[0, j] + scratch[SL_AM, j] * lengthsl[1, j]
+        r = wsl[W_RAD, j]
+        h = 0.5 * (xl[2, j] + xl[2, j + L]) + r * ql[2, j]
+        cap = (capture_m - h) / capture_m
+        on = not lg <= 0.0 and not cap <= 0.0
+        cap = 1.0 if cap > 1.0 else cap
+        w = cap * lg
+        fz = -adhesion_n_m * w
+        scratch[SL_FZ, j] = 0.5 * fz
+        scratch[SL_ON, j] = 1.0 if on else 0.0
+        # _ventral_torque(Q, k, r, 0, 0, fz, ext_t)
+        f2 = ql[3, j] * 0.0 + ql[4, j] * 0.0 + ql[5, j] * fz
+        f3 = ql[6, j] * 0.0 + ql[7, j] * 0.0 + ql[8, j] * fz
+        t1 = ext_t[1, j]
+        t2 = ext_t[2, j]
+        ext_t[1, j] = t1 - r * f3 if on else t1
+        ext_t[2, j] = t2 + r * f2 if on else t2
+        grip[j] = damping_ns_m2 * w if on else 0.0
+    if j1 == j0:
+        return
+    # each node: the half force of element k-1, then of k, as arm by arm
+    for j in range(j0, j0 + L):
+        f = ext_f[2, j]
+        ext_f[2, j] = f + scratch[SL_FZ, j] if scratch[SL_ON, j] != 0.0 else f
+    for j in range(j0 + L, j1):
+        f = ext_f[2, j]
+        f = f + scratch[SL_FZ, j - L] if scratch[SL_ON, j - L] != 0.0 else f
+        ext_f[2, j] = f + scratch[SL_FZ, j] if scratch[SL_ON, j] != 0.0 else f
+    for j in range(j1, j1 + L):
+        f = ext_f[2, j]
+        ext_f[2, j] = f + scratch[SL_FZ, j - L] if scratch[SL_ON, j - L] != 0.0 else f
+
+
+@njit(cache=True, error_model="numpy")
+def sucker_grip_lanes(vl, wl, ql, prml, wsl, grip, dt, scratch, L, ne):
+    """:func:`sucker_grip` of the L arms of a chunk at once (lanes layout; grip
+    (≥ ne L,) from :func:`sucker_loads_lanes`; scratch (SL_ROWS, ≥ (ne + 1) L)),
+    the same bits arm by arm: first every node's implicit velocity update
+    and its force, then each gripping element's moment from the forces of
+    its two nodes (what the arm-by-arm loop does node by node: the moments
+    read no velocity, the velocities no moment). Where a node or element is
+    not gripped there, its velocity or rate keeps its value (a select); an
+    arm without any grip > 0 is left alone there, and here each of its
+    nodes has b <= 0 (or NaN) and each element grip <= 0: the same."""
+    nel = ne * L
+    nnl = nel + L
+    any_grip = False
+    for j in range(nel):
+        if grip[j] > 0.0:
+            any_grip = True
+            break
+    if not any_grip:
+        return
+    inv_dt = 1.0 / dt
+    for j in range(nnl):
+        # b = 0.0; (node > 0) b += 0.5 grip[k-1]; (node < n) b += 0.5 grip[k]
+        if j < L:
+            b = 0.0 + 0.5 * grip[j]
+        elif j < nel:
+            b = (0.0 + 0.5 * grip[j - L]) + 0.5 * grip[j]
+        else:
+            b = 0.0 + 0.5 * grip[j - L]
+        mass = prml[P_MASS, j]
+        keep = 1.0 / (1.0 + dt * b / mass)
+        v0 = vl[0, j]
+        v1 = vl[1, j]
+        vx = v0 * keep
+        vy = v1 * keep
+        held = b > 0.0
+        scratch[SL_FX + 0, j] = mass * (vx - v0) * inv_dt if held else 0.0
+        scratch[SL_FX + 1, j] = mass * (vy - v1) * inv_dt if held else 0.0
+        vl[0, j] = vx if held else v0
+        vl[1, j] = vy if held else v1
+    for j in range(nel):
+        g = grip[j]
+        # the element takes the share of both nodes' forces from its own coefficient
+        if j < L:
+            bl = 0.0 + 0.5 * g
+        else:
+            bl = 0.5 * grip[j - L] + 0.5 * g
+        if j < nel - L:
+            br = 0.5 * g + 0.5 * grip[j + L]
+        else:
+            br = 0.5 * g
+        sl = 0.5 * g / bl
+        sr = 0.5 * g / br
+        ex = sl * scratch[SL_FX + 0, j] + sr * scratch[SL_FX + 0, j + L]
+        ey = sl * scratch[SL_FX + 1, j] + sr * scratch[SL_FX + 1, j + L]
+        r = wsl[W_RAD, j]
+        f2 = ql[3, j] * ex + ql[4, j] * ey
+        f3 = ql[6, j] * ex + ql[7, j] * ey
+        t1 = -r * f3
+        t2 = r * f2
+        e = wsl[W_DIL, j]
+        w1 = wl[1, j]
+        w2 = wl[2, j]
+        gripping = g > 0.0
+        wl[1, j] = w1 + dt * (prml[P_JINV + 1, j] * t1) * e if gripping else w1
+        wl[2, j] = w2 + dt * (prml[P_JINV + 2, j] * t2) * e if gripping else w2

@@ -60,6 +60,34 @@ def _elements_to_nodes(ws, row, ext_f, L, ne):
 
 
 @njit(**_JIT)
+def _elements_to_nodes2(ws, row_a, row_b, ext_f, L, ne):
+    """:func:`_elements_to_nodes` of ws[row_a:row_a+3], then of ws[row_b:row_b+3], in
+    one pass (each node's four additions in the same order, so the same bits)."""
+    nel = ne * L
+    for i in range(3):
+        for j in range(L):
+            ext_f[i, j] = (ext_f[i, j] + 0.5 * ws[row_a + i, j]) + 0.5 * ws[row_b + i, j]
+        for j in range(L, nel):
+            ext_f[i, j] = (
+                ((ext_f[i, j] + 0.5 * ws[row_a + i, j - L]) + 0.5 * ws[row_a + i, j])
+                + 0.5 * ws[row_b + i, j - L]
+            ) + 0.5 * ws[row_b + i, j]
+        for j in range(nel, nel + L):
+            ext_f[i, j] = (ext_f[i, j] + 0.5 * ws[row_a + i, j - L]) + 0.5 * ws[row_b + i, j - L]
+
+
+@njit(**_JIT, inline="always")
+def _element_total(int_f, ext_f, i, j, L, nel):
+    """PyElastica's ``_node_to_element_mass_or_force`` of int_f + ext_f, component i of
+    element column j: :func:`_element_totals`' value there, same operations."""
+    a = int_f[i, j] + ext_f[i, j]
+    b = int_f[i, j + L] + ext_f[i, j + L]
+    t = 0.5 * (a + b)
+    t = t + 0.5 * a if j < L else t
+    return t + 0.5 * b if j >= nel - L else t
+
+
+@njit(**_JIT)
 def _element_totals(int_f, ext_f, ws, row, L, ne):
     """ws[row:row+3] = PyElastica's ``_node_to_element_mass_or_force`` of int_f + ext_f."""
     nel = ne * L
@@ -94,12 +122,12 @@ def plane_contact(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, plane, contac
     k_c = contact[C_K]
     nu_c = contact[C_NU]
     surf_tol = contact[C_SURF_TOL]
-    _element_totals(int_f, ext_f, ws, W_C_FB, L, ne)
     for j in range(nel):
         jn = j + L
-        f0 = ws[W_C_FB + 0, j]
-        f1 = ws[W_C_FB + 1, j]
-        f2 = ws[W_C_FB + 2, j]
+        # the element's share of the node forces (_element_totals, in this pass)
+        f0 = _element_total(int_f, ext_f, 0, j, L, nel)
+        f1 = _element_total(int_f, ext_f, 1, j, L, nel)
+        f2 = _element_total(int_f, ext_f, 2, j, L, nel)
         fn = nx * f0 + ny * f1 + nz * f2
         pos = fn > 0.0
         r0 = 0.0 if pos else -(nx * fn)
@@ -131,13 +159,11 @@ def plane_contact(x, v, Q, w, prm, ws, int_f, int_t, ext_f, ext_t, plane, contac
     _elements_to_nodes(ws, W_C_FA, ext_f, L, ne)
     if with_friction:
         _kinetic_friction(Q, w, ws, nx, ny, nz, contact, L, ne)
-        _elements_to_nodes(ws, W_C_FA, ext_f, L, ne)
-        _elements_to_nodes(ws, W_C_FD, ext_f, L, ne)
-        _element_totals(int_f, ext_f, ws, W_C_FB, L, ne)
-        _static_friction(Q, ws, int_t, ext_t, nx, ny, nz, contact, L, ne)
-        _elements_to_nodes(ws, W_C_FA, ext_f, L, ne)
-        _elements_to_nodes(ws, W_C_FB, ext_f, L, ne)
-        _add_arm_torques(Q, ws, W_C_FB, ext_t, nx, ny, nz, L, ne)
+        _elements_to_nodes2(ws, W_C_FA, W_C_FD, ext_f, L, ne)
+        # (the element totals of the forces so far, and the rolling force's
+        # torque, inside the static friction's pass)
+        _static_friction(Q, ws, int_f, ext_f, int_t, ext_t, nx, ny, nz, contact, L, ne)
+        _elements_to_nodes2(ws, W_C_FA, W_C_FB, ext_f, L, ne)
 
 
 @njit(**_JIT)
@@ -234,9 +260,12 @@ def _kinetic_friction(Q, w, ws, nx, ny, nz, contact, L, ne):
 
 
 @njit(**_JIT)
-def _static_friction(Q, ws, int_t, ext_t, nx, ny, nz, contact, L, ne):
+def _static_friction(Q, ws, int_f, ext_f, int_t, ext_t, nx, ny, nz, contact, L, ne):
     """Kinetic rolling torque (FD) of each element, then static friction: axial ->
-    FA, rolling -> FB (FB holds the element force totals on entry)."""
+    FA, rolling -> FB, and the rolling force's torque Q (arm × FB) added to ext_t
+    (:func:`_add_arm_torques`'s addition, after this one's, as before). The
+    element force totals (:func:`_element_totals` of int_f + ext_f) are taken
+    in this pass."""
     st_f = contact[C_ST_F]
     st_b = contact[C_ST_B]
     st_s = contact[C_ST_S]
@@ -250,12 +279,9 @@ def _static_friction(Q, ws, int_t, ext_t, nx, ny, nz, contact, L, ne):
         e0 = ext_t[0, j] + g0
         e1 = ext_t[1, j] + g1
         e2 = ext_t[2, j] + g2
-        ext_t[0, j] = e0
-        ext_t[1, j] = e1
-        ext_t[2, j] = e2
-        f0 = ws[W_C_FB + 0, j]
-        f1 = ws[W_C_FB + 1, j]
-        f2 = ws[W_C_FB + 2, j]
+        f0 = _element_total(int_f, ext_f, 0, j, L, nel)
+        f1 = _element_total(int_f, ext_f, 1, j, L, nel)
+        f2 = _element_total(int_f, ext_f, 2, j, L, nel)
         a0 = ws[W_C_AXIAL + 0, j]
         a1 = ws[W_C_AXIAL + 1, j]
         a2 = ws[W_C_AXIAL + 2, j]
@@ -283,9 +309,22 @@ def _static_friction(Q, ws, int_t, ext_t, nx, ny, nz, contact, L, ne):
         ws[W_C_FA + 0, j] = 0.0 if off else -(mag * a0)
         ws[W_C_FA + 1, j] = 0.0 if off else -(mag * a1)
         ws[W_C_FA + 2, j] = 0.0 if off else -(mag * a2)
-        ws[W_C_FB + 0, j] = 0.0 if off else mag_r * rd0
-        ws[W_C_FB + 1, j] = 0.0 if off else mag_r * rd1
-        ws[W_C_FB + 2, j] = 0.0 if off else mag_r * rd2
+        b0 = 0.0 if off else mag_r * rd0
+        b1 = 0.0 if off else mag_r * rd1
+        b2 = 0.0 if off else mag_r * rd2
+        ws[W_C_FB + 0, j] = b0
+        ws[W_C_FB + 1, j] = b1
+        ws[W_C_FB + 2, j] = b2
+        # _add_arm_torques of FB: Q (arm × FB), arm = -normal · radius
+        arm0 = -nx * rad
+        arm1 = -ny * rad
+        arm2 = -nz * rad
+        c0 = arm1 * b2 - arm2 * b1
+        c1 = arm2 * b0 - arm0 * b2
+        c2 = arm0 * b1 - arm1 * b0
+        ext_t[0, j] = e0 + (q00 * c0 + q01 * c1 + q02 * c2)
+        ext_t[1, j] = e1 + (q10 * c0 + q11 * c1 + q12 * c2)
+        ext_t[2, j] = e2 + (q20 * c0 + q21 * c1 + q22 * c2)
 
 
 @njit(**_JIT, inline="always")

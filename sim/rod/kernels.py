@@ -94,6 +94,7 @@ from sim.rod.floor_contact import (  # noqa: F401
     _arm_torque,
     _element_totals,
     _elements_to_nodes,
+    _elements_to_nodes2,
     _kinetic_friction,
     _slip_function,
     _static_friction,
