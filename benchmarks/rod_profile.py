@@ -37,7 +37,7 @@ from benchmarks.rod_engine import (
 )
 from sim.rod import kernels as RK
 from sim.rod.construction import make_tapered_rod
-from sim.rod.layout import N_WS, W_C_FB
+from sim.rod.layout import N_WS, W_C_FA, W_C_FB
 from sim.rod.system import RodSystem
 
 

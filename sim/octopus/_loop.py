@@ -3,15 +3,22 @@
 Composed from the rod engine's kernels (:mod:`sim.rod.kernels`) in
 PyElastica's Position-Verlet order. The 8 arms of a candidate are the 8 lanes
 of one chunk, so the rod mechanics run vectorised across the arms, and so do
-the muscles and the drag (:func:`sim.octopus.muscles.muscle_loads_lanes`,
-:func:`sim.octopus.medium.arm_drag_lanes`: every arm performs the per-arm
-kernel's operations in its order); the suckers, joints and arm-arm contact
-run arm by arm on the arm's columns of the lanes (``*_lane`` kernels, which
-index column ``k M + m`` instead of taking array views: inside the step a
-view costs a reference-count update, more than most of these kernels'
-arithmetic). The results are the same bits as with one rod per call
-(tests/sim/test_octopus_step_is_the_rod_step.py). Where the time goes:
-``python -m benchmarks.octopus_profile``. One step of one candidate::
+the muscles, the suckers, the grip and the drag
+(:func:`sim.octopus.muscles.muscle_loads_lanes`,
+:func:`sim.octopus.suckers.sucker_loads_lanes`,
+:func:`sim.octopus.suckers.sucker_grip_lanes`,
+:func:`sim.octopus.medium.arm_drag_lanes`: every arm performs the operations
+of the arm-by-arm computation in its order); the joints and arm-arm contact
+run arm by arm on the arm's columns of the lanes
+(:func:`sim.octopus.body.arm_body_joint_lane`,
+:func:`sim.rod.rod_contact.rod_rod_contact_lanes`, which index column
+``k M + m`` instead of taking array views: inside the step a view costs a
+reference-count update, more than most of these kernels' arithmetic). The
+results are the same bits as arm by arm (tests/sim/test_octopus_lanes.py:
+each of these kernels against a per-arm reference) and, with the couplings
+off, as the rod engine's (tests/sim/test_octopus_step_is_the_rod_step.py).
+Where the time goes: ``python -m benchmarks.octopus_profile``. One step of
+one candidate::
 
     half drift (arms, body)
     per arm: geometry -> muscle resultants (muscle_n, muscle_tau: the internal
@@ -345,10 +352,9 @@ def run_batch(state, scratch, pulses, model, cst, n_steps, rec_every, frames, st
       x, v (B, M, 3, n+1) [m], [m/s]; Q (B, M, 3, 3, n); w (B, M, 3, n)
       [rad/s]; the body's sx, sv, sw (B, 3), sQ (B, 3, 3)
       (``simulate.State.astuple()``).
-    * ``scratch`` = (mscratch (B, M, MS_ROWS, n), unused since the muscles run
-      on the lanes; sf (B, 3), st (B, 3), act (B, M, 9), boxes (B, M, 6)); the
-      rod workspace, the muscle scratch and the load buffers are per
-      candidate, in the lanes layout, inside.
+    * ``scratch`` = (sf (B, 3), st (B, 3), act (B, M, 9), boxes (B, M, 6)); the
+      rod workspace, the muscle and sucker scratch and the load buffers are
+      per candidate, in the lanes layout, inside.
     * ``pulses`` = (amp, width [s], peak [s]), each (B, M, 9).
     * ``model`` = ``OctopusModel.packed()``: (prm (N_PRM, n+1); geom,
       fibre_element, tm_fmax (muscles); sucker_len (2, n); attach (M, 3)
@@ -369,7 +375,7 @@ def run_batch(state, scratch, pulses, model, cst, n_steps, rec_every, frames, st
       tests/sim/test_octopus_sim.py::test_divergence_is_isolated.)
     """
     x, v, Q, w, sx, sv, sQ, sw = state
-    mscratch, sf, st, act, boxes = scratch
+    sf, st, act, boxes = scratch
     amp, width, peak = pulses
     (prm, geom, fibre_element, tm_fmax, sucker_len, attach, rest_rot, joint, zero_joint,
      sprm, plane, contact, gravity, body_gravity, contact_k0) = model
@@ -383,8 +389,8 @@ def run_batch(state, scratch, pulses, model, cst, n_steps, rec_every, frames, st
     t_end = cst[K_ACT_END]
     n_frames = tr_x.shape[1]
     # the arms of a candidate are the lanes of one chunk (sim.rod.kernels):
-    # the rod kernels run vectorised across the 8 arms; the couplings (muscles,
-    # suckers, joints, arm-arm contact) run per arm on strided views of a lane
+    # the rod kernels, muscles, suckers, grip and drag run vectorised across
+    # the 8 arms; the joints and the arm-arm contact per arm on its columns
     ne = Q.shape[4]
     nn = ne + 1
     L = np.uint64(na)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from sim.rod.joints import _rotation_vector, fixed_joint
+from sim.rod.joints import _rotation_vector
 from sim.rod.layout import J_K, J_KT, J_NU, J_NUT
 
 #: velocity scale of the regularised Coulomb friction [m/s]
@@ -65,57 +65,6 @@ def body_floor_contact(sx, sv, sQ, sw, sf, st, radius_m, k_n_m, nu_ns_m, mu):
     _add_lab_torque(sQ, st, radius_m * fy, -radius_m * fx, 0.0)
 
 
-@njit(cache=True, error_model="numpy")
-def arm_body_joint(
-    sx, sv, sQ, sw, sf, st, attach, x, v, Q, w, ext_f, ext_t, joint, zero_joint, rest_rot
-):
-    """Couple one arm's base to the body.
-
-    sx, sv, sQ, sw, sf, st: body position (3,) [m], velocity (3,) [m/s],
-    directors (3, 3), ω (3,) [rad/s, body frame], force and torque buffers;
-    attach: (3,) attachment point in the body frame [m]; x, v, Q, w, ext_f,
-    ext_t: the arm's arrays (node 0 and element 0 are used); joint: (4,) =
-    k [N/m], nu [N s/m], kt [N m/rad], nut [N m s/rad]; zero_joint: (4,)
-    the same with k = nu = 0; rest_rot: (3, 3) rest Q_b Q_arm0ᵀ.
-    """
-    k = joint[0]
-    nu = joint[1]
-    # attachment point and its velocity in the lab frame
-    r0 = sQ[0, 0] * attach[0] + sQ[1, 0] * attach[1] + sQ[2, 0] * attach[2]
-    r1 = sQ[0, 1] * attach[0] + sQ[1, 1] * attach[1] + sQ[2, 1] * attach[2]
-    r2 = sQ[0, 2] * attach[0] + sQ[1, 2] * attach[1] + sQ[2, 2] * attach[2]
-    wx, wy, wz = _lab_omega(sQ, sw)
-    pv0 = sv[0] + wy * r2 - wz * r1
-    pv1 = sv[1] + wz * r0 - wx * r2
-    pv2 = sv[2] + wx * r1 - wy * r0
-    f0 = k * (x[0, 0] - (sx[0] + r0)) + nu * (v[0, 0] - pv0)
-    f1 = k * (x[1, 0] - (sx[1] + r1)) + nu * (v[1, 0] - pv1)
-    f2 = k * (x[2, 0] - (sx[2] + r2)) + nu * (v[2, 0] - pv2)
-    sf[0] += f0
-    sf[1] += f1
-    sf[2] += f2
-    ext_f[0, 0] -= f0
-    ext_f[1, 0] -= f1
-    ext_f[2, 0] -= f2
-    _add_lab_torque(sQ, st, r1 * f2 - r2 * f1, r2 * f0 - r0 * f2, r0 * f1 - r1 * f0)
-    fixed_joint(
-        sx,
-        sv,
-        sQ,
-        sw,
-        sf,
-        st,
-        x[:, 0],
-        v[:, 0],
-        Q[:, :, 0],
-        w[:, 0],
-        ext_f[:, 0],
-        ext_t[:, 0],
-        zero_joint,
-        rest_rot,
-    )
-
-
 @njit(cache=True, error_model="numpy", inline="always")
 def _dev_lane(sQ, ql, rest_rot, m, i, j):
     """fixed_joint's dev[i, j] for Q1 = sQ, Q2 = the directors of column m of the
@@ -139,11 +88,21 @@ def _torque_lane(sQ, sw, ql, wl, m, r0, r1, r2, kt, nut, i):
 def arm_body_joint_lane(
     sx, sv, sQ, sw, sf, st, attach, xl, vl, ql, wl, ext_f, ext_t, joint, zero_joint, rest_rot, m
 ):
-    """:func:`arm_body_joint` of arm m of a chunk, the same operations in the same
-    order, read and written in place: the arm's base node and first element are
-    column m of the chunk rows xl, vl, ext_f (3, ·), ql (9, ·), wl, ext_t
-    (3, ·); attach (M, 3), rest_rot (M, 3, 3). No array views are made (each
-    costs a reference count update, more than the joint's arithmetic)."""
+    """Couple arm m's base to the body, read and written in place.
+
+    sx, sv, sQ, sw, sf, st: body position (3,) [m], velocity (3,) [m/s],
+    directors (3, 3), ω (3,) [rad/s, body frame], force and torque buffers;
+    the arm's base node and first element are column m of the chunk rows xl,
+    vl, ext_f (3, ·), ql (9, ·), wl, ext_t (3, ·); attach (M, 3) attachment
+    points in the body frame [m]; joint: (4,) = k [N/m], nu [N s/m], kt
+    [N m/rad], nut [N m s/rad]; zero_joint: (4,) the same with k = nu = 0;
+    rest_rot (M, 3, 3): rest Q_b Q_arm0ᵀ. The offset spring between the
+    attachment point and the base node (its moment turning the body), then
+    the engine's ``fixed_joint`` of zero translational constants between the
+    body and the arm's base frame, its operations in its order
+    (tests/sim/test_octopus_lanes.py holds the bits to ``fixed_joint`` on
+    views). No array views are made (each costs a reference count update,
+    more than the joint's arithmetic)."""
     k = joint[0]
     nu = joint[1]
     r0 = sQ[0, 0] * attach[m, 0] + sQ[1, 0] * attach[m, 1] + sQ[2, 0] * attach[m, 2]

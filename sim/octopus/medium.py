@@ -45,46 +45,17 @@ from sim.rod.layout import W_LEN, W_RAD, W_TAN
 
 
 @njit(cache=True, error_model="numpy")
-def arm_drag(v, ws, half_rho_cn, half_rho_ct, ext_f):
-    """Add the water's drag on one arm to ext_f (3, n+1) [N, lab frame].
-
-    v: (3, n+1) node velocities [m/s]; ws: packed workspace after
-    ``update_geometry`` (tangent, radius, length of this step);
-    half_rho_cn = rho_w C_n / 2, half_rho_ct = rho_w C_t / 2 [kg/m³].
-    """
-    n = v.shape[1] - 1
-    for k in range(n):
-        vx = 0.5 * (v[0, k] + v[0, k + 1])
-        vy = 0.5 * (v[1, k] + v[1, k + 1])
-        vz = 0.5 * (v[2, k] + v[2, k + 1])
-        tx = ws[W_TAN + 0, k]
-        ty = ws[W_TAN + 1, k]
-        tz = ws[W_TAN + 2, k]
-        vt = vx * tx + vy * ty + vz * tz
-        nx = vx - vt * tx
-        ny = vy - vt * ty
-        nz = vz - vt * tz
-        vn = np.sqrt(nx * nx + ny * ny + nz * nz)
-        d_l = 2.0 * ws[W_RAD, k] * ws[W_LEN, k]
-        cn = -half_rho_cn * d_l * vn
-        ct = -half_rho_ct * d_l * abs(vt)
-        fx = 0.5 * (cn * nx + ct * vt * tx)
-        fy = 0.5 * (cn * ny + ct * vt * ty)
-        fz = 0.5 * (cn * nz + ct * vt * tz)
-        ext_f[0, k] += fx
-        ext_f[1, k] += fy
-        ext_f[2, k] += fz
-        ext_f[0, k + 1] += fx
-        ext_f[1, k + 1] += fy
-        ext_f[2, k + 1] += fz
-
-
-@njit(cache=True, error_model="numpy")
 def arm_drag_lanes(v, ws, half_rho_cn, half_rho_ct, ext_f, fe, L, ne):
-    """:func:`arm_drag` of the L arms of one chunk at once (lanes layout), the
-    same bits arm by arm: each node takes the half force of its element k-1,
-    then of k, as there. fe (3, ≥ ne L) scratch for the element forces; L, ne
-    np.uint64."""
+    """Add the water's drag on the L arms of one chunk to ext_f (3, (ne+1) L) [N, lab
+    frame], all arms at once (lanes layout; L = 1: one arm in PyElastica's layout).
+
+    v: node velocities [m/s]; ws: the chunk's workspace after
+    ``update_geometry`` (tangent, radius, length of this step); half_rho_cn =
+    rho_w C_n / 2, half_rho_ct = rho_w C_t / 2 [kg/m³]; fe (3, ≥ ne L) scratch
+    for the element forces; L, ne np.uint64. Each element's force (on its mean
+    velocity, the module doc's formula) goes half to each node; each node takes
+    the half force of its element k-1, then of k, as an arm-by-arm loop over the
+    elements adds them (tests/sim/test_octopus_lanes.py holds the bits to one)."""
     nel = ne * L
     for j in range(nel):
         jn = j + L

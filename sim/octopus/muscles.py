@@ -54,7 +54,7 @@ import numpy as np
 from numba import njit
 
 from sim.octopus.presets import OctopusPreset
-from sim.rod.layout import P_REST_VOR, W_DIL, W_KAPPA, W_RAD, W_SIGMA, W_VDIL
+from sim.rod.layout import P_REST_VOR, W_DIL, W_KAPPA, W_RAD, W_SIGMA, W_VDIL, fill_lanes
 
 #: control elements of the straight and helical fibres (indices into ELEMENTS)
 LM_ELEMENTS = (0, 1, 2, 3)
@@ -142,104 +142,6 @@ def muscle_geometry(preset: OctopusPreset, rest_radius_m: np.ndarray):
     return geom, elem, tm_fmax
 
 
-#: rows of the per-arm muscle scratch (MS_ROWS, n)
-MS_PX = 0  # 2 rows: fibre offset p at the elements (d1, d2) [m]
-MS_QX = 2  # 3 rows: quadrature of kappa × avg(p) + Δp / (D̂ ε) at the elements [-]
-MS_COUPLE = 5  # 3 rows: muscle couple p × n at the elements [N m]
-MS_ROWS = 8
-
-
-@njit(cache=True, error_model="numpy")
-def muscle_loads(ws, prm, geom, fibre_element, tm_fmax, act, scratch, extra_n, extra_tau):
-    """Muscle resultants of one arm, written (not added) into the extra buffers.
-
-    ws: (N_WS, n+1) rod workspace after ``update_geometry`` (sigma, kappa,
-    radius, dilatations of this step); prm: packed rod parameters (rest
-    Voronoi lengths); geom (NF, G_ROWS, n), fibre_element (NF,) int, tm_fmax
-    (n,) [N]: from :func:`muscle_geometry`; act: (9,) activations of the
-    arm's elements [0, 1] (entries 7, 8 are the suckers, unused here; the
-    plant's muscle scale is folded in by the caller); scratch: (MS_ROWS, n).
-    Outputs, material frame: extra_n (3, n) = e n [N] and extra_tau (3, n-1)
-    = ε³ tau [N m] (see the module docstring: the engine divides them back).
-    """
-    n = extra_n.shape[1]
-    for i in range(3):
-        for k in range(n):
-            extra_n[i, k] = 0.0
-            scratch[MS_COUPLE + i, k] = 0.0
-    for f in range(geom.shape[0]):
-        a = act[fibre_element[f]]
-        if a <= 0.0:
-            continue
-        for k in range(n):
-            rad = ws[W_RAD, k]
-            scratch[MS_PX + 0, k] = rad * geom[f, G_OX, k]
-            scratch[MS_PX + 1, k] = rad * geom[f, G_OY, k]
-            scratch[MS_QX + 0, k] = 0.0
-            scratch[MS_QX + 1, k] = 0.0
-            scratch[MS_QX + 2, k] = 0.0
-        for j in range(n - 1):
-            # Voronoi point j: kappa × avg(p) + Δp / (D̂ ε), p = (px, py, 0)
-            ax = 0.5 * (scratch[MS_PX + 0, j] + scratch[MS_PX + 0, j + 1])
-            ay = 0.5 * (scratch[MS_PX + 1, j] + scratch[MS_PX + 1, j + 1])
-            kx = ws[W_KAPPA + 0, j]
-            ky = ws[W_KAPPA + 1, j]
-            kz = ws[W_KAPPA + 2, j]
-            dvor = prm[P_REST_VOR, j] * ws[W_VDIL, j]
-            vx = -kz * ay + (scratch[MS_PX + 0, j + 1] - scratch[MS_PX + 0, j]) / dvor
-            vy = kz * ax + (scratch[MS_PX + 1, j + 1] - scratch[MS_PX + 1, j]) / dvor
-            vz = kx * ay - ky * ax
-            # quadrature kernel: half to each neighbouring element
-            scratch[MS_QX + 0, j] += 0.5 * vx
-            scratch[MS_QX + 1, j] += 0.5 * vy
-            scratch[MS_QX + 2, j] += 0.5 * vz
-            scratch[MS_QX + 0, j + 1] += 0.5 * vx
-            scratch[MS_QX + 1, j + 1] += 0.5 * vy
-            scratch[MS_QX + 2, j + 1] += 0.5 * vz
-        for k in range(n):
-            ex = ws[W_SIGMA + 0, k] + scratch[MS_QX + 0, k]
-            ey = ws[W_SIGMA + 1, k] + scratch[MS_QX + 1, k]
-            ez = ws[W_SIGMA + 2, k] + 1.0 + scratch[MS_QX + 2, k]
-            lam = np.sqrt(ex * ex + ey * ey + ez * ez)
-            h = hill_force_length(lam * geom[f, G_INV_LAM0, k])
-            # COOMM: f = nu sigma A h / e along the unit tangent s / |s|
-            fl = a * geom[f, G_FMAX, k] * h / ws[W_DIL, k] / lam
-            fx = fl * ex
-            fy = fl * ey
-            fz = fl * ez
-            extra_n[0, k] += fx
-            extra_n[1, k] += fy
-            extra_n[2, k] += fz
-            ox = scratch[MS_PX + 0, k]
-            oy = scratch[MS_PX + 1, k]
-            scratch[MS_COUPLE + 0, k] += oy * fz
-            scratch[MS_COUPLE + 1, k] -= ox * fz
-            scratch[MS_COUPLE + 2, k] += ox * fy - oy * fx
-    a_tm = act[TM_ELEMENT]
-    if a_tm > 0.0:
-        for k in range(n):
-            sx = ws[W_SIGMA + 0, k]
-            sy = ws[W_SIGMA + 1, k]
-            sz = ws[W_SIGMA + 2, k] + 1.0
-            lam = np.sqrt(sx * sx + sy * sy + sz * sz)
-            fl = a_tm * tm_fmax[k] / ws[W_DIL, k] * hill_force_length(1.0 / np.sqrt(lam)) / lam
-            extra_n[0, k] -= fl * sx
-            extra_n[1, k] -= fl * sy
-            extra_n[2, k] -= fl * sz
-    # hand the engine e n and ε³ tau (it divides by e and ε³, COOMM does not)
-    for k in range(n):
-        e = ws[W_DIL, k]
-        for i in range(3):
-            extra_n[i, k] *= e
-    for j in range(n - 1):
-        eps = ws[W_VDIL, j]
-        c3 = eps * eps * eps
-        for i in range(3):
-            extra_tau[i, j] = (
-                0.5 * (scratch[MS_COUPLE + i, j] + scratch[MS_COUPLE + i, j + 1])
-            ) * c3
-
-
 @njit(cache=True, error_model="numpy")
 def lanes_geometry(geom, tm_fmax, na):
     """The fibre geometry in the lanes layout of the loop (column k na + m for
@@ -265,35 +167,29 @@ ML_ACT = 8  # (n L) this fibre's activation of each lane's arm [-]
 ML_ROWS = 9
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _fill_lanes(a, row, act, el, L, n):
-    """a[row, j] = act[j mod L, el] for j < n (each arm's activation of element el on
-    its lanes): the first L columns, then copies of what is filled, doubling, in
-    loops that vectorise (an element-by-element fill does not)."""
-    for m in range(act.shape[0]):
-        a[row, m] = act[m, el]
-    w = L
-    while w < n:
-        c = min(w, n - w)
-        for t in range(c):
-            a[row, w + t] = a[row, t]
-        w += c
-
-
 @njit(cache=True, error_model="numpy")
 def muscle_loads_lanes(ws, prml, gl, fibre_element, tml, act, scratch, extra_n, extra_tau,
                        L, ne):
-    """:func:`muscle_loads` of the L arms of one chunk at once (lanes layout,
-    column k L + m for element k of arm m), the same bits arm by arm.
+    """Muscle resultants of the L arms of one chunk at once (lanes layout, column
+    k L + m for element k of arm m), written (not added) into the extra buffers:
+    extra_n = e n [N] at the elements and extra_tau = ε³ tau [N m] at the
+    Voronoi points, material frame (the module doc's formulas; the engine
+    divides them back). With L = 1 this is one arm in PyElastica's layout.
 
     ws, prml: the chunk's workspace and packed parameters; gl, tml: from
     :func:`lanes_geometry`; act (L, 9) activations; scratch (ML_ROWS, ≥ ne L);
     extra_n (3, ≥ ne L) and extra_tau (3, ≥ (ne - 1) L), written; L, ne as
-    np.uint64. Each arm performs :func:`muscle_loads`' floating-point
-    operations in its order; a fibre of an arm that is off (activation <= 0,
-    skipped there) adds an exact +0.0 (selected, so also where the other
-    terms are not finite), which leaves every sum unchanged: the sums start
-    at +0.0 and so are never -0.0. A fibre off in every arm is skipped.
+    np.uint64; act entries 7, 8 (the suckers) are unused here, the plant's
+    muscle scale is folded in by the caller. Each arm performs the operations
+    of the straightforward arm-by-arm computation in its order, fibre by
+    fibre (tests/sim/test_octopus_lanes.py holds the bits to one written out
+    there): per fibre the offsets p = r x̂, the Voronoi values, the
+    quadrature (0.0 + half of Voronoi point k-1) + half of point k, the Hill
+    force along the strain and the couple p × n; TM last. A fibre of an arm
+    that is off (activation <= 0, skipped arm by arm) adds an exact +0.0
+    (selected, so also where the other terms are not finite), which leaves
+    every sum unchanged: the sums start at +0.0 and so are never -0.0. A
+    fibre off in every arm is skipped.
     """
     nel = ne * L
     nvl = nel - L
@@ -312,7 +208,7 @@ def muscle_loads_lanes(ws, prml, gl, fibre_element, tml, act, scratch, extra_n, 
         if not on:
             continue
         if el != held:
-            _fill_lanes(scratch, ML_ACT, act, el, L, nel)
+            fill_lanes(scratch, ML_ACT, act, el, L, nel)
             held = el
         for j in range(nel):
             rad = ws[W_RAD, j]
@@ -331,13 +227,13 @@ def muscle_loads_lanes(ws, prml, gl, fibre_element, tml, act, scratch, extra_n, 
             kz = ws[W_KAPPA + 2, j]
             dvor = prml[P_REST_VOR, j] * ws[W_VDIL, j]
             # the half that the quadrature gives each neighbouring element,
-            # 0.5 v, computed once per point (muscle_loads' 0.5 * v, the same value)
+            # 0.5 v, computed once per point (the same value for both)
             scratch[ML_V + 0, j] = 0.5 * (-kz * ay + (px1 - px0) / dvor)
             scratch[ML_V + 1, j] = 0.5 * (kz * ax + (py1 - py0) / dvor)
             scratch[ML_V + 2, j] = 0.5 * (kx * ay - ky * ax)
         for j in range(nel):
             # quadrature: (0.0 + half of Voronoi point k-1) + half of point k,
-            # in muscle_loads' order of accumulation
+            # in the arm-by-arm order of accumulation
             if j < L:
                 qx = 0.0 + scratch[ML_V + 0, j]
                 qy = 0.0 + scratch[ML_V + 1, j]
@@ -374,7 +270,7 @@ def muscle_loads_lanes(ws, prml, gl, fibre_element, tml, act, scratch, extra_n, 
         if act[m, TM_ELEMENT] > 0.0:
             on = True
     if on:
-        _fill_lanes(scratch, ML_ACT, act, TM_ELEMENT, L, nel)
+        fill_lanes(scratch, ML_ACT, act, TM_ELEMENT, L, nel)
         for j in range(nel):
             sx = ws[W_SIGMA + 0, j]
             sy = ws[W_SIGMA + 1, j]

@@ -27,7 +27,6 @@ from sim.control import DIM, N_ARMS, N_ELEMENTS, pulse_parameters
 from sim.octopus import _loop as L
 from sim.octopus.model import OctopusModel, model_for
 from sim.octopus.modifiers import PlantModifiers
-from sim.octopus.muscles import MS_ROWS
 from sim.octopus.presets import OctopusPreset, get_preset
 from sim.rod.layout import (
     DIV_CURVATURE,
@@ -196,8 +195,8 @@ def _advance(model, state, amp, width, peak, n_steps, t0, frames=None, rec_every
     with _KERNEL_LOCK:
         L.run_batch(
             state.astuple()[:8],
-            (np.zeros((b, na, MS_ROWS, n)), np.zeros((b, 3)), np.zeros((b, 3)),
-             np.zeros((b, na, N_ELEMENTS)), np.zeros((b, na, 6))),
+            (np.zeros((b, 3)), np.zeros((b, 3)), np.zeros((b, na, N_ELEMENTS)),
+             np.zeros((b, na, 6))),
             (amp, width, peak),
             model.packed(),
             cst,

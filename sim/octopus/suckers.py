@@ -36,8 +36,7 @@ import numpy as np
 from numba import njit
 
 from sim.octopus.presets import OctopusPreset
-from sim.octopus.muscles import _fill_lanes
-from sim.rod.layout import P_JINV, P_MASS, W_DIL, W_RAD
+from sim.rod.layout import P_JINV, P_MASS, W_DIL, W_RAD, fill_lanes
 
 
 def sucker_lengths(preset: OctopusPreset) -> np.ndarray:
@@ -56,217 +55,9 @@ def sucker_lengths(preset: OctopusPreset) -> np.ndarray:
 
 
 @njit(cache=True, error_model="numpy")
-def _ventral_torque(Q, k, r, fx, fy, fz, ext_t):
-    """ext_t[:, k] += Q ((r d1) × F) = r (e1 × Q F) (material frame) for a lab force F."""
-    f2 = Q[1, 0, k] * fx + Q[1, 1, k] * fy + Q[1, 2, k] * fz
-    f3 = Q[2, 0, k] * fx + Q[2, 1, k] * fy + Q[2, 2, k] * fz
-    ext_t[1, k] -= r * f3
-    ext_t[2, k] += r * f2
-
-
-@njit(cache=True, error_model="numpy")
-def sucker_loads(
-    x, Q, ws, lengths, a_p, a_m, capture_m, adhesion_n_m, damping_ns_m2, ext_f, ext_t, grip
-):
-    """Adhesion of one arm (added to ext_f, ext_t) and its grip coefficients.
-
-    x: (3, n+1) [m]; Q: (3, 3, n); ws: packed rod workspace (radius of this
-    step); lengths: (2, n) group overlaps [m]; a_p, a_m: activations of S_p
-    and S_m [0, 1] (times the suction scale); capture_m [m]; adhesion_n_m
-    [N/m]; damping_ns_m2 [N s/m²]; ext_f (3, n+1) [N, lab] and ext_t (3, n)
-    [N m, material frame], updated; grip (n,) element damping b [N s/m],
-    written (0 where the element does not grip). The floor is the plane z = 0.
-    """
-    n = Q.shape[2]
-    for k in range(n):
-        grip[k] = 0.0
-    if a_p <= 0.0 and a_m <= 0.0:
-        return
-    for k in range(n):
-        lg = a_p * lengths[0, k] + a_m * lengths[1, k]
-        if lg <= 0.0:
-            continue
-        r = ws[W_RAD, k]
-        h = 0.5 * (x[2, k] + x[2, k + 1]) + r * Q[0, 2, k]
-        cap = (capture_m - h) / capture_m
-        if cap <= 0.0:
-            continue
-        if cap > 1.0:
-            cap = 1.0
-        w = cap * lg
-        fz = -adhesion_n_m * w
-        ext_f[2, k] += 0.5 * fz
-        ext_f[2, k + 1] += 0.5 * fz
-        _ventral_torque(Q, k, r, 0.0, 0.0, fz, ext_t)
-        grip[k] = damping_ns_m2 * w
-
-
-@njit(cache=True, error_model="numpy")
-def sucker_grip(v, w, Q, prm, ws, grip, dt):
-    """Implicit (backward Euler) grip of one arm, after the kick, in place.
-
-    v: (3, n+1) node velocities [m/s]; w: (3, n) element angular velocities
-    (material frame) [rad/s]; Q, prm, ws: the arm's directors, packed
-    parameters and workspace (radius, dilatation); grip (n,) [N s/m] from
-    :func:`sucker_loads`; dt [s]. Each node's horizontal velocity becomes
-    ``v / (1 + dt b_node / m)`` with ``b_node`` half of each neighbouring
-    element's coefficient; the resulting force's moment about the centreline
-    at the ventral surface of each gripping element turns that element.
-    """
-    n = grip.shape[0]
-    any_grip = False
-    for k in range(n):
-        if grip[k] > 0.0:
-            any_grip = True
-            break
-    if not any_grip:
-        return
-    inv_dt = 1.0 / dt
-    prev_fx = 0.0
-    prev_fy = 0.0
-    for i in range(n + 1):
-        b = 0.0
-        if i > 0:
-            b += 0.5 * grip[i - 1]
-        if i < n:
-            b += 0.5 * grip[i]
-        fx = 0.0
-        fy = 0.0
-        if b > 0.0:
-            m = prm[P_MASS, i]
-            keep = 1.0 / (1.0 + dt * b / m)
-            vx = v[0, i] * keep
-            vy = v[1, i] * keep
-            fx = m * (vx - v[0, i]) * inv_dt
-            fy = m * (vy - v[1, i]) * inv_dt
-            v[0, i] = vx
-            v[1, i] = vy
-        # the element between nodes i-1 and i takes the share of both nodes'
-        # forces that came from its own coefficient
-        if i > 0:
-            k = i - 1
-            if grip[k] > 0.0:
-                bl = 0.0 if k == 0 else 0.5 * grip[k - 1]
-                bl += 0.5 * grip[k]
-                br = 0.5 * grip[k]
-                if k + 1 < n:
-                    br += 0.5 * grip[k + 1]
-                sl = 0.5 * grip[k] / bl
-                sr = 0.5 * grip[k] / br
-                ex = sl * prev_fx + sr * fx
-                ey = sl * prev_fy + sr * fy
-                r = ws[W_RAD, k]
-                f2 = Q[1, 0, k] * ex + Q[1, 1, k] * ey
-                f3 = Q[2, 0, k] * ex + Q[2, 1, k] * ey
-                t1 = -r * f3
-                t2 = r * f2
-                e = ws[W_DIL, k]
-                w[1, k] += dt * (prm[P_JINV + 1, k] * t1) * e
-                w[2, k] += dt * (prm[P_JINV + 2, k] * t2) * e
-        prev_fx = fx
-        prev_fy = fy
-
-
-@njit(cache=True, error_model="numpy")
-def sucker_loads_lane(
-    xl, ql, wsl, lengths, a_p, a_m, capture_m, adhesion_n_m, damping_ns_m2, ext_f, ext_t, grip,
-    m, L
-):
-    """:func:`sucker_loads` of arm m of a chunk (lanes layout: column k L + m for
-    node or element k; ql (9, ·) the directors' rows, grip (M, n)), the same
-    operations, in place, without array views."""
-    n = grip.shape[1]
-    for k in range(n):
-        grip[m, k] = 0.0
-    if a_p <= 0.0 and a_m <= 0.0:
-        return
-    for k in range(n):
-        lg = a_p * lengths[0, k] + a_m * lengths[1, k]
-        if lg <= 0.0:
-            continue
-        j = k * L + m
-        r = wsl[W_RAD, j]
-        h = 0.5 * (xl[2, j] + xl[2, j + L]) + r * ql[2, j]
-        cap = (capture_m - h) / capture_m
-        if cap <= 0.0:
-            continue
-        if cap > 1.0:
-            cap = 1.0
-        w = cap * lg
-        fz = -adhesion_n_m * w
-        ext_f[2, j] += 0.5 * fz
-        ext_f[2, j + L] += 0.5 * fz
-        # _ventral_torque(Q, k, r, 0, 0, fz, ext_t)
-        f2 = ql[3, j] * 0.0 + ql[4, j] * 0.0 + ql[5, j] * fz
-        f3 = ql[6, j] * 0.0 + ql[7, j] * 0.0 + ql[8, j] * fz
-        ext_t[1, j] -= r * f3
-        ext_t[2, j] += r * f2
-        grip[m, k] = damping_ns_m2 * w
-
-
-@njit(cache=True, error_model="numpy")
-def sucker_grip_lane(vl, wl, ql, prml, wsl, grip, dt, m, L):
-    """:func:`sucker_grip` of arm m of a chunk (lanes layout as
-    :func:`sucker_loads_lane`; prml the chunk's parameters), the same
-    operations, in place, without array views."""
-    n = grip.shape[1]
-    any_grip = False
-    for k in range(n):
-        if grip[m, k] > 0.0:
-            any_grip = True
-            break
-    if not any_grip:
-        return
-    inv_dt = 1.0 / dt
-    prev_fx = 0.0
-    prev_fy = 0.0
-    for i in range(n + 1):
-        ji = i * L + m
-        b = 0.0
-        if i > 0:
-            b += 0.5 * grip[m, i - 1]
-        if i < n:
-            b += 0.5 * grip[m, i]
-        fx = 0.0
-        fy = 0.0
-        if b > 0.0:
-            mass = prml[P_MASS, ji]
-            keep = 1.0 / (1.0 + dt * b / mass)
-            vx = vl[0, ji] * keep
-            vy = vl[1, ji] * keep
-            fx = mass * (vx - vl[0, ji]) * inv_dt
-            fy = mass * (vy - vl[1, ji]) * inv_dt
-            vl[0, ji] = vx
-            vl[1, ji] = vy
-        if i > 0:
-            k = i - 1
-            if grip[m, k] > 0.0:
-                bl = 0.0 if k == 0 else 0.5 * grip[m, k - 1]
-                bl += 0.5 * grip[m, k]
-                br = 0.5 * grip[m, k]
-                if k + 1 < n:
-                    br += 0.5 * grip[m, k + 1]
-                sl = 0.5 * grip[m, k] / bl
-                sr = 0.5 * grip[m, k] / br
-                ex = sl * prev_fx + sr * fx
-                ey = sl * prev_fy + sr * fy
-                jk = k * L + m
-                r = wsl[W_RAD, jk]
-                f2 = ql[3, jk] * ex + ql[4, jk] * ey
-                f3 = ql[6, jk] * ex + ql[7, jk] * ey
-                t1 = -r * f3
-                t2 = r * f2
-                e = wsl[W_DIL, jk]
-                wl[1, jk] += dt * (prml[P_JINV + 1, jk] * t1) * e
-                wl[2, jk] += dt * (prml[P_JINV + 2, jk] * t2) * e
-        prev_fx = fx
-        prev_fy = fy
-
-
-@njit(cache=True, error_model="numpy")
 def sucker_grip_ventral(v, w, Q, prm, ws, grip, dt):
     """Implicit grip on the velocity of the point where its force acts (a
-    preset variant, ``sucker_grip_ventral``; the default is :func:`sucker_grip`).
+    preset variant, ``sucker_grip_ventral``; the default is :func:`sucker_grip_lanes`).
 
     Element by element (in order, each solve with the others' results), the
     horizontal velocity of the ventral surface point
@@ -332,17 +123,26 @@ SL_ROWS = 6
 @njit(cache=True, error_model="numpy")
 def sucker_loads_lanes(xl, ql, wsl, lengthsl, act, capture_m, adhesion_n_m, damping_ns_m2,
                        ext_f, ext_t, grip, scratch, L, ne):
-    """:func:`sucker_loads` of the L arms of a chunk at once (lanes layout: column
-    k L + m for node or element k of arm m), the same bits arm by arm.
+    """Adhesion of the L arms of a chunk at once (added to ext_f, ext_t) and their grip
+    coefficients (lanes layout: column k L + m for node or element k of arm m;
+    L = 1: one arm in PyElastica's layout).
 
-    lengthsl (2, ≥ ne L): the group overlaps on the lanes; act (L, 9); grip
-    (≥ ne L,) the lanes' element damping b [N s/m], written (0.0 where the
-    element does not grip); scratch (SL_ROWS, ≥ (ne + 1) L); L, ne np.uint64.
-    Each arm performs :func:`sucker_loads`' operations in its order; where an
-    element is skipped there (no activation, out of capture), the loads keep
-    their value (a select of the old value, not an added zero). An arm with
-    both activations <= 0 is skipped there as a whole: here each of its
-    elements has lg <= 0 (the overlaps are >= 0), the same. Only the
+    xl (3, ·) [m]; ql (9, ·) the directors' rows; wsl the workspace (radius of
+    this step); lengthsl (2, ≥ ne L) the S_p and S_m overlaps on the lanes [m];
+    act (L, 9): entries 7, 8 are S_p, S_m (times the suction scale);
+    capture_m [m], adhesion_n_m [N/m], damping_ns_m2 [N s/m²]; ext_f [N, lab]
+    and ext_t [N m, material frame] updated; grip (≥ ne L,) the element
+    damping b [N s/m], written (0.0 where the element does not grip); scratch
+    (SL_ROWS, ≥ (ne + 1) L); L, ne np.uint64. The floor is the plane z = 0.
+    Each arm performs the operations of the arm-by-arm loop over its elements
+    (tests/sim/test_octopus_lanes.py holds the bits to one): an element with
+    lg = a_p l_p + a_m l_m <= 0 or out of capture is skipped; else the force
+    fz = -q c lg (c the capture weight) goes half to each node (node k takes
+    element k-1's half, then k's) and its moment (r d1) × F to the element.
+    Where an element is skipped the loads keep their value (a select of the
+    old value, not an added zero). An arm with both activations <= 0 is
+    skipped there as a whole: here each of its elements has lg <= 0 (the
+    overlaps are >= 0), the same. Only the
     elements from the first to the last that overlap a group are visited
     (elsewhere lg = 0), unless an activation is not finite."""
     nel = ne * L
@@ -367,8 +167,8 @@ def sucker_loads_lanes(xl, ql, wsl, lengthsl, act, capture_m, adhesion_n_m, damp
         grip[j] = 0.0
     for j in range(j1, nel):
         grip[j] = 0.0
-    _fill_lanes(scratch, SL_AP, act, 7, L, nel)
-    _fill_lanes(scratch, SL_AM, act, 8, L, nel)
+    fill_lanes(scratch, SL_AP, act, 7, L, nel)
+    fill_lanes(scratch, SL_AM, act, 8, L, nel)
     for j in range(j0, j1):
         lg = scratch[SL_AP, j] * lengthsl[0, j] + scratch[SL_AM, j] * lengthsl[1, j]
         r = wsl[W_RAD, j]
@@ -405,15 +205,25 @@ def sucker_loads_lanes(xl, ql, wsl, lengthsl, act, capture_m, adhesion_n_m, damp
 
 @njit(cache=True, error_model="numpy")
 def sucker_grip_lanes(vl, wl, ql, prml, wsl, grip, dt, scratch, L, ne):
-    """:func:`sucker_grip` of the L arms of a chunk at once (lanes layout; grip
-    (≥ ne L,) from :func:`sucker_loads_lanes`; scratch (SL_ROWS, ≥ (ne + 1) L)),
-    the same bits arm by arm: first every node's implicit velocity update
-    and its force, then each gripping element's moment from the forces of
-    its two nodes (what the arm-by-arm loop does node by node: the moments
-    read no velocity, the velocities no moment). Where a node or element is
-    not gripped there, its velocity or rate keeps its value (a select); an
-    arm without any grip > 0 is left alone there, and here each of its
-    nodes has b <= 0 (or NaN) and each element grip <= 0: the same."""
+    """Implicit (backward Euler) grip of the L arms of a chunk, after the kick, in
+    place (lanes layout as :func:`sucker_loads_lanes`; L = 1: one arm).
+
+    vl (3, ·) node velocities [m/s]; wl (3, ·) element angular velocities
+    (material frame) [rad/s]; ql, prml, wsl: the chunk's directors, packed
+    parameters and workspace (radius, dilatation); grip (≥ ne L,) [N s/m] from
+    :func:`sucker_loads_lanes`; dt [s]; scratch (SL_ROWS, ≥ (ne + 1) L). Each
+    node's horizontal velocity becomes ``v / (1 + dt b_node / m)`` with
+    ``b_node`` half of each neighbouring element's coefficient; the resulting
+    force's moment about the centreline at the ventral surface of each
+    gripping element, from the share of its two nodes' forces that its own
+    coefficient contributed, turns that element. The same bits as the
+    arm-by-arm loop over the nodes (tests/sim/test_octopus_lanes.py holds
+    them to one): here first every node's velocity and force, then every
+    element's moment (the moments read no velocity, the velocities no
+    moment). Where a node or element is not gripped, its velocity or rate
+    keeps its value (a select); an arm without any grip > 0 is left alone
+    arm by arm, and here each of its nodes has b <= 0 (or NaN) and each
+    element grip <= 0: the same."""
     nel = ne * L
     nnl = nel + L
     any_grip = False

@@ -139,3 +139,19 @@ def from_chunk(chunk, a, L):
         for i in range(a.shape[1]):
             for k in range(a.shape[2]):
                 a[m, i, k] = chunk[i, k * L + m]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def fill_lanes(a, row, act, el, L, n):
+    """a[row, j] = act[j mod L, el] for j < n: a per-rod value (column el of act
+    (L, ·)) on every column of its lane. The first L columns, then copies of
+    what is filled, doubling, in loops that vectorise (a column-by-column fill
+    does not)."""
+    for m in range(act.shape[0]):
+        a[row, m] = act[m, el]
+    w = L
+    while w < n:
+        c = min(w, n - w)
+        for t in range(c):
+            a[row, w + t] = a[row, t]
+        w += c

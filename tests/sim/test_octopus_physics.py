@@ -16,11 +16,11 @@ from sim.octopus.muscles import (
     G_INV_LAM0,
     G_OX,
     G_OY,
-    MS_ROWS,
-    muscle_loads,
+    ML_ROWS,
+    muscle_loads_lanes,
 )
 from sim.octopus.presets import get_preset
-from sim.octopus.suckers import sucker_grip
+from sim.octopus.suckers import SL_ROWS, sucker_grip_lanes
 from sim.rod import kernels as RK
 from sim.rod.construction import pack_params
 from sim.rod.layout import N_WS, P_REST_LEN, P_REST_VOR, W_DIL, W_KAPPA, W_RAD, W_SIGMA, W_VDIL
@@ -279,8 +279,9 @@ def test_muscle_loads_equal_coomm_on_a_deformed_arm():
     act = np.array([0.9, 0.3, 0.5, 0.2, 0.7, 0.6, 0.4, 0.0, 0.0])
     exn = np.zeros((3, n + 1))
     ext = np.zeros((3, n + 1))
-    muscle_loads(ws, prm, model.geom, model.fibre_element, model.tm_fmax, act,
-                 np.zeros((MS_ROWS, n)), exn[:, :n], ext[:, : n - 1])
+    # one arm: the loop's kernel on a chunk of one lane (PyElastica's layout)
+    muscle_loads_lanes(ws, prm, model.geom, model.fibre_element, model.tm_fmax, act[None],
+                       np.zeros((ML_ROWS, n + 1)), exn, ext, L, ne)
     v = 1e-3 * rng.standard_normal((3, n + 1))
     w = 1e-2 * rng.standard_normal((3, n + 1))
     f_on, t_on = np.zeros((3, n + 1)), np.zeros((3, n + 1))
@@ -354,7 +355,8 @@ def test_sucker_grip_is_the_same_law_at_every_dt(dt):
     w = np.zeros((3, n + 1))
     for _ in range(int(round(0.5 / dt))):
         v[0] += dt * force / m  # the kick of every other force
-        sucker_grip(v, w[:, :n], Q, prm, ws, grip, dt)
+        sucker_grip_lanes(v, w, Q.reshape(9, n), prm, ws, grip, dt, np.zeros((SL_ROWS, n + 1)),
+                          np.uint64(1), np.uint64(n))
     np.testing.assert_allclose(v[0], force / node_b, rtol=1e-9)
 
 

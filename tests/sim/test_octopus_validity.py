@@ -12,11 +12,11 @@ import pytest
 from sim.control import DIM
 from sim.octopus import _loop as L
 from sim.octopus import initial_state, run_cycles
-from sim.octopus.medium import arm_drag
+from sim.octopus.medium import arm_drag_lanes
 from sim.octopus.model import build_model
 from sim.octopus.presets import FAST
 from sim.octopus.simulate import DIAG_NAMES, fold_violation
-from sim.octopus.suckers import sucker_grip
+from sim.octopus.suckers import SL_ROWS, sucker_grip_lanes
 from sim.rod.layout import N_WS, P_JINV, P_MASS, W_DIL, W_KAPPA, W_LEN, W_RAD, W_TAN
 
 ZERO = -np.ones((1, DIM))
@@ -192,7 +192,9 @@ def test_the_grip_turns_the_element_by_its_ventral_moment():
     v0[2] = 0.01
     v = v0.copy()
     w = np.zeros((3, n))
-    sucker_grip(v, w, Q, prm, ws, grip, dt)
+    # one arm: the loop's kernel on a chunk of one lane (PyElastica's layout)
+    sucker_grip_lanes(v, w, Q.reshape(9, n), prm, ws, grip, dt, np.zeros((SL_ROWS, n + 1)),
+                      np.uint64(1), np.uint64(n))
     node_b = np.zeros(n + 1)
     node_b[:n] += 0.5 * grip
     node_b[1:] += 0.5 * grip
@@ -241,7 +243,9 @@ def test_drag_on_an_oblique_element_is_the_morison_formula():
     ws[W_TAN:W_TAN + 3, :n] = tangents
     v = rng.normal(scale=0.2, size=(3, n + 1))
     f = np.zeros((3, n + 1))
-    arm_drag(v, ws, cst[L.K_DRAG_N], cst[L.K_DRAG_T], f)
+    # one arm: the loop's kernel on a chunk of one lane (PyElastica's layout)
+    arm_drag_lanes(v, ws, cst[L.K_DRAG_N], cst[L.K_DRAG_T], f, np.zeros((3, n + 1)),
+                   np.uint64(1), np.uint64(n))
     expected = np.zeros((3, n + 1))
     for k in range(n):
         vm = 0.5 * (v[:, k] + v[:, k + 1])
