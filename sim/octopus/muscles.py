@@ -194,6 +194,23 @@ def muscle_loads_lanes(ws, prml, gl, fibre_element, tml, act, scratch, extra_n, 
     nel = ne * L
     nvl = nel - L
     na = act.shape[0]
+    idle = True
+    for m in range(na):
+        for el in range(7):
+            if not act[m, el] <= 0.0:
+                idle = False
+    if idle:
+        # nothing on (the rest phase): what the passes below give with every
+        # fibre and TM skipped, 0.0 e and (0.5 (0.0 + 0.0)) ε³
+        for i in range(3):
+            for j in range(nel):
+                extra_n[i, j] = 0.0 * ws[W_DIL, j]
+        for j in range(nvl):
+            eps = ws[W_VDIL, j]
+            c3 = eps * eps * eps
+            for i in range(3):
+                extra_tau[i, j] = 0.0 * c3
+        return
     for i in range(3):
         for j in range(nel):
             extra_n[i, j] = 0.0

@@ -146,6 +146,16 @@ def sucker_loads_lanes(xl, ql, wsl, lengthsl, act, capture_m, adhesion_n_m, damp
     elements from the first to the last that overlap a group are visited
     (elsewhere lg = 0), unless an activation is not finite."""
     nel = ne * L
+    # every arm with both activations <= 0 is skipped arm by arm: only the grip
+    # is written (0.0)
+    idle = True
+    for m in range(act.shape[0]):
+        if not (act[m, 7] <= 0.0 and act[m, 8] <= 0.0):
+            idle = False
+    if idle:
+        for j in range(nel):
+            grip[j] = 0.0
+        return
     # the elements that overlap a group (the others have lg = 0: never on, grip 0),
     # unless an activation is not finite (then lg is NaN there, as arm by arm)
     k0 = ne

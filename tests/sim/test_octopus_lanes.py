@@ -444,13 +444,18 @@ def _suckers(chunk, act):
     return f, t, grip, f0, t0
 
 
-def test_suckers(chunk):
+@pytest.mark.parametrize("idle", [False, True])
+def test_suckers(chunk, idle):
+    """Random activations (some arms off), or every sucker off (the rest phase)."""
     na, n = chunk.na, chunk.n
     cst = chunk.model.cst
     act = chunk.activations()
+    if idle:
+        act[:, 7:] = 0.0
     f, t, grip, f0, t0 = _suckers(chunk, act)
-    assert (grip[: n * na] > 0.0).sum() >= 8  # some elements hold
-    assert (grip[: n * na] == 0.0).sum() >= 8  # others do not
+    if not idle:
+        assert (grip[: n * na] > 0.0).sum() >= 8  # some elements hold
+        assert (grip[: n * na] == 0.0).sum() >= 8  # others do not
     for m in range(na):
         x, _, Q, _, _, ws = chunk.arm(m)
         fm = f0[:, chunk.cols(m, n + 1)].copy()
