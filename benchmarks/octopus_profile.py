@@ -1,37 +1,46 @@
 """Where the CyberOctopus step's time goes: each component of one step, timed alone.
 
-    python -m benchmarks.octopus_profile [--quick] [--json PATH]
+    python -m benchmarks.octopus_profile [--quick] [--json PATH] [--preset P]
+        [--control reference|shipped] [--only NAME ...]
     python -m benchmarks.octopus_profile --bits-save PATH | --bits-check PATH
 
-The robot of the ``medium`` preset (8 arms of 24 elements on the mantle) runs
-the reference gait from the settled rest pose to the middle of its cycle
-(muscles and suckers active, the arms on the floor), on one thread. Its state
+The robot of the ``medium`` preset (8 arms of 24 elements on the mantle; any
+preset with ``--preset``, e.g. ``medium40``) runs the reference gait (or,
+``--control shipped``, the shipped model's best control of the near-optimal
+validation set, which turns on every fibre of nearly every arm) from the
+settled rest pose to 0.3 of its cycle (muscles and suckers active, the arms
+on the floor), on one thread. Its state
 is then laid out as in :func:`sim.octopus._loop.run_batch` (the 8 arms as the
 8 lanes of one chunk) and each component of the step is called repeatedly on
-it, as the loop calls it. Figures are ns per element-step (one element of one
-arm for one step, 8 × 24 per step). A component repeated alone keeps its
+it, as the loop calls it (:func:`components`). Figures are ns per
+element-step (one element of one arm for one step, 8 × n per step). A
+component repeated alone keeps its
 data hot in cache, so the sum is a lower bound of the full step; the full
 step is timed last on the same state (``run_batch``, one candidate, one
 thread), once mid-cycle and once in the rest phase (activations zero). The
 divergence check runs every ``CHECK_EVERY`` steps and is shown per step.
 Every figure is CPU time of this (one-threaded) process, best of N
 (``time.process_time``): on a shared machine wall time counts the other
-processes' turns too.
+processes' turns too. ``--only`` times just the components whose names
+contain one of its words (no full step, f or engine).
 
-Then one f at ``medium`` (two simulations of cycle + rest from the settled
-pose, :class:`sim.objective.CrawlObjective`, one thread, best of N) beside
-the bare rod engine measured in the same run (``RodSystem``, the 50-element
-case of ``benchmarks.rod_engine``, one candidate, one thread): its
-element-steps/s and the time one f would take at that rate.
+Then one f at the preset (two simulations of cycle + rest from the settled
+pose with the same control, :class:`sim.objective.CrawlObjective`, one
+thread, best of N) beside the bare rod engine measured in the same run
+(``RodSystem``, the 50-element case of ``benchmarks.rod_engine``, one
+candidate, one thread): its element-steps/s and the time one f would take at
+that rate.
 
 ``--bits-save`` / ``--bits-check``: the exactness check of a speed change
 instead of the profile. It evaluates a fixed set of controls at ``medium``
-(the reference gait in 4 directions and at half amplitude, 4 uniform random
-controls, 3 box corners; a recorded run of 3 of them with the final state;
-5 controls under 10× and 6× muscles / 10× suction, which diverge; a NaN
-state) and saves every output array (displacements, status, reasons, steps,
-residual speeds, frames, final state) to an .npz, or compares them with
-``np.array_equal`` to one saved from another tree (the unmodified one).
+and again at ``medium40`` (``BITS_PRESETS``: the reference gait in 4
+directions and at half amplitude, 4 uniform random controls, 3 box corners;
+a recorded run of 3 of them with the final state; 5 controls under 10× and
+6× muscles / 10× suction, which diverge; a NaN state) and saves every output
+array (displacements, status, reasons, steps, residual speeds, frames, final
+state; 32 per preset, the second preset's prefixed ``medium40__``) to an
+.npz, or compares them with ``np.array_equal`` to one saved from another
+tree (the unmodified one).
 """
 
 from __future__ import annotations

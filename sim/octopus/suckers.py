@@ -128,7 +128,8 @@ def sucker_loads_lanes(xl, ql, wsl, lengthsl, act, capture_m, adhesion_n_m, damp
     L = 1: one arm in PyElastica's layout).
 
     xl (3, ·) [m]; ql (9, ·) the directors' rows; wsl the workspace (radius of
-    this step); lengthsl (2, ≥ ne L) the S_p and S_m overlaps on the lanes [m];
+    this step); lengthsl (2, ≥ ne L) the S_p and S_m overlaps on the lanes [m],
+    the same for every arm (lane 0's decide which elements are visited);
     act (L, 9): entries 7, 8 are S_p, S_m (times the suction scale);
     capture_m [m], adhesion_n_m [N/m], damping_ns_m2 [N s/m²]; ext_f [N, lab]
     and ext_t [N m, material frame] updated; grip (≥ ne L,) the element
