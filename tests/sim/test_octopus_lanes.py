@@ -21,7 +21,14 @@ model).
 Checked to fail (the lanes kernel broken once by hand, the test then
 failed): ``muscle_loads_lanes`` with the sign of its couple's d2 term
 flipped (``scratch[ML_COUPLE + 1, j] -= ox * fz`` as ``+=``) fails
-``test_muscles``.
+``test_muscles`` (39 of 117 couple values differ in arm 0). Also checked:
+``sucker_grip_lanes`` with the two nodes' shares swapped fails
+``test_grip``; ``sucker_loads_lanes`` adding a node's two halves in the
+other order (element k before k-1, a last-bit difference in 2 of 123
+forces) fails ``test_suckers``; the contact pruning's margin set to 0.5
+fails ``test_contact_pruning_is_conservative_and_tight`` (the crossing arms
+of ``test_arm_contact`` alone do not see it: their touching pairs are far
+inside the pruning bound).
 """
 
 from __future__ import annotations
