@@ -1,37 +1,46 @@
 """Where the CyberOctopus step's time goes: each component of one step, timed alone.
 
-    python -m benchmarks.octopus_profile [--quick] [--json PATH]
+    python -m benchmarks.octopus_profile [--quick] [--json PATH] [--preset P]
+        [--control reference|shipped] [--only NAME ...]
     python -m benchmarks.octopus_profile --bits-save PATH | --bits-check PATH
 
-The robot of the ``medium`` preset (8 arms of 24 elements on the mantle) runs
-the reference gait from the settled rest pose to the middle of its cycle
-(muscles and suckers active, the arms on the floor), on one thread. Its state
+The robot of the ``medium`` preset (8 arms of 24 elements on the mantle; any
+preset with ``--preset``, e.g. ``medium40``) runs the reference gait (or,
+``--control shipped``, the shipped model's best control of the near-optimal
+validation set, which turns on every fibre of nearly every arm) from the
+settled rest pose to 0.3 of its cycle (muscles and suckers active, the arms
+on the floor), on one thread. Its state
 is then laid out as in :func:`sim.octopus._loop.run_batch` (the 8 arms as the
 8 lanes of one chunk) and each component of the step is called repeatedly on
-it, as the loop calls it. Figures are ns per element-step (one element of one
-arm for one step, 8 × 24 per step). A component repeated alone keeps its
+it, as the loop calls it (:func:`components`). Figures are ns per
+element-step (one element of one arm for one step, 8 × n per step). A
+component repeated alone keeps its
 data hot in cache, so the sum is a lower bound of the full step; the full
 step is timed last on the same state (``run_batch``, one candidate, one
 thread), once mid-cycle and once in the rest phase (activations zero). The
 divergence check runs every ``CHECK_EVERY`` steps and is shown per step.
 Every figure is CPU time of this (one-threaded) process, best of N
 (``time.process_time``): on a shared machine wall time counts the other
-processes' turns too.
+processes' turns too. ``--only`` times just the components whose names
+contain one of its words (no full step, f or engine).
 
-Then one f at ``medium`` (two simulations of cycle + rest from the settled
-pose, :class:`sim.objective.CrawlObjective`, one thread, best of N) beside
-the bare rod engine measured in the same run (``RodSystem``, the 50-element
-case of ``benchmarks.rod_engine``, one candidate, one thread): its
-element-steps/s and the time one f would take at that rate.
+Then one f at the preset (two simulations of cycle + rest from the settled
+pose with the same control, :class:`sim.objective.CrawlObjective`, one
+thread, best of N) beside the bare rod engine measured in the same run
+(``RodSystem``, the 50-element case of ``benchmarks.rod_engine``, one
+candidate, one thread): its element-steps/s and the time one f would take at
+that rate.
 
 ``--bits-save`` / ``--bits-check``: the exactness check of a speed change
 instead of the profile. It evaluates a fixed set of controls at ``medium``
-(the reference gait in 4 directions and at half amplitude, 4 uniform random
-controls, 3 box corners; a recorded run of 3 of them with the final state;
-5 controls under 10× and 6× muscles / 10× suction, which diverge; a NaN
-state) and saves every output array (displacements, status, reasons, steps,
-residual speeds, frames, final state) to an .npz, or compares them with
-``np.array_equal`` to one saved from another tree (the unmodified one).
+and again at ``medium40`` (``BITS_PRESETS``: the reference gait in 4
+directions and at half amplitude, 4 uniform random controls, 3 box corners;
+a recorded run of 3 of them with the final state; 5 controls under 10× and
+6× muscles / 10× suction, which diverge; a NaN state) and saves every output
+array (displacements, status, reasons, steps, residual speeds, frames, final
+state; 32 per preset, the second preset's prefixed ``medium40__``) to an
+.npz, or compares them with ``np.array_equal`` to one saved from another
+tree (the unmodified one).
 """
 
 from __future__ import annotations
@@ -48,7 +57,7 @@ from sim.octopus import _loop as LP
 from sim.octopus.body import arm_body_joint_lane, body_floor_contact
 from sim.octopus.medium import arm_drag_lanes, body_drag
 from sim.octopus.muscles import ML_ROWS, lanes_geometry, muscle_loads_lanes
-from sim.octopus.suckers import sucker_grip_lane, sucker_loads_lane
+from sim.octopus.suckers import SL_ROWS, sucker_grip_lanes, sucker_loads_lanes
 from sim.rod import kernels as RK
 from sim.rod.joints import sphere_gravity, sphere_half_drift, sphere_kick
 from sim.rod.layout import DAMP_UNIFORM, N_WS
@@ -97,12 +106,10 @@ def _t_gravity(reps, prml, gravity, sprm, body_gravity, sf, extf, L, ne):
 
 
 @njit(cache=True)
-def _t_suckers(reps, xl, ql, wsl, sucker_len, act, cst, extf, extt, grip):
-    na = act.shape[0]
+def _t_suckers(reps, xl, ql, wsl, sucker_lenl, act, cst, extf, extt, grip, slanes, L, ne):
     for _ in range(reps):
-        for m in range(na):
-            sucker_loads_lane(xl, ql, wsl, sucker_len, act[m, 7], act[m, 8], cst[LP.K_CAPTURE],
-                              cst[LP.K_ADHESION], cst[LP.K_SUCKER_DAMP], extf, extt, grip, m, na)
+        sucker_loads_lanes(xl, ql, wsl, sucker_lenl, act, cst[LP.K_CAPTURE], cst[LP.K_ADHESION],
+                           cst[LP.K_SUCKER_DAMP], extf, extt, grip, slanes, L, ne)
 
 
 @njit(cache=True)
@@ -169,11 +176,9 @@ def _t_kick(reps, vl, wl, intf, extf, intt, extt, prml, ws, L, ne, clamp):
 
 
 @njit(cache=True)
-def _t_grip(reps, vl, wl, ql, prml, wsl, grip, dt):
-    na = grip.shape[0]
+def _t_grip(reps, vl, wl, ql, prml, wsl, grip, dt, slanes, L, ne):
     for _ in range(reps):
-        for m in range(na):
-            sucker_grip_lane(vl, wl, ql, prml, wsl, grip, dt, m, na)
+        sucker_grip_lanes(vl, wl, ql, prml, wsl, grip, dt, slanes, L, ne)
 
 
 @njit(cache=True)
@@ -202,19 +207,31 @@ def _t_check(reps, xl, vl, wl, wsl, L, ne, codes, sx, sv, cst):
     return c
 
 
-def _state_mid_gait(model, preset, fraction: float):
-    """The settled robot driven by the reference gait for ``fraction`` of a cycle."""
-    from sim.octopus.gaits import reference_gait
+def _control(name: str) -> np.ndarray:
+    """The profiled control (216,): the reference gait, or (``shipped``) the first of
+    the shipped model's best controls of the near-optimal validation set, as
+    ``benchmarks.octopus_fidelity.speed`` times."""
+    if name == "reference":
+        from sim.octopus.gaits import reference_gait
+
+        return reference_gait()
+    from benchmarks.octopus_fidelity import load_set
+
+    return np.array([it["u"] for it in load_set() if it["kind"] == "shipped_best"][0])
+
+
+def _state_mid_gait(model, preset, fraction: float, control: str = "reference"):
+    """The settled robot driven by the control for ``fraction`` of a cycle."""
     from sim.octopus.modifiers import PlantModifiers
     from sim.octopus.simulate import _advance, initial_state, pulses
 
     state = initial_state(1, preset)
-    amp, width, peak = pulses(reference_gait()[None], preset, PlantModifiers())
+    amp, width, peak = pulses(_control(control)[None], preset, PlantModifiers())
     steps = int(round(fraction * preset.cycle_steps))
     status, _, _ = _advance(model, state, amp, width, peak, steps, 0.0,
                             t_end=preset.cycle_time_s)
     if status[0] != 0:
-        raise RuntimeError("the reference gait diverged")
+        raise RuntimeError(f"the {control} control diverged")
     return state, (amp, width, peak), steps * preset.dt_s
 
 
@@ -241,22 +258,22 @@ def _engine_rate(steps: int, repeat: int) -> float:
     return 8 * N * steps / cpu
 
 
-def _f_seconds(repeat: int) -> tuple[float, int]:
-    """Best-of-``repeat`` CPU seconds of one f at PRESET (reference gait, 1 thread), and
-    the element-steps it integrates."""
+def _f_seconds(repeat: int, preset: str = PRESET, control: str = "reference"
+               ) -> tuple[float, int]:
+    """Best-of-``repeat`` CPU seconds of one f at ``preset`` (the control, 1 thread),
+    and the element-steps it integrates."""
     from sim.objective import CrawlObjective
-    from sim.octopus.gaits import reference_gait
     from sim.octopus.presets import get_preset
 
-    obj = CrawlObjective(PRESET, threads=1)
-    u = reference_gait()[None]
+    obj = CrawlObjective(preset, threads=1)
+    u = _control(control)[None]
     obj.evaluate(u)  # compile + settle outside the timing
     best = np.inf
     for _ in range(repeat):
         tic = time.process_time()
         obj.evaluate(u)
         best = min(best, time.process_time() - tic)
-    p = get_preset(PRESET)
+    p = get_preset(preset)
     elem_steps = 2 * (p.cycle_steps + p.rest_steps) * 8 * p.n_elements
     return best, elem_steps
 
@@ -274,19 +291,33 @@ def _bits_controls() -> np.ndarray:
     return np.array(cs)
 
 
-def bits_outputs() -> dict:
-    """Every output array of the exactness check's evaluations (see the module doc)."""
+#: the presets the exactness check covers; the first one's arrays keep their bare names,
+#: the others' are prefixed ``<preset>__``
+BITS_PRESETS = ("medium", "medium40")
+
+
+def bits_outputs(presets=BITS_PRESETS) -> dict:
+    """Every output array of the exactness check's evaluations (see the module doc),
+    at each preset of ``presets``."""
+    out = {}
+    for i, p in enumerate(presets):
+        prefix = "" if i == 0 else p + "__"
+        out.update({prefix + k: v for k, v in _bits_outputs_at(p).items()})
+    return out
+
+
+def _bits_outputs_at(preset) -> dict:
     from sim.octopus import PlantModifiers, evaluate_batch, initial_state, run_cycles
 
     u = _bits_controls()
     out = {}
-    r = evaluate_batch(u, PRESET)
+    r = evaluate_batch(u, preset)
     for k in ("dx_m", "dy_m", "dphi_rad", "steps", "rest_speed_m_s"):
         out["eval_" + k] = getattr(r, k)
     out["eval_status"] = np.array(r.status)
     out["eval_reasons"] = np.array(r.reasons)
-    st = initial_state(3, PRESET)
-    r2 = run_cycles(st, u[[0, 5, 9]], PRESET, record=True, rest=True)
+    st = initial_state(3, preset)
+    r2 = run_cycles(st, u[[0, 5, 9]], preset, record=True, rest=True)
     for k, v in r2.frames.items():
         out["rec_" + k] = v
     for k, v in zip(("x", "v", "Q", "w", "sx", "sv", "sQ", "sw", "t_s"), st.astuple(),
@@ -298,14 +329,14 @@ def bits_outputs() -> dict:
     ud = np.concatenate([np.ones((1, 216)), rng.uniform(-1, 1, (3, 216)), u[:1]])
     for name, mods in (("m10", PlantModifiers(muscle_scale=10.0)),
                        ("m6s10", PlantModifiers(muscle_scale=6.0, suction_scale=10.0))):
-        r3 = evaluate_batch(ud, PRESET, mods)
+        r3 = evaluate_batch(ud, preset, mods)
         out[name + "_reasons"] = np.array(r3.reasons)
         out[name + "_steps"] = r3.steps
         out[name + "_dx"] = r3.dx_m
         out[name + "_speed"] = r3.rest_speed_m_s
-    st = initial_state(2, PRESET)
+    st = initial_state(2, preset)
     st.v[1, 3, 0, 5] = np.nan
-    r4 = run_cycles(st, u[:2], PRESET)
+    r4 = run_cycles(st, u[:2], preset)
     out["nan_reasons"] = np.array(r4.reasons)
     out["nan_steps"] = r4.steps
     return out
@@ -328,23 +359,17 @@ def bits(save, check) -> int:
     return 1 if differ else 0
 
 
-def main() -> None:
+def components(preset: str = PRESET, control: str = "reference"):
+    """(cases, context): the step's components as (name, timing function, its
+    arguments) on the state of ``control`` at 0.3 of its cycle at ``preset``, laid
+    out as the loop lays it out; context: model, state, pulses, t_mid, preset."""
     from sim.octopus.model import model_for
     from sim.octopus.modifiers import PlantModifiers
     from sim.octopus.presets import get_preset
 
-    ap = parser(__doc__.splitlines()[0])
-    ap.add_argument("--bits-save", type=Path, default=None,
-                    help="save the exactness check's outputs to this .npz (no profile)")
-    ap.add_argument("--bits-check", type=Path, default=None,
-                    help="compare the exactness check's outputs with this .npz (no profile)")
-    args = ap.parse_args()
-    if args.bits_save is not None or args.bits_check is not None:
-        raise SystemExit(bits(args.bits_save, args.bits_check))
-    numba.set_num_threads(1)
-    p = get_preset(PRESET)
+    p = get_preset(preset)
     model = model_for(p, PlantModifiers())
-    state, pls, t_mid = _state_mid_gait(model, p, 0.3)
+    state, pls, t_mid = _state_mid_gait(model, p, 0.3, control)
     (prm, geom, fibre_element, tm_fmax, sucker_len, attach, rest_rot, joint, zero_joint,
      sprm, plane, contact, gravity, body_gravity, contact_k0) = model.packed()
     cst = model.cst.copy()
@@ -376,7 +401,11 @@ def main() -> None:
     fe = np.zeros((3, nnl))
     geoml, tm_fmaxl = lanes_geometry(geom, tm_fmax, na)
     act = np.zeros((na, 9))
-    grip = np.zeros((na, ne))
+    grip = np.zeros(nnl)
+    slanes = np.zeros((SL_ROWS, nnl))
+    sucker_lenl = np.empty((2, nnl))
+    for r in range(2):
+        sucker_lenl[r] = np.repeat(np.append(sucker_len[r], 0.0), na)
     boxes = np.zeros((na, 6))
     codes = np.zeros(na, np.int8)
     clamp = np.zeros(na, np.bool_)
@@ -386,7 +415,7 @@ def main() -> None:
     RK.update_geometry(xl, ql, prml, wsl, L, une)
     _t_muscles(1, wsl, prml, geoml, fibre_element, tm_fmaxl, act, mlanes, mn, mt, L, une)
     RK.internal_loads(xl, vl, ql, wl, prml, wsl, intf, intt, L, une, mn, mt)
-    _t_suckers(1, xl, ql, wsl, sucker_len, act, cst, extf, extt, grip)
+    _t_suckers(1, xl, ql, wsl, sucker_lenl, act, cst, extf, extt, grip, slanes, L, une)
     act_rest = np.zeros_like(act)
 
     cases = [
@@ -403,7 +432,7 @@ def main() -> None:
         ("gravity (arms, mantle)", _t_gravity,
          (prml, gravity, sprm, body_gravity, sf, extf, L, une)),
         ("suckers: adhesion (mid-cycle)", _t_suckers,
-         (xl, ql, wsl, sucker_len, act, cst, extf, extt, grip)),
+         (xl, ql, wsl, sucker_lenl, act, cst, extf, extt, grip, slanes, L, une)),
         ("drag (arms)", _t_drag, (vl, wsl, cst, extf, fe, L, une)),
         ("arm-body joints", _t_joints,
          (sx, sv, sQ, sw, sf, st, attach, xl, vl, ql, wl, extf, extt, joint, zero_joint,
@@ -413,29 +442,63 @@ def main() -> None:
          (xl, vl, ql, wl, prml, wsl, intf, intt, extf, extt, plane, contact, L, une)),
         ("mantle: floor contact, drag", _t_body, (sx, sv, sQ, sw, sf, st, cst)),
         ("kick and damping", _t_kick, (vl, wl, intf, extf, intt, extt, prml, wsl, L, une, clamp)),
-        ("suckers: implicit grip (mid-cycle)", _t_grip, (vl, wl, ql, prml, wsl, grip, p.dt_s)),
+        ("suckers: implicit grip (mid-cycle)", _t_grip,
+         (vl, wl, ql, prml, wsl, grip, p.dt_s, slanes, L, une)),
         ("zero loads, mantle kick/drifts", _t_zero_sphere,
          (extf, extt, sx, sv, sQ, sw, sf, st, sprm, cst)),
         ("divergence check (per check)", _t_check,
          (xl, vl, wl, wsl, L, une, codes, sx, sv, cst)),
     ]
+    return cases, {"model": model, "state": state, "pulses": pls, "t_mid": t_mid, "p": p,
+                   "na": na, "ne": ne}
+
+
+def time_case(fn, fargs, reps: int, repeat: int) -> float:
+    """Best-of-``repeat`` CPU seconds of ``fn(reps, *fargs)`` (compiled first)."""
+    fn(1, *fargs)
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.process_time()
+        fn(reps, *fargs)
+        best = min(best, time.process_time() - t0)
+    return best
+
+
+def main() -> None:
+    ap = parser(__doc__.splitlines()[0])
+    ap.add_argument("--bits-save", type=Path, default=None,
+                    help="save the exactness check's outputs to this .npz (no profile)")
+    ap.add_argument("--bits-check", type=Path, default=None,
+                    help="compare the exactness check's outputs with this .npz (no profile)")
+    ap.add_argument("--preset", default=PRESET,
+                    help=f"the preset profiled (default {PRESET}; e.g. medium40)")
+    ap.add_argument("--control", choices=("reference", "shipped"), default="reference",
+                    help="the control driving the profiled state and the f timing: the "
+                    "reference gait or the shipped model's best control")
+    ap.add_argument("--only", nargs="*", default=None,
+                    help="time only the components whose names contain one of these "
+                    "strings (and skip the full step, f and engine figures)")
+    args = ap.parse_args()
+    if args.bits_save is not None or args.bits_check is not None:
+        raise SystemExit(bits(args.bits_save, args.bits_check))
+    numba.set_num_threads(1)
+    preset = args.preset
+    cases, ctx = components(preset, args.control)
+    model, state, pls, t_mid, p = (ctx[k] for k in ("model", "state", "pulses", "t_mid", "p"))
+    na, ne = ctx["na"], ctx["ne"]
+    if args.only:
+        cases = [c for c in cases if any(o in c[0] for o in args.only)]
     reps = 300 if args.quick else 3000
     repeat = 3 if args.quick else 5
     per = reps * ne * na
-    figures: dict = {"preset": PRESET, "arms": na, "elements": ne,
+    figures: dict = {"preset": preset, "control": args.control, "arms": na, "elements": ne,
                      "ns_per_element_step": {}}
-    print(f"octopus step profile: {PRESET}, {na} arms x {ne} elements as the lanes of one "
-          "chunk, 1 thread, best of "
-          f"{repeat} x {reps} calls")
+    print(f"octopus step profile: {preset}, {args.control} control, {na} arms x {ne} elements "
+          f"as the lanes of one chunk, 1 thread, best of {repeat} x {reps} calls")
     total = 0.0
     for name, fn, fargs in cases:
-        fn(1, *fargs)
-        best = np.inf
-        for _ in range(repeat):
-            t0 = time.process_time()
-            out = fn(reps, *fargs)
-            best = min(best, time.process_time() - t0)
-        ns = best / per * 1e9
+        ns = time_case(fn, fargs, reps, repeat) / per * 1e9
+        out = fn(reps, *fargs) if name.startswith("arm-arm") else None
         if name.startswith("divergence"):
             ns /= LP.CHECK_EVERY
             name = f"divergence check (every {LP.CHECK_EVERY} steps)"
@@ -446,6 +509,9 @@ def main() -> None:
             total += ns
         print(f"  {name:42s} {ns:7.2f} ns")
     print(f"  {'sum (mid-cycle, drift once each way)':42s} {total:7.2f} ns")
+    if args.only:
+        emit(figures, args.json)
+        return
     steps = 200 if args.quick else 1000
     full_mid = _full_step_ns(model, state, pls, t_mid, steps, p.cycle_time_s, repeat)
     full_rest = _full_step_ns(model, state, pls, t_mid, steps, 0.0, repeat)
@@ -456,7 +522,7 @@ def main() -> None:
           f"{1e9 / full_mid:.3e} element-steps/s")
     print(f"  {'full step, rest phase (run_batch)':42s} {full_rest:7.2f} ns = "
           f"{1e9 / full_rest:.3e} element-steps/s")
-    f_s, f_elem = _f_seconds(2 if args.quick else 5)
+    f_s, f_elem = _f_seconds(2 if args.quick else 5, preset, args.control)
     eng = _engine_rate(500 if args.quick else 2000, repeat)
     figures["f_seconds"] = f_s
     figures["f_element_steps"] = f_elem
@@ -464,7 +530,7 @@ def main() -> None:
     figures["engine_element_steps_per_s"] = eng
     figures["f_seconds_at_engine_rate"] = f_elem / eng
     figures["goal_f_le_0_5_s"] = bool(f_s <= 0.5)
-    print(f"one f at {PRESET} (reference gait, 2 simulations, 1 thread, best of "
+    print(f"one f at {preset} ({args.control} control, 2 simulations, 1 thread, best of "
           f"{2 if args.quick else 5}): {f_s:.3f} s = {f_elem / f_s:.3e} element-steps/s "
           f"(goal <= 0.5 s: {'met' if f_s <= 0.5 else 'not met'})")
     print(f"bare rod engine, same run (RodSystem, 8 x 50-element rods, 1 thread): "

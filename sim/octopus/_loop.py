@@ -3,15 +3,22 @@
 Composed from the rod engine's kernels (:mod:`sim.rod.kernels`) in
 PyElastica's Position-Verlet order. The 8 arms of a candidate are the 8 lanes
 of one chunk, so the rod mechanics run vectorised across the arms, and so do
-the muscles and the drag (:func:`sim.octopus.muscles.muscle_loads_lanes`,
-:func:`sim.octopus.medium.arm_drag_lanes`: every arm performs the per-arm
-kernel's operations in its order); the suckers, joints and arm-arm contact
-run arm by arm on the arm's columns of the lanes (``*_lane`` kernels, which
-index column ``k M + m`` instead of taking array views: inside the step a
-view costs a reference-count update, more than most of these kernels'
-arithmetic). The results are the same bits as with one rod per call
-(tests/sim/test_octopus_step_is_the_rod_step.py). Where the time goes:
-``python -m benchmarks.octopus_profile``. One step of one candidate::
+the muscles, the suckers, the grip and the drag
+(:func:`sim.octopus.muscles.muscle_loads_lanes`,
+:func:`sim.octopus.suckers.sucker_loads_lanes`,
+:func:`sim.octopus.suckers.sucker_grip_lanes`,
+:func:`sim.octopus.medium.arm_drag_lanes`: every arm performs the operations
+of the arm-by-arm computation in its order); the joints and arm-arm contact
+run arm by arm on the arm's columns of the lanes
+(:func:`sim.octopus.body.arm_body_joint_lane`,
+:func:`sim.rod.rod_contact.rod_rod_contact_lanes`, which index column
+``k M + m`` instead of taking array views: inside the step a view costs a
+reference-count update, more than most of these kernels' arithmetic). The
+results are the same bits as arm by arm (tests/sim/test_octopus_lanes.py:
+each of these kernels against a per-arm reference) and, with the couplings
+off, as the rod engine's (tests/sim/test_octopus_step_is_the_rod_step.py).
+Where the time goes: ``python -m benchmarks.octopus_profile``. One step of
+one candidate::
 
     half drift (arms, body)
     per arm: geometry -> muscle resultants (muscle_n, muscle_tau: the internal
@@ -49,7 +56,12 @@ from numba import njit, prange
 from sim.octopus.body import arm_body_joint_lane, body_floor_contact
 from sim.octopus.medium import arm_drag_lanes, body_drag
 from sim.octopus.muscles import ML_ROWS, lanes_geometry, muscle_loads_lanes
-from sim.octopus.suckers import sucker_grip_lane, sucker_grip_ventral, sucker_loads_lane
+from sim.octopus.suckers import (
+    SL_ROWS,
+    sucker_grip_lanes,
+    sucker_grip_ventral,
+    sucker_loads_lanes,
+)
 from sim.rod import kernels as RK
 from sim.rod.joints import sphere_gravity, sphere_half_drift, sphere_kick
 from sim.rod.layout import (
@@ -340,10 +352,9 @@ def run_batch(state, scratch, pulses, model, cst, n_steps, rec_every, frames, st
       x, v (B, M, 3, n+1) [m], [m/s]; Q (B, M, 3, 3, n); w (B, M, 3, n)
       [rad/s]; the body's sx, sv, sw (B, 3), sQ (B, 3, 3)
       (``simulate.State.astuple()``).
-    * ``scratch`` = (mscratch (B, M, MS_ROWS, n), unused since the muscles run
-      on the lanes; sf (B, 3), st (B, 3), act (B, M, 9), boxes (B, M, 6)); the
-      rod workspace, the muscle scratch and the load buffers are per
-      candidate, in the lanes layout, inside.
+    * ``scratch`` = (sf (B, 3), st (B, 3), act (B, M, 9), boxes (B, M, 6)); the
+      rod workspace, the muscle and sucker scratch and the load buffers are
+      per candidate, in the lanes layout, inside.
     * ``pulses`` = (amp, width [s], peak [s]), each (B, M, 9).
     * ``model`` = ``OctopusModel.packed()``: (prm (N_PRM, n+1); geom,
       fibre_element, tm_fmax (muscles); sucker_len (2, n); attach (M, 3)
@@ -364,7 +375,7 @@ def run_batch(state, scratch, pulses, model, cst, n_steps, rec_every, frames, st
       tests/sim/test_octopus_sim.py::test_divergence_is_isolated.)
     """
     x, v, Q, w, sx, sv, sQ, sw = state
-    mscratch, sf, st, act, boxes = scratch
+    sf, st, act, boxes = scratch
     amp, width, peak = pulses
     (prm, geom, fibre_element, tm_fmax, sucker_len, attach, rest_rot, joint, zero_joint,
      sprm, plane, contact, gravity, body_gravity, contact_k0) = model
@@ -378,8 +389,8 @@ def run_batch(state, scratch, pulses, model, cst, n_steps, rec_every, frames, st
     t_end = cst[K_ACT_END]
     n_frames = tr_x.shape[1]
     # the arms of a candidate are the lanes of one chunk (sim.rod.kernels):
-    # the rod kernels run vectorised across the 8 arms; the couplings (muscles,
-    # suckers, joints, arm-arm contact) run per arm on strided views of a lane
+    # the rod kernels, muscles, suckers, grip and drag run vectorised across
+    # the 8 arms; the joints and the arm-arm contact per arm on its columns
     ne = Q.shape[4]
     nn = ne + 1
     L = np.uint64(na)
@@ -390,6 +401,12 @@ def run_batch(state, scratch, pulses, model, cst, n_steps, rec_every, frames, st
         for k in range(nn):
             for m in range(na):
                 prml[r, k * na + m] = prm[r, k]
+    # the sucker groups' overlaps on the lanes (every arm has the same)
+    sucker_lenl = np.empty((2, nnl))
+    for r in range(2):
+        for k in range(ne):
+            for m in range(na):
+                sucker_lenl[r, k * na + m] = sucker_len[r, k]
     no_clamp = np.zeros(na, np.bool_)
     geoml, tm_fmaxl = lanes_geometry(geom, tm_fmax, na)
     for b in prange(nb):
@@ -417,7 +434,8 @@ def run_batch(state, scratch, pulses, model, cst, n_steps, rec_every, frames, st
         muscle_n = np.zeros((3, nnl))
         muscle_tau = np.zeros((3, nnl))
         codes = np.zeros(na, np.int8)
-        grip = np.zeros((na, ne))
+        grip = np.zeros(nnl)  # the suckers' element damping on the lanes [N s/m]
+        slanes = np.zeros((SL_ROWS, nnl))
         mlanes = np.zeros((ML_ROWS, nnl))
         drag_f = np.zeros((3, nnl))
         # this candidate's views, made once: inside the step a view costs a
@@ -441,11 +459,9 @@ def run_batch(state, scratch, pulses, model, cst, n_steps, rec_every, frames, st
             # 1. gravity
             sphere_gravity(sprm, body_gravity, sf_b)
             RK.add_gravity(prml, gravity, ext_force, L, une)
-            # 2. suckers
-            for m in range(na):
-                sucker_loads_lane(xl, ql, wsl, sucker_len, act_b[m, 7], act_b[m, 8],
-                                  cst[K_CAPTURE], cst[K_ADHESION], cst[K_SUCKER_DAMP], ext_force,
-                                  ext_torque, grip, m, na)
+            # 2. suckers (all arms at once, each as arm by arm)
+            sucker_loads_lanes(xl, ql, wsl, sucker_lenl, act_b, cst[K_CAPTURE], cst[K_ADHESION],
+                               cst[K_SUCKER_DAMP], ext_force, ext_torque, grip, slanes, L, une)
             # 3. drag (all arms at once: each arm's after its suckers and before
             # its joint, as arm by arm), 3b. joints
             arm_drag_lanes(vl, wsl, cst[K_DRAG_N], cst[K_DRAG_T], ext_force, drag_f, L, une)
@@ -487,13 +503,13 @@ def run_batch(state, scratch, pulses, model, cst, n_steps, rec_every, frames, st
             body_drag(sv_b, cst[K_DRAG_BODY], sf_b)
             RK.kick_and_damp(vl, wl, int_force, ext_force, int_torque, ext_torque, prml, wsl, dt,
                              L, une, no_clamp, DAMP_UNIFORM)
-            for m in range(na):
-                if cst[K_GRIP_VENTRAL] > 0.0:
-                    # the preset variant (off by default): views of arm m's columns
+            if cst[K_GRIP_VENTRAL] > 0.0:
+                # the preset variant (off by default): views of arm m's columns
+                for m in range(na):
                     sucker_grip_ventral(vl[:, m::na], wl[:, m:e_end:na], ql3[:, :, m:e_end:na],
-                                        prm, wsl[:, m::na], grip[m], dt)
-                else:
-                    sucker_grip_lane(vl, wl, ql, prml, wsl, grip, dt, m, na)
+                                        prm, wsl[:, m::na], grip[m:e_end:na], dt)
+            else:
+                sucker_grip_lanes(vl, wl, ql, prml, wsl, grip, dt, slanes, L, une)
             RK.half_drift(xl, vl, ql, wl, half, wsl, L, une, True)
             RK.zero(ext_force)
             RK.zero(ext_torque)

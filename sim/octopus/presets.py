@@ -228,7 +228,7 @@ MEDIUM = OctopusPreset(name="medium", n_elements=24, dt_s=2.0e-4)
 #: near-optimal goals against ``paper`` (median error 1.7 % against the goal
 #: of 5 %, no selection regret against 3 %, Spearman 0.995 against 0.8;
 #: ``medium32`` and ``medium36`` fail controls ``paper`` scores);
-#: 0.64 s CPU per f (docs/simulator.md "Fidelity on near-optimal controls")
+#: 0.56-0.64 s CPU per f (docs/simulator.md "Fidelity on near-optimal controls")
 MEDIUM40 = OctopusPreset(name="medium40", n_elements=40, dt_s=2.0e-4)
 
 PRESETS: dict[str, OctopusPreset] = {
