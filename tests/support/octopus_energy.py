@@ -43,7 +43,7 @@ from sim.octopus.modifiers import PlantModifiers
 from sim.octopus.muscles import ML_ROWS, lanes_geometry, muscle_loads_lanes
 from sim.octopus.presets import FAST, MEDIUM, OctopusPreset
 from sim.octopus.simulate import State, _advance, pulses, settled_state
-from sim.octopus.suckers import sucker_grip_lane, sucker_grip_ventral, sucker_loads_lane
+from sim.octopus.suckers import SL_ROWS, sucker_grip_lanes, sucker_grip_ventral, sucker_loads_lanes
 from sim.rod import kernels as RK
 from sim.rod.energy import (
     _cross,
@@ -157,7 +157,12 @@ class Replica:
         self.wsl = np.zeros((N_WS, nnl))
         (self.int_f, self.ext_f, self.int_t, self.ext_t, self.muscle_n, self.muscle_tau,
          self.drag_f) = (np.zeros((3, nnl)) for _ in range(7))
-        self.grip = np.zeros((na, ne))
+        self.grip = np.zeros(nnl)  # the suckers' element damping on the lanes [N s/m]
+        self.slanes = np.zeros((SL_ROWS, nnl))
+        self.sucker_lenl = np.empty((2, nnl))
+        for r in range(2):
+            for k in range(ne):
+                self.sucker_lenl[r, k * na : (k + 1) * na] = self.sucker_len[r, k]
         self.mlanes = np.zeros((ML_ROWS, nnl))
         self.boxes = np.zeros((na, 6))
         self.act = np.zeros((na, 9))
@@ -233,10 +238,9 @@ class Replica:
         RK.add_gravity(self.prml, self.gravity, self.ext_f, L, une)
         self._since(cap, "gravity", mark)
         mark = self._mark()
-        for m in range(na):
-            sucker_loads_lane(xl, ql, wsl, self.sucker_len, self.act[m, 7], self.act[m, 8],
-                              c[LP.K_CAPTURE], c[LP.K_ADHESION], c[LP.K_SUCKER_DAMP],
-                              self.ext_f, self.ext_t, self.grip, m, na)
+        sucker_loads_lanes(xl, ql, wsl, self.sucker_lenl, self.act, c[LP.K_CAPTURE],
+                           c[LP.K_ADHESION], c[LP.K_SUCKER_DAMP], self.ext_f, self.ext_t,
+                           self.grip, self.slanes, L, une)
         self._since(cap, "adhesion", mark)
         mark = self._mark()
         arm_drag_lanes(vl, wsl, c[LP.K_DRAG_N], c[LP.K_DRAG_T], self.ext_f, self.drag_f, L, une)
@@ -279,12 +283,12 @@ class Replica:
                          dt, L, une, self.no_clamp, DAMP_UNIFORM)
         cap.v_damp, cap.w_damp = vl.copy(), wl.copy()
         e_end = self.ne * na
-        for m in range(na):
-            if c[LP.K_GRIP_VENTRAL] > 0.0:
+        if c[LP.K_GRIP_VENTRAL] > 0.0:
+            for m in range(na):
                 sucker_grip_ventral(vl[:, m::na], wl[:, m:e_end:na], self.ql3[:, :, m:e_end:na],
-                                    self.prm, wsl[:, m::na], self.grip[m], dt)
-            else:
-                sucker_grip_lane(vl, wl, ql, self.prml, wsl, self.grip, dt, m, na)
+                                    self.prm, wsl[:, m::na], self.grip[m:e_end:na], dt)
+        else:
+            sucker_grip_lanes(vl, wl, ql, self.prml, wsl, self.grip, dt, self.slanes, L, une)
         RK.half_drift(xl, vl, ql, wl, half, wsl, L, une, True)
         RK.zero(self.ext_f)
         RK.zero(self.ext_t)
