@@ -2,8 +2,8 @@
 
 Samples and edits run one at a time per model (:class:`FairLock`); evaluation
 jobs queue in :class:`api.service.JobManager`; trajectories take one of the
-``eval_workers`` simulator slots (:class:`FairSemaphore`,
-:mod:`api.trajectories`). Without a bound per key, one client's requests
+``eval_workers`` simulator slots (:class:`KeyRoundRobin`: waiters served one
+key at a time in rotation, :mod:`api.trajectories`). Without a bound per key, one client's requests
 filled the shared queue and every other key waited behind them (or got 429).
 Here:
 
@@ -111,6 +111,79 @@ class FairSemaphore:
 
     def __exit__(self, *exc: object) -> None:
         self.release()
+
+
+class KeyRoundRobin:
+    """``permits`` slots shared by all keys, whose waiters are served one key at
+    a time in rotation (each key's own waiters in arrival order), with a
+    timeout.
+
+    With one queue in arrival order (:class:`FairSemaphore`), a key keeping
+    its limit of requests in flight (re-sending each as it was answered) had
+    all of them in front of every other key's request: at 4 per key and
+    7 s per request another key waited over 20 s and got 429 every time.
+    Here a release hands the slot to the first waiter of the next key in
+    turn, and a key that still has waiters goes to the back of the turn, so
+    a request waits for at most one request of each other key that is
+    waiting (plus those already running), whatever their per-key limits."""
+
+    def __init__(self, permits: int = 1) -> None:
+        if permits < 1:
+            raise ValueError(f"permits must be >= 1, got {permits}")
+        self.permits = permits
+        self._mutex = threading.Lock()
+        self._waiting: dict[str, deque[threading.Event]] = {}
+        self._turn: deque[str] = deque()  # the keys with waiters, next first
+        self._free = permits
+
+    def acquire(self, key: str | None, blocking: bool = True,
+                timeout: float | None = -1) -> bool:
+        bucket = key_id(key)
+        with self._mutex:
+            if self._free and not self._turn:
+                self._free -= 1
+                return True
+            if not blocking:
+                return False
+            handed = threading.Event()
+            if bucket not in self._waiting:
+                self._waiting[bucket] = deque()
+                self._turn.append(bucket)
+            self._waiting[bucket].append(handed)
+        handed.wait(None if timeout is None or timeout < 0 else timeout)
+        with self._mutex:
+            if handed.is_set():  # handed over (perhaps just as the wait timed out)
+                return True
+            line = self._waiting[bucket]
+            line.remove(handed)
+            if not line:
+                del self._waiting[bucket]
+                self._turn.remove(bucket)
+            return False
+
+    def release(self) -> None:
+        with self._mutex:
+            if self._free >= self.permits:
+                raise RuntimeError(f"release of an unheld {type(self).__name__}")
+            if not self._turn:
+                self._free += 1
+                return
+            bucket = self._turn.popleft()
+            line = self._waiting[bucket]
+            line.popleft().set()  # the permit passes on, still taken
+            if line:
+                self._turn.append(bucket)
+            else:
+                del self._waiting[bucket]
+
+    def waiting(self) -> int:
+        """Requests waiting for a slot, all keys together."""
+        with self._mutex:
+            return sum(len(line) for line in self._waiting.values())
+
+    def locked(self) -> bool:
+        """Whether no permit is free."""
+        return self._free == 0
 
 
 class FairLock(FairSemaphore):

@@ -122,11 +122,12 @@ class ApiSettings(BaseSettings):
     max_pending_edits_per_key: int = Field(4, ge=1, le=1000)
     """Edit requests of one key in progress beyond which its new ones get 429."""
 
-    max_pending_trajectories_per_key: int = Field(4, ge=1, le=1000)
+    max_pending_trajectories_per_key: int = Field(2, ge=1, le=1000)
     """Trajectory requests of one key in progress (waiting for a simulator slot
     or simulating) beyond which its new ones get 429 (``Retry-After``). They run
     in a pool of their own of keys x this many threads (at most 256), never in
-    the thread pool the other routes share. The studio sends two at once."""
+    the thread pool the other routes share. The studio sends two at once.
+    Waiting requests get the simulator one key at a time in rotation."""
 
     model_lock_wait_s: float = Field(30.0, ge=0.0, le=3600.0)
     """Longest a sample or edit waits for the model (samples and edits of a

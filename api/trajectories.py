@@ -7,11 +7,13 @@ before anything runs, with the same rules as an evaluation job: at most
 equivalents (:func:`api.service.eval_cost`, 2 simulations per control at
 direction 0, 3 otherwise) at most ``max_eval_cost``, the ``paper`` preset only
 for the keys that may run it, and at most ``eval_workers`` requests
-simulating at once (others wait up to :data:`BUSY_WAIT_S`, in arrival order,
-then 429). The route (:mod:`api.routers.studio`) runs :func:`trajectories` in
-a thread pool of its own with at most ``max_pending_trajectories_per_key``
-requests per key (429 beyond), and serialises the answer (up to about 2 MB)
-there, off the event loop.
+simulating at once (others wait up to :data:`BUSY_WAIT_S`, then 429; waiting
+requests are served one key at a time in rotation, so one key's requests in
+flight never stand in front of another key's more than one at a time). The
+route (:mod:`api.routers.studio`) runs :func:`trajectories` in a thread pool
+of its own with at most ``max_pending_trajectories_per_key`` requests per key
+(429 beyond), and serialises the answer (up to about 4 MB) there, off the
+event loop.
 
 Sucker contacts are not state the simulator records (its capture weight
 needs the element directors, which are not kept per frame): a group counts
@@ -31,7 +33,7 @@ import numpy as np
 
 from api import schemas
 from api.errors import Forbidden, InvalidRequest, NotFound, TooManyJobs
-from api.limits import FairSemaphore
+from api.limits import KeyRoundRobin
 from api.service import ModelRegistry, RunCatalog, ServedModel, check_limit, eval_cost
 from api.settings import ApiSettings
 
@@ -52,13 +54,14 @@ CONTACTS_NOTE = (
 )
 
 _slots_lock = threading.Lock()
-_slots: dict[int, FairSemaphore] = {}
+_slots: dict[int, KeyRoundRobin] = {}
 
 
-def _slot(workers: int) -> FairSemaphore:
-    """The process's ``workers`` simulator slots, handed out in arrival order."""
+def _slot(workers: int) -> KeyRoundRobin:
+    """The process's ``workers`` simulator slots, handed out one key at a time in
+    rotation (each key's requests in arrival order)."""
     with _slots_lock:
-        return _slots.setdefault(workers, FairSemaphore(workers))
+        return _slots.setdefault(workers, KeyRoundRobin(workers))
 
 
 def resolve_model(models: ModelRegistry, run: str | None) -> ServedModel | None:
@@ -196,7 +199,7 @@ def trajectories(
     phi = math.radians(req.direction_deg)
     u_rec = None if _canonical(req.direction_deg) else np.clip(direction_control(u, phi), -1, 1)
     slot = _slot(settings.eval_workers)
-    if not slot.acquire(timeout=BUSY_WAIT_S):
+    if not slot.acquire(key, timeout=BUSY_WAIT_S):
         raise TooManyJobs("the simulator is busy with other trajectories; retry later")
     try:
         tic = time.perf_counter()

@@ -16,6 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import ClassVar
 
 import httpx
+import numpy as np
 import pytest
 from api_fakes import KEY, fake_services
 from pydantic import model_serializer
@@ -264,3 +265,79 @@ def test_the_simulator_slots_are_handed_out_in_arrival_order():
     assert not slots.locked()
     with pytest.raises(RuntimeError, match="unheld"):
         slots.release()
+
+
+#: the stand-in simulation's time per request [s] (M1 test)
+SIM_S = 0.5
+#: key A's requests in flight in that test (its per-key limit there)
+A_IN_FLIGHT = 6
+
+
+def _fake_results(u, u_rec, preset, mods):
+    """Sleep :data:`SIM_S`, then answer (recorded, canonical, boundary) results
+    of the shapes the simulator gives (all zeros, every run ok)."""
+    from types import SimpleNamespace
+
+    from sim.octopus import get_preset
+
+    time.sleep(SIM_S)
+    n, nodes, frames = len(u), get_preset(preset).n_elements + 1, 3
+    res = SimpleNamespace(
+        ok=np.ones(n, bool), reasons=("",) * n, dx_m=np.zeros(n), dy_m=np.zeros(n),
+        dphi_rad=np.zeros(n),
+        frames={"t_s": np.arange(frames) / 30.0, "arms": np.zeros((n, frames, 8, 3, nodes)),
+                "body": np.zeros((n, frames, 6)), "activation": np.zeros((n, frames, 8, 9))},
+    )
+    return res, res, res
+
+
+def test_a_key_keeping_its_limit_in_flight_does_not_starve_another(monkeypatch):
+    """Key A keeps 6 trajectory requests in flight (its per-key limit here;
+    each re-sent as soon as it is answered), every simulation takes 0.5 s (a
+    sleep standing in for it, behind the real route, pool, per-key limit and
+    simulator slot; no request waits long enough to time out). Key B's three
+    requests, one after another, each answer 200 within 3 x 0.5 s + 0.75 s of
+    slack: the bound is the running request, one of A's, then B's own,
+    whatever A's limit; A's are all answered 200 too.
+
+    Failed with the slot back to one queue in arrival order
+    (``FairSemaphore``, ``slot.acquire(timeout=...)``): each of B's requests
+    waited behind A's 5 waiting ones and took about 3 s (6 x 0.5 s)."""
+    monkeypatch.setattr(traj_module, "_guarded_simulate", _fake_results)
+    monkeypatch.setattr(traj_module, "BUSY_WAIT_S", 60.0)
+    monkeypatch.setattr(traj_module, "_slots", {})
+    settings = ApiSettings(api_keys=(KEY, OTHER), max_pending_trajectories_per_key=A_IN_FLIGHT)
+    services = fake_services(settings)
+    stop, a_codes, b = threading.Event(), [], []
+    try:
+        with serve_in_thread(create_app(settings, services)) as url:
+            # warm-up (imports of the simulator's modules), not measured
+            assert httpx.post(f"{url}/v1/trajectories", json=BODY, timeout=60,
+                              headers={"X-API-Key": OTHER}).status_code == 200
+
+            def keep_sending() -> None:
+                with httpx.Client(base_url=url, headers={"X-API-Key": KEY},
+                                  timeout=60) as c:
+                    while not stop.is_set():
+                        a_codes.append(c.post("/v1/trajectories", json=BODY).status_code)
+
+            with ThreadPoolExecutor(A_IN_FLIGHT) as pool:
+                futures = [pool.submit(keep_sending) for _ in range(A_IN_FLIGHT)]
+                time.sleep(2 * SIM_S)  # A's six are in flight, five waiting
+                with httpx.Client(base_url=url, headers={"X-API-Key": OTHER},
+                                  timeout=60) as c:
+                    for _ in range(3):
+                        t0 = time.monotonic()
+                        r = c.post("/v1/trajectories", json=BODY)
+                        b.append((r.status_code, time.monotonic() - t0))
+                stop.set()
+                for f in futures:
+                    f.result(60)
+    finally:
+        stop.set()
+        services.jobs.shutdown()
+    print(f"B: {[(c, round(t, 2)) for c, t in b]}; A: {a_codes.count(200)} x 200, "
+          f"others {sorted(set(a_codes) - {200})}")
+    assert [c for c, _ in b] == [200] * 3
+    assert max(t for _, t in b) < 3 * SIM_S + 0.75
+    assert a_codes and set(a_codes) == {200}
