@@ -12,6 +12,7 @@ import sys
 import threading
 from collections import OrderedDict
 from collections.abc import Iterator
+from concurrent.futures import Future
 from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
@@ -55,6 +56,8 @@ class StoreCatalog(RunCatalog):
         # run id -> (evaluations version, k, answer), least recently used first
         self._best: OrderedDict[str, tuple[tuple, int, schemas.ControlList]] = OrderedDict()
         self._best_lock = threading.Lock()
+        # (run id, evaluations version, k) -> the answer of the load under way
+        self._loading: dict[tuple, Future] = {}
         self.best_cache_runs = best_cache_runs
 
     @contextmanager
@@ -164,7 +167,9 @@ class StoreCatalog(RunCatalog):
         ``best_cache_runs`` runs (least recently used dropped first), and
         reused while the run's evaluations version
         (:func:`coordinator.read_api.evaluations_version`: rows, largest id,
-        finished rows) is the same. A name resolves to its newest run on
+        finished rows) is the same. Concurrent misses of one run and version
+        wait for one shared load (with none, 20 concurrent requests for an
+        uncached run made 5 loads). A name resolves to its newest run on
         every request, so a new run of that name is never answered from the
         old one's entry."""
         from api.trajectories import store_control_list
@@ -173,20 +178,35 @@ class StoreCatalog(RunCatalog):
         run_id = self._run_id(name)
         with self._errors():
             version = read_api.evaluations_version(self.runs_dir, run_id)
+        flight_key = (run_id, version, k)
         with self._best_lock:
             hit = self._best.get(run_id)
             if hit is not None and hit[:2] == (version, k):
                 self._best.move_to_end(run_id)
                 return hit[2]
-        # read after the version: rows added meanwhile only cost one more load
-        with self._errors():
-            arrays = read_api.evaluation_arrays(self.runs_dir, run_id)
-        answer = store_control_list(run_id, arrays, k)
-        with self._best_lock:
+            flight = self._loading.get(flight_key)
+            leader = flight is None
+            if leader:
+                flight = self._loading[flight_key] = Future()
+        if not leader:  # a load of this run and version is under way: share it
+            return flight.result()
+        try:
+            # read after the version: rows added meanwhile only cost one more load
+            with self._errors():
+                arrays = read_api.evaluation_arrays(self.runs_dir, run_id)
+            answer = store_control_list(run_id, arrays, k)
+        except BaseException as err:
+            with self._best_lock:
+                del self._loading[flight_key]
+            flight.set_exception(err)
+            raise
+        with self._best_lock:  # cached and no longer loading at once
+            del self._loading[flight_key]
             self._best[run_id] = (version, k, answer)
             self._best.move_to_end(run_id)
             while len(self._best) > self.best_cache_runs:
                 self._best.popitem(last=False)
+        flight.set_result(answer)
         return answer
 
     def load_model(self, name: str, device: str = "cpu") -> ServedModel:

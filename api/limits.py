@@ -7,17 +7,19 @@ key at a time in rotation, :mod:`api.trajectories`). Without a bound per key, on
 filled the shared queue and every other key waited behind them (or got 429).
 Here:
 
-* :class:`KeyQueues` counts the samples, edits and trajectories each key has
-  in progress (waiting or running); a key at its limit
+* :class:`KeyQueues` counts the samples, edits, trajectories and best-controls
+  reads each key has in progress (waiting or running); a key at its limit
   (``max_pending_samples_per_key``, ``max_pending_edits_per_key``,
-  ``max_pending_trajectories_per_key``) gets 429 with ``Retry-After``, and the
+  ``max_pending_trajectories_per_key``,
+  ``max_pending_best_controls_per_key``) gets 429 with ``Retry-After``, and the
   other keys are unaffected. Evaluation jobs are counted the same way by the
   job manager (``max_pending_jobs_per_key``);
 * a request waits at most ``model_lock_wait_s`` for the model
   (:meth:`api.service.ServedModel.locked`), then gets 503 with
   ``Retry-After``: the queue in front of it was at least that long;
 * :func:`run_model_work` and :func:`run_pooled` run the work in a thread of a
-  pool of its own (one for the model's work, one for trajectories), with a
+  pool of its own (one for the model's work, one for trajectories, one for
+  best controls), with a
   thread for every request that can be admitted, so neither the event loop
   (health, readiness) nor the request thread pool that the other routes
   share waits for the model or the simulator. The response is serialised in
@@ -47,7 +49,7 @@ from pydantic import BaseModel
 from api.errors import KeyOverLimit
 from api.settings import ApiSettings
 
-Kind = Literal["samples", "edits", "evaluations", "trajectories"]
+Kind = Literal["samples", "edits", "evaluations", "trajectories", "best_controls"]
 #: most threads of one pool (keys x per-key limit beyond this wait for a thread)
 MAX_POOL_THREADS = 256
 
@@ -203,6 +205,7 @@ class KeyQueues:
             "samples": settings.max_pending_samples_per_key,
             "edits": settings.max_pending_edits_per_key,
             "trajectories": settings.max_pending_trajectories_per_key,
+            "best_controls": settings.max_pending_best_controls_per_key,
         }
         self.lock_wait_s = settings.model_lock_wait_s
         self._counts: dict[tuple[str, str], int] = {}
@@ -216,10 +219,17 @@ class KeyQueues:
         self.trajectory_limiter = CapacityLimiter(
             max(1, min(keys * self.limits["trajectories"], MAX_POOL_THREADS))
         )
+        self.best_controls_limiter = CapacityLimiter(
+            max(1, min(keys * self.limits["best_controls"], MAX_POOL_THREADS))
+        )
 
     def pool(self, kind: str) -> CapacityLimiter:
         """The thread pool ``kind``'s work runs in."""
-        return self.trajectory_limiter if kind == "trajectories" else self.limiter
+        if kind == "trajectories":
+            return self.trajectory_limiter
+        if kind == "best_controls":
+            return self.best_controls_limiter
+        return self.limiter
 
     def in_progress(self, kind: str, key: str | None) -> int:
         with self._lock:

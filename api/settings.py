@@ -129,6 +129,13 @@ class ApiSettings(BaseSettings):
     the thread pool the other routes share. The studio sends two at once.
     Waiting requests get the simulator one key at a time in rotation."""
 
+    max_pending_best_controls_per_key: int = Field(2, ge=1, le=1000)
+    """``GET /v1/best-controls/{run}`` requests of one key in progress beyond
+    which its new ones get 429 (``Retry-After``). A run of the store not yet
+    cached costs a load of all its evaluations (8,000 are 14 MB); they run in
+    a pool of their own of keys x this many threads, never in the thread pool
+    the other routes share, and concurrent misses of one run share one load."""
+
     model_lock_wait_s: float = Field(30.0, ge=0.0, le=3600.0)
     """Longest a sample or edit waits for the model (samples and edits of a
     model run one at a time, in arrival order) [s]; past it: 503 with

@@ -92,11 +92,21 @@ def default_best_controls(services: ServicesDep) -> schemas.ControlList:
     response_model=schemas.ControlList,
     summary="The best controls of a served model or of a run in the store",
     dependencies=[_only()],
+    responses=problems(429),
 )
-def best_controls(run: RunName, services: ServicesDep) -> schemas.ControlList:
+async def best_controls(
+    run: RunName, services: ServicesDep, queues: QueuesDep, key: ApiKeyDep
+) -> Response:
     """Up to 64, best first: a served model's (its bundle's), else the store's
-    evaluations of the run (by id or name)."""
-    return trajectories.best_controls(services.models, services.catalog, run, trajectories.BEST_K)
+    evaluations of the run (by id or name). 429 (``Retry-After``) when the key
+    already has ``max_pending_best_controls_per_key`` in progress; runs in a
+    thread pool of its own, never in the one the other routes share."""
+    return await run_pooled(
+        queues, "best_controls", key,
+        lambda: trajectories.best_controls(
+            services.models, services.catalog, run, trajectories.BEST_K
+        ),
+    )
 
 
 @router.get(

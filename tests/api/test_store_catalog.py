@@ -7,6 +7,11 @@ number of runs (the loads of the run's evaluations are counted); ``GET
 
 from __future__ import annotations
 
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import httpx
 import numpy as np
 import pytest
 from api_fakes import KEY, fake_evaluate
@@ -165,3 +170,102 @@ def test_the_run_detail_shows_each_iterations_versions(served):
     assert its[1]["versions"] is None
     stored = [i.versions for i in read_api.iteration_stats(store.root, "r2")]
     assert stored[0] == made_with and set(stored[1].values()) == {None}
+
+
+OTHER = "another-catalog-key-5432"
+
+
+@pytest.fixture
+def slow_store(tmp_path, monkeypatch):
+    """(start(**settings) -> base URL, loads, gate) over a real HTTP server and
+    a store of one run whose evaluation loads are counted and wait for
+    ``gate`` (set by default)."""
+    import contextlib
+
+    from api.server import serve_in_thread
+
+    root = tmp_path / "runs"
+    store = Store(root, create=True)
+    _run(store, root, "r1")
+    _add(store, "r1", 0, [0.1, 0.5, float("nan"), 0.3])
+    loads: list[str] = []
+    gate = threading.Event()
+    gate.set()
+    real = read_api.evaluation_arrays
+
+    def slow(root_, run_id):
+        loads.append(run_id)
+        assert gate.wait(30)
+        time.sleep(0.3)
+        return real(root_, run_id)
+
+    monkeypatch.setattr(read_api, "evaluation_arrays", slow)
+    stack = contextlib.ExitStack()
+
+    def start(**changes) -> str:
+        settings = ApiSettings(api_keys=(KEY, OTHER), runs_dir=root, **changes)
+        services = Services(models=ModelRegistry(), catalog=StoreCatalog(root),
+                            jobs=JobManager(fake_evaluate, settings))
+        stack.callback(services.jobs.shutdown)
+        return stack.enter_context(serve_in_thread(create_app(settings, services)))
+
+    try:
+        yield start, loads, gate
+    finally:
+        gate.set()
+        stack.close()
+        store.close()
+
+
+def _get_all(url: str, path: str, key: str, n: int) -> list[httpx.Response]:
+    with httpx.Client(base_url=url, headers={"X-API-Key": key}, timeout=60,
+                      limits=httpx.Limits(max_connections=n + 2)) as c, \
+            ThreadPoolExecutor(n) as pool:
+        return list(pool.map(lambda _: c.get(path), range(n)))
+
+
+def test_concurrent_misses_of_one_run_share_one_load(slow_store):
+    """20 concurrent requests for the best controls of an uncached run (each
+    load taking 0.3 s here) all answer 200 with the same answer after one
+    load of its evaluations.
+
+    Failed with the single flight removed (each miss loading on its own, as
+    before): the 20 requests made 17 loads (the review measured 5 with the
+    loads at their real speed)."""
+    start, loads, _ = slow_store
+    url = start(max_pending_best_controls_per_key=20)
+    answers = _get_all(url, "/v1/best-controls/r1", KEY, 20)
+    print(f"20 concurrent misses: {len(loads)} loads")
+    assert [r.status_code for r in answers] == [200] * 20
+    assert all(_values(r) == [0.5, 0.3, 0.1] for r in answers)
+    assert loads == ["r1"]
+
+
+def test_best_controls_are_limited_per_key_off_the_shared_pool(slow_store):
+    """With the per-key limit at 2 and the load held, key A's 6 concurrent
+    requests: 2 admitted, 4 answered 429 (``Retry-After: 2``) at once; key
+    B's ``GET /v1/runs/r1`` answers 200 meanwhile. Released, A's 2 answer 200.
+
+    Failed with the route's work back in the shared pool (no ``run_pooled``:
+    ``anyio.to_thread.run_sync`` of it, as a synchronous route): no 429, all
+    6 waited for the load and answered 200."""
+    start, loads, gate = slow_store
+    gate.clear()
+    url = start(max_pending_best_controls_per_key=2)
+    with ThreadPoolExecutor(1) as one:
+        pending = one.submit(_get_all, url, "/v1/best-controls/r1", KEY, 6)
+        deadline = time.monotonic() + 10
+        while not loads and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.5)  # the others are answered (429) or waiting
+        t0 = time.monotonic()
+        other = httpx.get(f"{url}/v1/runs/r1", headers={"X-API-Key": OTHER}, timeout=10)
+        other_s = time.monotonic() - t0
+        gate.set()
+        answers = pending.result(60)
+    codes = sorted(r.status_code for r in answers)
+    print(f"A: {codes}; B's run detail {other.status_code} in {other_s * 1000:.0f} ms")
+    assert other.status_code == 200
+    assert codes == [200] * 2 + [429] * 4
+    assert all(r.headers["retry-after"] == "2" for r in answers if r.status_code == 429)
+    assert loads == ["r1"]
