@@ -170,12 +170,14 @@ def trajectories(
     from sim.symmetry import direction_control
 
     preset = req.sim_preset or (model.sim_preset() if model else None) or "fast"
-    if preset not in ("fast", "medium", "medium40", "paper"):
-        preset = "fast"
+    try:  # a served model's own preset may be any the simulator knows (medium32, ...)
+        get_preset(preset)
+    except ValueError as err:
+        raise InvalidRequest(f"sim_preset: {err}") from None
     if preset == "paper" and not settings.may_run_paper(key):
         raise Forbidden(
             "paper-preset trajectories are only for the keys in DUO_API_PAPER_KEYS; "
-            "ask for sim_preset fast or medium"
+            "ask for sim_preset fast, medium or medium40"
         )
     n = len(req.controls)
     check_limit("controls", n, settings.max_eval_controls)

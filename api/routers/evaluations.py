@@ -57,7 +57,7 @@ def create_evaluation(
     if preset == "paper" and not settings.may_run_paper(key):
         raise Forbidden(
             "paper-preset evaluations (about 13 s of CPU per control) are only for the keys "
-            "in DUO_API_PAPER_KEYS; ask for sim_preset fast or medium"
+            "in DUO_API_PAPER_KEYS; ask for sim_preset fast, medium or medium40"
         )
     job = jobs.submit(
         np.asarray(req.controls, dtype=np.float64),

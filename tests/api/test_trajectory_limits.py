@@ -341,3 +341,43 @@ def test_a_key_keeping_its_limit_in_flight_does_not_starve_another(monkeypatch):
     assert [c for c, _ in b] == [200] * 3
     assert max(t for _, t in b) < 3 * SIM_S + 0.75
     assert a_codes and set(a_codes) == {200}
+
+
+def test_a_served_models_own_preset_is_simulated_not_fast(monkeypatch):
+    """A served model of an ``octopus-medium32`` objective (a preset the
+    simulator knows, outside the request schema's four): its trajectories
+    are simulated at medium32 and cost as medium32 (``eval_cost``); a preset
+    the simulator does not know is 422; the 403 for ``paper`` names the
+    presets a key without a paper key may ask for, medium40 included.
+
+    Failed with the old fallback (a preset outside fast / medium / medium40 /
+    paper replaced by ``fast``): the control was simulated at fast."""
+    from types import SimpleNamespace
+
+    from api.errors import Forbidden, InvalidRequest
+    from api.service import eval_cost
+
+    seen = []
+
+    def fake(u, u_rec, preset, mods):
+        seen.append(preset)
+        return _fake_results(u, u_rec, preset, mods)
+
+    monkeypatch.setattr(traj_module, "_guarded_simulate", fake)
+    monkeypatch.setattr(time, "sleep", lambda s: None)
+
+    def model(objective: str):
+        return SimpleNamespace(run="m", spec=None,
+                               sim_preset=lambda: objective.removeprefix("octopus-"))
+
+    settings = ApiSettings(api_keys=(KEY,))
+    req = schemas.TrajectoryRequest(controls=[[0.0] * 216], max_frames=2)
+    answer = traj_module.trajectories(settings, model("octopus-medium32"), req, KEY)
+    assert seen == ["medium32"] and answer.sim_preset == "medium32"
+    assert answer.cost == pytest.approx(eval_cost(1, "medium32"))
+    with pytest.raises(InvalidRequest, match="unknown simulator preset 'bogus'"):
+        traj_module.trajectories(settings, model("octopus-bogus"), req, KEY)
+    prod = ApiSettings(mode="production", api_keys=("k" * 16,))
+    paper = schemas.TrajectoryRequest(controls=[[0.0] * 216], sim_preset="paper")
+    with pytest.raises(Forbidden, match="fast, medium or medium40"):
+        traj_module.trajectories(prod, None, paper, "k" * 16)
