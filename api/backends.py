@@ -8,6 +8,7 @@ only the coordinator writes runs.
 from __future__ import annotations
 
 import logging
+import re
 import sys
 import threading
 from collections import OrderedDict
@@ -67,9 +68,19 @@ class StoreCatalog(RunCatalog):
         try:
             yield
         except NotFoundError as err:
-            raise NotFound(str(err)) from err
+            log.info("not found: %s", err)
+            raise NotFound(self._no_paths(str(err))) from err
         except StorageError as err:
-            raise NotReady(str(err)) from err
+            log.warning("store not ready: %s", err)
+            raise NotReady(self._no_paths(str(err))) from err
+
+    def _no_paths(self, message: str) -> str:
+        """``message`` with the store's filesystem paths replaced (they are logged,
+        never answered)."""
+        roots = {str(self.runs_dir), str(self.runs_dir.resolve())}
+        for root in sorted(roots, key=len, reverse=True):
+            message = re.sub(re.escape(root) + r"\S*", "the run store", message)
+        return message
 
     def ping(self) -> str:
         from coordinator import read_api
@@ -86,7 +97,8 @@ class StoreCatalog(RunCatalog):
             return name
         named = [r for r in runs if r.name == name]
         if not named:
-            raise NotFound(f"no run with id or name {name!r} in {self.runs_dir}")
+            log.info("no run with id or name %r in %s", name, self.runs_dir)
+            raise NotFound(f"no run with id or name {name!r} in the run store")
         return named[-1].id
 
     def _summary(self, run_id: str) -> schemas.RunSummary:

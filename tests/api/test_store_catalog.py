@@ -269,3 +269,21 @@ def test_best_controls_are_limited_per_key_off_the_shared_pool(slow_store):
     assert codes == [200] * 2 + [429] * 4
     assert all(r.headers["retry-after"] == "2" for r in answers if r.status_code == 429)
     assert loads == ["r1"]
+
+
+def test_not_found_answers_name_no_filesystem_path(served, tmp_path):
+    """A run neither in the store by id nor by name is 404 for the runs and
+    best-controls endpoints, and the detail names the run but not the store's
+    directory (it is logged instead).
+
+    Failed with the old message (``... in {runs_dir}``): the detail held the
+    temporary directory's path."""
+    client, _, _ = served
+    for path in ("/v1/runs/nope", "/v1/best-controls/nope"):
+        r = client.get(path)
+        assert r.status_code == 404, r.text
+        detail = r.json()["detail"]
+        assert "'nope'" in detail and "run store" in detail
+        assert str(tmp_path) not in detail and "/" not in detail.split("'nope'")[1]
+    assert str(tmp_path) not in StoreCatalog(tmp_path / "runs")._no_paths(
+        f"no run 'x' in {tmp_path / 'runs' / 'store.db'}; hint")
