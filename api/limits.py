@@ -2,22 +2,24 @@
 
 Samples and edits run one at a time per model (:class:`FairLock`); evaluation
 jobs queue in :class:`api.service.JobManager`; trajectories take one of the
-``eval_workers`` simulator slots (:class:`FairSemaphore`,
-:mod:`api.trajectories`). Without a bound per key, one client's requests
+``eval_workers`` simulator slots (:class:`KeyRoundRobin`: waiters served one
+key at a time in rotation, :mod:`api.trajectories`). Without a bound per key, one client's requests
 filled the shared queue and every other key waited behind them (or got 429).
 Here:
 
-* :class:`KeyQueues` counts the samples, edits and trajectories each key has
-  in progress (waiting or running); a key at its limit
+* :class:`KeyQueues` counts the samples, edits, trajectories and best-controls
+  reads each key has in progress (waiting or running); a key at its limit
   (``max_pending_samples_per_key``, ``max_pending_edits_per_key``,
-  ``max_pending_trajectories_per_key``) gets 429 with ``Retry-After``, and the
+  ``max_pending_trajectories_per_key``,
+  ``max_pending_best_controls_per_key``) gets 429 with ``Retry-After``, and the
   other keys are unaffected. Evaluation jobs are counted the same way by the
   job manager (``max_pending_jobs_per_key``);
 * a request waits at most ``model_lock_wait_s`` for the model
   (:meth:`api.service.ServedModel.locked`), then gets 503 with
   ``Retry-After``: the queue in front of it was at least that long;
 * :func:`run_model_work` and :func:`run_pooled` run the work in a thread of a
-  pool of its own (one for the model's work, one for trajectories), with a
+  pool of its own (one for the model's work, one for trajectories, one for
+  best controls), with a
   thread for every request that can be admitted, so neither the event loop
   (health, readiness) nor the request thread pool that the other routes
   share waits for the model or the simulator. The response is serialised in
@@ -47,7 +49,7 @@ from pydantic import BaseModel
 from api.errors import KeyOverLimit
 from api.settings import ApiSettings
 
-Kind = Literal["samples", "edits", "evaluations", "trajectories"]
+Kind = Literal["samples", "edits", "evaluations", "trajectories", "best_controls"]
 #: most threads of one pool (keys x per-key limit beyond this wait for a thread)
 MAX_POOL_THREADS = 256
 
@@ -113,6 +115,79 @@ class FairSemaphore:
         self.release()
 
 
+class KeyRoundRobin:
+    """``permits`` slots shared by all keys, whose waiters are served one key at
+    a time in rotation (each key's own waiters in arrival order), with a
+    timeout.
+
+    With one queue in arrival order (:class:`FairSemaphore`), a key keeping
+    its limit of requests in flight (re-sending each as it was answered) had
+    all of them in front of every other key's request: at 4 per key and
+    7 s per request another key waited over 20 s and got 429 every time.
+    Here a release hands the slot to the first waiter of the next key in
+    turn, and a key that still has waiters goes to the back of the turn, so
+    a request waits for at most one request of each other key that is
+    waiting (plus those already running), whatever their per-key limits."""
+
+    def __init__(self, permits: int = 1) -> None:
+        if permits < 1:
+            raise ValueError(f"permits must be >= 1, got {permits}")
+        self.permits = permits
+        self._mutex = threading.Lock()
+        self._waiting: dict[str, deque[threading.Event]] = {}
+        self._turn: deque[str] = deque()  # the keys with waiters, next first
+        self._free = permits
+
+    def acquire(self, key: str | None, blocking: bool = True,
+                timeout: float | None = -1) -> bool:
+        bucket = key_id(key)
+        with self._mutex:
+            if self._free and not self._turn:
+                self._free -= 1
+                return True
+            if not blocking:
+                return False
+            handed = threading.Event()
+            if bucket not in self._waiting:
+                self._waiting[bucket] = deque()
+                self._turn.append(bucket)
+            self._waiting[bucket].append(handed)
+        handed.wait(None if timeout is None or timeout < 0 else timeout)
+        with self._mutex:
+            if handed.is_set():  # handed over (perhaps just as the wait timed out)
+                return True
+            line = self._waiting[bucket]
+            line.remove(handed)
+            if not line:
+                del self._waiting[bucket]
+                self._turn.remove(bucket)
+            return False
+
+    def release(self) -> None:
+        with self._mutex:
+            if self._free >= self.permits:
+                raise RuntimeError(f"release of an unheld {type(self).__name__}")
+            if not self._turn:
+                self._free += 1
+                return
+            bucket = self._turn.popleft()
+            line = self._waiting[bucket]
+            line.popleft().set()  # the permit passes on, still taken
+            if line:
+                self._turn.append(bucket)
+            else:
+                del self._waiting[bucket]
+
+    def waiting(self) -> int:
+        """Requests waiting for a slot, all keys together."""
+        with self._mutex:
+            return sum(len(line) for line in self._waiting.values())
+
+    def locked(self) -> bool:
+        """Whether no permit is free."""
+        return self._free == 0
+
+
 class FairLock(FairSemaphore):
     """A lock whose waiters get it in arrival order, with a timeout (a
     :class:`FairSemaphore` of one permit)."""
@@ -130,6 +205,7 @@ class KeyQueues:
             "samples": settings.max_pending_samples_per_key,
             "edits": settings.max_pending_edits_per_key,
             "trajectories": settings.max_pending_trajectories_per_key,
+            "best_controls": settings.max_pending_best_controls_per_key,
         }
         self.lock_wait_s = settings.model_lock_wait_s
         self._counts: dict[tuple[str, str], int] = {}
@@ -143,10 +219,17 @@ class KeyQueues:
         self.trajectory_limiter = CapacityLimiter(
             max(1, min(keys * self.limits["trajectories"], MAX_POOL_THREADS))
         )
+        self.best_controls_limiter = CapacityLimiter(
+            max(1, min(keys * self.limits["best_controls"], MAX_POOL_THREADS))
+        )
 
     def pool(self, kind: str) -> CapacityLimiter:
         """The thread pool ``kind``'s work runs in."""
-        return self.trajectory_limiter if kind == "trajectories" else self.limiter
+        if kind == "trajectories":
+            return self.trajectory_limiter
+        if kind == "best_controls":
+            return self.best_controls_limiter
+        return self.limiter
 
     def in_progress(self, kind: str, key: str | None) -> int:
         with self._lock:
