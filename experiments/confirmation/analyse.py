@@ -25,6 +25,8 @@ from experiments.confirmation.queue import (
 
 ALPHA = 0.05
 OURS = "duo"
+#: the protocol's commit: every run must execute exactly this code
+PROTOCOL_COMMIT = "06a0a28"
 LABELS = (OURS, *BASELINES)
 
 
@@ -80,12 +82,39 @@ def verdicts(ours: list[float], others: dict[str, list[float]]) -> dict[str, dic
     return out
 
 
+def mark_void(runs: list[dict]) -> None:
+    """Set ``void`` (with ``void_reason``) on runs that did not execute the
+    protocol's code: iterations disagreeing on the simulator digest, a
+    ``git describe`` other than exactly the protocol's commit, or a simulator
+    digest different from the other runs'. Void runs are shown, never tested."""
+    digests = [r["sim_digests"][0] for r in runs if len(r.get("sim_digests", [])) == 1]
+    common = max(set(digests), key=digests.count) if digests else None
+    for r in runs:
+        why = []
+        if len(r.get("sim_digests", [])) != 1:
+            why.append("its iterations disagree on the simulator digest")
+        elif common is not None and r["sim_digests"][0] != common:
+            why.append("its simulator digest differs from the other runs'")
+        if r.get("git_describe") != [PROTOCOL_COMMIT]:
+            why.append(f"git describe {r.get('git_describe')} is not [{PROTOCOL_COMMIT!r}]")
+        r["void"] = bool(why)
+        r["void_reason"] = "; ".join(why)
+
+
 def load() -> dict[str, list[dict]]:
-    by_label: dict[str, list[dict]] = {k: [] for k in LABELS}
-    for e in confirm_entries():
-        if e.evals == 2000 and e.result.is_file():
-            by_label[e.label].append(json.loads(e.result.read_text()))
+    """Valid (non-void) runs by label; void runs are under the key ``"void"``."""
+    everything = [json.loads(e.result.read_text()) for e in confirm_entries()
+                  if e.evals == 2000 and e.result.is_file()]
+    mark_void(everything)
+    by_label: dict[str, list[dict]] = {k: [] for k in (*LABELS, "void")}
+    for r in everything:
+        by_label["void" if r["void"] else r["label"]].append(r)
     return by_label
+
+
+def _paper(value) -> float:
+    """A FAILED re-simulation at paper counts as the worst value (-inf)."""
+    return -np.inf if value is None or not np.isfinite(value) else float(value)
 
 
 def _reference_gait() -> dict:
@@ -137,18 +166,22 @@ def _figures(by_label: dict[str, list[dict]], ref: dict) -> None:
 
 def analyse() -> dict:
     by_label = load()
+    void = by_label.pop("void")
     ref = _reference_gait()
     complete = {k: len(v) == len(planned_seeds(k)) for k, v in by_label.items()}
     out: dict = {"reference_gait": ref, "cma_config": chosen_cma(), "complete": complete,
                  "runs": {k: [{"seed": r["seed"], "best_f": r["best_f"],
-                               "best_f_paper": r.get("best_f_paper"), "void": r["void"]}
-                              for r in v] for k, v in by_label.items()}}
+                               "best_f_paper": r.get("best_f_paper")}
+                              for r in v] for k, v in by_label.items()},
+                 "void": [{"name": r["name"], "reason": r["void_reason"]} for r in void]}
     tests: dict = {}
     if all(complete.values()):
         ours = by_label[OURS]
-        for metric in ("best_f", "best_f_paper"):
-            tests[metric] = verdicts([r[metric] for r in ours],
-                                     {k: [r[metric] for r in by_label[k]] for k in BASELINES})
+        tests["best_f"] = verdicts([r["best_f"] for r in ours],
+                                   {k: [r["best_f"] for r in by_label[k]] for k in BASELINES})
+        tests["best_f_paper"] = verdicts(
+            [_paper(r.get("best_f_paper")) for r in ours],
+            {k: [_paper(r.get("best_f_paper")) for r in by_label[k]] for k in BASELINES})
     out["tests"] = tests
     (HERE / "analysis.json").write_text(json.dumps(out, indent=1) + "\n")
     if any(by_label.values()):
@@ -166,12 +199,14 @@ def table(out: dict) -> str:
             lines.append(f"| `{label}` | 0 of {len(planned_seeds(label))} | | | | |")
             continue
         f = [r["best_f"] for r in runs]
-        fp = [r["best_f_paper"] for r in runs]
+        fp = [_paper(r["best_f_paper"]) for r in runs]
         lines.append(
             f"| `{label}` | {len(runs)} of {len(planned_seeds(label))} | "
             + ", ".join(f"{r['seed']}: {v:.4f}" for r, v in zip(runs, f, strict=True))
             + f" | {np.median(f):.4f} | " + ", ".join(f"{v:.4f}" for v in fp)
             + f" | {np.median(fp):.4f} |")
+    for v in out.get("void", []):
+        lines.append(f"| void: `{v['name']}` | | {v['reason']} | | | |")
     ref = out["reference_gait"]
     lines.append(f"| hand-made gait | | {ref['medium40']:.4f} | | {ref['paper']:.4f} | |")
     lines.append("")

@@ -87,3 +87,33 @@ def test_the_screen_rule_picks_the_best_mean_and_breaks_ties_to_the_larger_popul
         e.result.write_text(json.dumps({"best_f": values[e.config][e.seed]}))
     assert q.choose() == "cma_p20_s03"
     assert json.loads((tmp_path / "choice.json").read_text())["chosen"] == "cma_p20_s03"
+
+
+def test_partial_ties_match_the_permutation_test():
+    """With some values tied, the enumeration is the exact conditional test
+    (scipy's permutation_test on scipy's U gives the same p, 0.786 here).
+    Failed with ties counted 0 in U (0.857; checked once)."""
+    from scipy.stats import permutation_test
+
+    a, b = [0.0, 1.0, 3.0, 1.0], [1.0, 3.0, 1.0, 1.0]
+
+    def u(x, y):  # scipy's U (ties count 1/2), independent of the code under test
+        return mannwhitneyu(x, y, alternative="greater").statistic
+
+    want = permutation_test((a, b), u, permutation_type="independent",
+                            alternative="greater", n_resamples=np.inf).pvalue
+    assert an.exact_mw_greater(a, b) == pytest.approx(want, abs=1e-12)
+
+
+def test_runs_off_the_protocols_code_are_void_and_never_tested():
+    """A run whose iterations disagree on the simulator digest, whose digest
+    differs from the others', or whose git describe is not the protocol's
+    commit is void. Fails if any of the three is let through."""
+    ok = {"sim_digests": ["a"], "git_describe": [an.PROTOCOL_COMMIT]}
+    runs = [dict(ok), dict(ok), {"sim_digests": ["a", "b"], "git_describe": ok["git_describe"]},
+            {"sim_digests": ["c"], "git_describe": ok["git_describe"]},
+            {"sim_digests": ["a"], "git_describe": [an.PROTOCOL_COMMIT + "-dirty"]}]
+    an.mark_void(runs)
+    assert [r["void"] for r in runs] == [False, False, True, True, True]
+    assert "disagree" in runs[2]["void_reason"] and "differs" in runs[3]["void_reason"]
+    assert "git describe" in runs[4]["void_reason"]
