@@ -15,12 +15,17 @@ from __future__ import annotations
 import json
 from itertools import combinations
 from math import comb
-from pathlib import Path
 
 import numpy as np
 
 from experiments.confirmation.queue import (
-    BASELINES, HERE, RESULTS, SEEDS_MAIN, SEEDS_OTHER, chosen_cma, confirm_entries,
+    BASELINES,
+    HERE,
+    RESULTS,
+    SEEDS_MAIN,
+    SEEDS_OTHER,
+    chosen_cma,
+    confirm_entries,
 )
 
 ALPHA = 0.05
