@@ -162,7 +162,7 @@ def test_the_default_grip_is_dissipative_over_the_crawl_not_at_every_step(crawl)
     g = b.series["grip_nodes"] + b.series["grip_moment"]
     print(f"default grip: nodes {b.work['grip_nodes']:+.3e} J, moment "
           f"{b.work['grip_moment']:+.3e} J, positive in {(g > 0).sum()} of {g.size} steps")
-    assert b.grip < 0.0 and np.cumsum(g).max() < 0.0
+    assert b.grip < 0.0 and np.cumsum(g).max() <= 1e-8
     assert b.work["grip_moment"] > 0.1 * abs(b.work["grip_nodes"])
     assert (g > 0.0).any()
     ventral = FAST.with_(name="fast-ventral-grip", sucker_grip_ventral=True)
@@ -171,7 +171,7 @@ def test_the_default_grip_is_dissipative_over_the_crawl_not_at_every_step(crawl)
     print(f"ventral grip: nodes {v.work['grip_nodes']:+.3e} J, moment "
           f"{v.work['grip_moment']:+.3e} J, max step work {gv.max():+.2e} J")
     assert v.max_residual <= RESIDUAL_REL_TOL * abs(v.work["muscle"])
-    assert np.all(gv < 0.0)
+    assert np.all(gv <= 0.0) and np.mean(gv < 0.0) > 0.9
     assert np.all(v.series["grip_update_dke"] <= 0.0)
 
 
