@@ -50,7 +50,7 @@ def _wilcoxon_greater(a, b) -> float:
     return float(wilcoxon(d, alternative="greater").pvalue)
 
 
-def edit_search(model, f, u_start, uc, mask, budget, rnd, noise_level, seed):
+def edit_search(model, f, uc, mask, budget, rnd, noise_level, seed):
     """Best-so-far (budget,) of rounds of ``rnd`` edits of the incumbent."""
     best_u, best_y, curve = uc.copy(), -np.inf, []
     for r in range(budget // rnd):
@@ -136,7 +136,7 @@ def main() -> None:
         yc = f(ucs)
         curves = {"edit": [], "cma": []}
         for i in range(len(u0)):
-            ce, _ = edit_search(model, f, u0[i], ucs[i], mask, args.budget, args.round,
+            ce, _ = edit_search(model, f, ucs[i], mask, args.budget, args.round,
                                 args.noise_level, args.seed + i)
             curves["edit"].append(ce)
             curves["cma"].append(cma_search(f, ucs[i], mask, args.budget, args.round,

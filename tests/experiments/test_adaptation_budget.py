@@ -41,7 +41,7 @@ def test_both_searches_hold_the_constraint_and_never_lose_their_best():
         return _f(u)
 
     editor = _Editor()
-    curve, best = edit_search(editor, f, uc, uc, mask, budget=24, rnd=6, noise_level=2, seed=3)
+    curve, best = edit_search(editor, f, uc, mask, budget=24, rnd=6, noise_level=2, seed=3)
     assert curve.shape == (24,) and np.all(np.diff(curve) >= 0)
     assert np.all(best[:4] == -1.0) and len(set(editor.calls)) == 4  # a fresh seed per round
     assert all(np.all(u[:, :4] == -1.0) for u in seen)
