@@ -94,11 +94,13 @@ class BenchmarkObjective(Spec):
 
     kind: Literal["benchmark"] = "benchmark"
     name: Literal[
-        "ackley", "rastrigin", "rosenbrock", "levy", "ackley_sr", "rastrigin_sr", "ackley_dibo"
+        "ackley", "rastrigin", "rosenbrock", "levy", "ackley_sr", "rastrigin_sr", "ackley_dibo",
+        "rastrigin_dibo",
     ] = Field(
         "ackley",
         description="test function; ackley_sr / rastrigin_sr are shifted and rotated (optimum "
-        "off-centre, seeded by instance), ackley_dibo is Ackley on DiBO's domain [-5, 10]^d",
+        "off-centre, seeded by instance), ackley_dibo / rastrigin_dibo are Ackley / Rastrigin on "
+        "DiBO's domains [-5, 10]^d / [-5, 5]^d",
     )
     dim: int = Field(8, ge=1, le=10_000, description="dimension d")
     instance: int = Field(

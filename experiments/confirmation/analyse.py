@@ -7,7 +7,9 @@ Reads ``results/*.json`` (written by the queue as each run ends), writes
 exact Mann–Whitney p-values, the best controls' f at ``paper``), the figures
 ``best_vs_evals.png`` and ``best_vs_wall.png``, and ``analysis.json``.
 A comparison whose seeds are not all in is shown as incomplete, without a
-test (the protocol allows no interim test).
+test (the protocol allows no interim test). The DiBO-protocol part
+(``results/dibo_protocol/*.json``) gets its own table and tests, per function,
+in ``analysis_dibo.json`` and between README's ``dibo`` markers.
 """
 
 from __future__ import annotations
@@ -20,12 +22,15 @@ import numpy as np
 
 from experiments.confirmation.queue import (
     BASELINES,
+    DIBO_FUNCTIONS,
+    DIBO_LABELS,
     HERE,
     RESULTS,
     SEEDS_MAIN,
     SEEDS_OTHER,
     chosen_cma,
     confirm_entries,
+    dibo_entries,
 )
 
 ALPHA = 0.05
@@ -33,6 +38,12 @@ OURS = "duo"
 #: the protocol's commit: every run must execute exactly this code
 PROTOCOL_COMMIT = "06a0a28"
 LABELS = (OURS, *BASELINES)
+#: the commit that pinned the DiBO-protocol part (its runs execute exactly this code)
+DIBO_COMMIT: str | None = None
+DIBO_BASELINES = tuple(k for k in DIBO_LABELS if k != OURS)
+#: DiBO's published best at 10,000 evaluations (umkiyoung/DiBO, baselines/plot.ipynb,
+#: mean over seeds 0-3; experiments/dibo_protocol/README.md)
+DIBO_PUBLISHED = {"ackley": -0.64, "rastrigin": -586.0}
 
 
 def planned_seeds(label: str) -> tuple[int, ...]:
@@ -87,7 +98,7 @@ def verdicts(ours: list[float], others: dict[str, list[float]]) -> dict[str, dic
     return out
 
 
-def mark_void(runs: list[dict]) -> None:
+def mark_void(runs: list[dict], commit: str | None = PROTOCOL_COMMIT) -> None:
     """Set ``void`` (with ``void_reason``) on runs that did not execute the
     protocol's code: iterations disagreeing on the simulator digest, a
     ``git describe`` other than exactly the protocol's commit, or a simulator
@@ -100,8 +111,8 @@ def mark_void(runs: list[dict]) -> None:
             why.append("its iterations disagree on the simulator digest")
         elif common is not None and r["sim_digests"][0] != common:
             why.append("its simulator digest differs from the other runs'")
-        if r.get("git_describe") != [PROTOCOL_COMMIT]:
-            why.append(f"git describe {r.get('git_describe')} is not [{PROTOCOL_COMMIT!r}]")
+        if r.get("git_describe") != [commit]:
+            why.append(f"git describe {r.get('git_describe')} is not [{commit!r}]")
         r["void"] = bool(why)
         r["void_reason"] = "; ".join(why)
 
@@ -229,16 +240,75 @@ def table(out: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_readme_table(out: dict) -> None:
+def analyse_dibo() -> dict:
+    """The DiBO-protocol part: per function, our DUO against each of
+    ``DIBO_BASELINES`` (Holm over those three), best f at 10,000 evaluations."""
+    everything = [json.loads(e.result.read_text()) for e in dibo_entries()
+                  if e.result.is_file()]
+    mark_void(everything, DIBO_COMMIT)
+    out: dict = {"commit": DIBO_COMMIT, "published_dibo": DIBO_PUBLISHED, "functions": {},
+                 "void": [{"name": r["name"], "reason": r["void_reason"]}
+                          for r in everything if r["void"]]}
+    for fn in DIBO_FUNCTIONS:
+        runs = {k: sorted(({"seed": r["seed"], "best_f": r["best_f"]} for r in everything
+                           if not r["void"] and r["label"] == k
+                           and r["name"].startswith(f"dibo-{k}-{fn}-")),
+                          key=lambda r: r["seed"])
+                for k in DIBO_LABELS}
+        complete = {k: len(v) == len(SEEDS_OTHER) for k, v in runs.items()}
+        tests = {}
+        if all(complete.values()):
+            tests = verdicts([r["best_f"] for r in runs[OURS]],
+                             {k: [r["best_f"] for r in runs[k]] for k in DIBO_BASELINES})
+        dibo = [r["best_f"] for r in runs["dibo_faithful"]]
+        goal = (None if not complete["dibo_faithful"]
+                else bool(np.median(dibo) >= 2.0 * DIBO_PUBLISHED[fn]))
+        out["functions"][fn] = {"runs": runs, "complete": complete, "tests": tests,
+                                "dibo_within_2x_of_published": goal}
+    (HERE / "analysis_dibo.json").write_text(json.dumps(out, indent=1) + "\n")
+    return out
+
+
+def table_dibo(out: dict) -> str:
+    """The DiBO-protocol part's pre-registered table (markdown)."""
+    lines = ["| function | method | seeds in | best f at 10,000 per seed | median |",
+             "|---|---|---|---|---|"]
+    for fn, part in out["functions"].items():
+        for label in DIBO_LABELS:
+            runs = part["runs"][label]
+            vals = ", ".join(f"{r['seed']}: {r['best_f']:.4g}" for r in runs)
+            med = f"{np.median([r['best_f'] for r in runs]):.4g}" if runs else ""
+            lines.append(f"| {fn}-200 | `{label}` | {len(runs)} of {len(SEEDS_OTHER)} | {vals} "
+                         f"| {med} |")
+        lines.append(f"| {fn}-200 | DiBO, published | | | {out['published_dibo'][fn]:g} |")
+    for v in out.get("void", []):
+        lines.append(f"| void: `{v['name']}` | | | {v['reason']} | |")
+    lines.append("")
+    for fn, part in out["functions"].items():
+        if part["tests"]:
+            lines += [f"| {fn}-200: ours against | p (Holm) | verdict |", "|---|---|---|"]
+            lines += [f"| `{k}` | {t['p_holm']:.4g} | {t['verdict']} |"
+                      for k, t in part["tests"].items()]
+            lines.append("")
+        else:
+            missing = [k for k, done in part["complete"].items() if not done]
+            lines.append(f"**{fn}-200 incomplete** (no test before every seed is in): "
+                         + ", ".join(f"`{k}`" for k in missing) + " still running or queued.")
+            lines.append("")
+    return "\n".join(lines)
+
+
+def write_readme_table(out: dict, marker: str = "table", render=table) -> None:
     path = HERE / "README.md"
-    begin, end = "<!-- table:begin -->", "<!-- table:end -->"
+    begin, end = f"<!-- {marker}:begin -->", f"<!-- {marker}:end -->"
     text = path.read_text()
     head, rest = text.split(begin, 1)
     _, tail = rest.split(end, 1)
-    path.write_text(f"{head}{begin}\n{table(out)}{end}{tail}")
+    path.write_text(f"{head}{begin}\n{render(out)}{end}{tail}")
 
 
 def main() -> None:
     out = analyse()
     write_readme_table(out)
+    write_readme_table(analyse_dibo(), "dibo", table_dibo)
     print(json.dumps({k: v for k, v in out.items() if k != "runs"}, indent=1))

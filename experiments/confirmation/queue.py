@@ -2,15 +2,17 @@
 
     python -m experiments.confirmation.queue screen     # the CMA-ES development screen
     python -m experiments.confirmation.queue confirm    # the confirmation runs, in order
+    python -m experiments.confirmation.queue dibo       # the DiBO-protocol part, in order
     python -m experiments.confirmation.queue extract NAME   # one finished run's result file
     python -m experiments.confirmation.queue analyse    # README table + figures
 
 Each run is a plain ``duo run`` (started, or resumed after an interruption,
 through ``deploy/resume_or_start.py``) with its store under
 ``runs/confirmation/NAME`` (ignored by git). When it is COMPLETE its result
-file ``results/NAME.json`` (or ``screen/NAME.json``) is written: the best so
-far after every evaluation in proposal order, the wall clock and optimizer
-times per iteration, the best control and its f re-simulated at ``paper``.
+file ``results/NAME.json`` (``screen/NAME.json``, ``results/dibo_protocol/NAME.json``)
+is written: the best so far after every evaluation in proposal order, the wall
+clock and optimizer times per iteration, the best control and (octopus
+confirmation runs) its f re-simulated at ``paper``.
 A run whose result file exists is skipped, so the queue can be stopped and
 started again at any time (the work spans sessions).
 """
@@ -42,6 +44,9 @@ POPULATION = {"cma_p100_s03": 100, "cma_p20_s03": 20, "cma_p20_s05": 20}
 BASELINES = ("duo_paper", "cma", "dibo_faithful", "diffbbo", "random")
 SEEDS_MAIN = tuple(range(100, 108))
 SEEDS_OTHER = tuple(range(100, 104))
+#: the DiBO-protocol part: its functions (config suffixes) and methods, in run order
+DIBO_FUNCTIONS = ("ackley", "rastrigin")
+DIBO_LABELS = ("cma", "duo", "duo_paper", "dibo_faithful")
 
 
 @dataclass(frozen=True)
@@ -53,15 +58,20 @@ class Entry:
     seed: int
     screen: bool = False  # a development-screen run (medium, in-process)
     evals: int = 2000
+    function: str | None = None  # the DiBO-protocol part: "ackley" or "rastrigin"
 
     @property
     def name(self) -> str:
+        if self.function is not None:
+            return f"dibo-{self.label}-{self.function}-s{self.seed}"
         tag = self.config if self.screen else self.label
         extra = "" if self.evals == 2000 else f"-{self.evals}"
         return f"{'screen' if self.screen else 'confirm'}-{tag}{extra}-s{self.seed}"
 
     @property
     def result(self) -> Path:
+        if self.function is not None:
+            return RESULTS / "dibo_protocol" / f"{self.name}.json"
         return (SCREEN if self.screen else RESULTS) / f"{self.name}.json"
 
 
@@ -81,6 +91,13 @@ def confirm_entries() -> list[Entry]:
     return out
 
 
+def dibo_entries() -> list[Entry]:
+    """The DiBO-protocol part (PROTOCOL.md's amendment): seed by seed, both
+    functions, the four methods; 10,000 evaluations each, as configured."""
+    return [Entry(label, f"dibo_protocol/{label}_{fn}", s, evals=10_000, function=fn)
+            for s in SEEDS_OTHER for fn in DIBO_FUNCTIONS for label in DIBO_LABELS]
+
+
 def chosen_cma() -> str | None:
     """The screen's choice (a config name), or None before the screen is done."""
     if not CHOICE.is_file():
@@ -90,7 +107,7 @@ def chosen_cma() -> str | None:
 
 def _config_file(entry: Entry) -> Path:
     name = entry.config
-    if name == "cma":
+    if name == "cma" and entry.function is None:
         name = chosen_cma()
         if name is None:
             raise RuntimeError("the CMA-ES screen has not chosen yet")
@@ -98,12 +115,12 @@ def _config_file(entry: Entry) -> Path:
 
 
 def _budget_overrides(entry: Entry, config: Path) -> list[str]:
-    """``--set`` items that stretch a 2,000-evaluation config to ``entry.evals``."""
-    if entry.evals == 2000:
-        return []
+    """``--set`` items that stretch a config's budget to ``entry.evals``."""
     from coordinator.config import load_config
 
     b = load_config(config).budget
+    if entry.evals == b.total_evals:
+        return []
     extra = entry.evals - b.total_evals
     if extra % b.evals_per_iteration:
         raise ValueError(f"{entry.evals} is not reachable in batches of {b.evals_per_iteration}")
@@ -198,7 +215,7 @@ def extract(entry: Entry) -> dict:
         "sim_digests": digests, "git_describe": sorted({r[8] for r in its if r[8]}),
         "void": len(digests) > 1,
     }
-    if not entry.screen:
+    if not entry.screen and entry.function is None:
         c0 = time.process_time()
         out["best_f_paper"] = _paper_f(u_best, _config_file(entry))
         out["paper_cpu_s"] = time.process_time() - c0
@@ -246,7 +263,7 @@ def choose() -> str | None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("what", choices=["screen", "confirm", "extract", "analyse"])
+    ap.add_argument("what", choices=["screen", "confirm", "dibo", "extract", "analyse"])
     ap.add_argument("name", nargs="?", help="extract: the run's name")
     ap.add_argument("--only", default=None, help="confirm: comma-separated labels to run")
     args = ap.parse_args()
@@ -256,13 +273,19 @@ def main() -> None:
         analyse()
         return
     if args.what == "extract":
-        match = [e for e in screen_entries() + confirm_entries() if e.name == args.name]
+        match = [e for e in screen_entries() + confirm_entries() + dibo_entries()
+                 if e.name == args.name]
         if not match:
             raise SystemExit(f"no queue entry named {args.name!r}")
         print(json.dumps({k: v for k, v in extract(match[0]).items()
                           if k not in ("best_so_far", "best_u", "iterations", "config")}))
         return
     log = sys.stdout
+    if args.what == "dibo":
+        for e in dibo_entries():
+            if args.only is None or e.label in args.only.split(","):
+                run(e, log)
+        return
     if args.what == "screen":
         for e in screen_entries():
             run(e, log)

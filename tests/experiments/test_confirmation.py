@@ -117,3 +117,61 @@ def test_runs_off_the_protocols_code_are_void_and_never_tested():
     assert [r["void"] for r in runs] == [False, False, True, True, True]
     assert "disagree" in runs[2]["void_reason"] and "differs" in runs[3]["void_reason"]
     assert "git describe" in runs[4]["void_reason"]
+
+
+def test_the_dibo_part_runs_four_fresh_seeds_of_four_methods_on_both_functions():
+    """The pinned DiBO-protocol part: seeds 100-103, both functions, the four
+    methods, 10,000 evaluations of the configured 200-d function in-process,
+    with no ``--set`` besides seed and name (the configs are the protocol)."""
+    from coordinator.config import load_config
+
+    entries = q.dibo_entries()
+    assert len(entries) == 4 * 2 * 4 and len({e.name for e in entries}) == len(entries)
+    assert {e.seed for e in entries} == set(q.SEEDS_OTHER)
+    assert not {e.seed for e in entries} & set(q.DEV_SEEDS)
+    functions = {"ackley": "ackley_dibo", "rastrigin": "rastrigin_dibo"}
+    for e in entries:
+        cfg = load_config(q._config_file(e))
+        assert (cfg.objective.kind, cfg.objective.name, cfg.objective.dim) == (
+            "benchmark", functions[e.function], 200)
+        assert cfg.optimizer.method == e.label and cfg.budget.total_evals == 10_000
+        assert cfg.dispatch.backend == "inprocess"
+        sets = [s for s in q.command(e) if "=" in s and not s.startswith("/")]
+        assert sorted(sets) == sorted([f"seed={e.seed}", f"name={e.name}"])
+        assert e.result.parent.name == "dibo_protocol"
+    # DiBO's buffer is the authors' per function
+    buffers = {e.function: load_config(q._config_file(e)).optimizer.options["buffer_size"]
+               for e in entries if e.label == "dibo_faithful"}
+    assert buffers == {"ackley": 500, "rastrigin": 1000}
+
+
+def test_the_dibo_analysis_tests_only_complete_families_and_voids_other_code(
+        tmp_path, monkeypatch):
+    """Per function, Holm over the three baselines once every seed is in;
+    a run from another commit is void. Fails if a partial family is tested or
+    a run off the pinned commit is counted."""
+    monkeypatch.setattr(q, "RESULTS", tmp_path)
+    monkeypatch.setattr(an, "HERE", tmp_path)
+    monkeypatch.setattr(an, "DIBO_COMMIT", "abc1234")
+    for e in q.dibo_entries():
+        if e.function == "rastrigin" and e.label == "cma" and e.seed == 103:
+            continue  # rastrigin's family stays incomplete
+        best = {"duo": 1.0, "cma": 0.0, "duo_paper": 0.5, "dibo_faithful": -2.0}[e.label]
+        off = e.function == "rastrigin" and e.seed == 100 and e.label == "duo_paper"
+        e.result.parent.mkdir(parents=True, exist_ok=True)
+        e.result.write_text(json.dumps({
+            "name": e.name, "label": e.label, "seed": e.seed,
+            "best_f": best + 0.01 * (e.seed - 100),
+            "sim_digests": ["d"], "git_describe": ["fff0000" if off else "abc1234"]}))
+    out = an.analyse_dibo()
+    ack, ras = out["functions"]["ackley"], out["functions"]["rastrigin"]
+    assert [v["name"] for v in out["void"]] == ["dibo-duo_paper-rastrigin-s100"]
+    assert all(ack["complete"].values()) and not ras["tests"]
+    assert not ras["complete"]["cma"] and not ras["complete"]["duo_paper"]
+    # 4 against 4, fully separated: p = 1/70 each, Holm 3/70 for all three
+    assert {k: t["verdict"] for k, t in ack["tests"].items()} == {
+        "cma": "win", "duo_paper": "win", "dibo_faithful": "win"}
+    assert max(t["p_holm"] for t in ack["tests"].values()) == pytest.approx(3 / 70)
+    assert ack["dibo_within_2x_of_published"] is False  # -1.985 against -0.64
+    text = an.table_dibo(out)
+    assert "rastrigin-200 incomplete" in text and "ackley-200: ours against" in text
