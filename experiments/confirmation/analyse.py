@@ -39,7 +39,7 @@ OURS = "duo"
 PROTOCOL_COMMIT = "06a0a28"
 LABELS = (OURS, *BASELINES)
 #: the commit that pinned the DiBO-protocol part (its runs execute exactly this code)
-DIBO_COMMIT: str | None = None
+DIBO_COMMIT: str | None = "9e8769b"
 DIBO_BASELINES = tuple(k for k in DIBO_LABELS if k != OURS)
 #: DiBO's published best at 10,000 evaluations (umkiyoung/DiBO, baselines/plot.ipynb,
 #: mean over seeds 0-3; experiments/dibo_protocol/README.md)
