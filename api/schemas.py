@@ -417,8 +417,12 @@ class IterationVersions(Strict):
 
     package_version: str | None = Field(description="the duo-cyberoctopus package version")
     sim_digest: str | None = Field(description="SHA-256 of the simulator's sources (sim/)")
-    git_describe: str | None = Field(description="`git describe --dirty` of the checkout")
-    deps_digest: str | None = Field(description="digest of the installed dependencies' versions")
+    git_describe: str | None = Field(
+        description="`git describe --dirty` of the checkout; null unless the key is one of "
+        "the server's admin keys (DUO_API_ADMIN_KEYS)")
+    deps_digest: str | None = Field(
+        description="digest of the installed dependencies' versions; null unless the key "
+        "is one of the server's admin keys")
 
 
 class IterationStats(Strict):

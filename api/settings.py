@@ -150,6 +150,13 @@ class ApiSettings(BaseSettings):
     control, 20x ``medium``); in production mode no other key may, in
     development mode (loopback only) every accepted key may."""
 
+    admin_keys: Annotated[tuple[SecretStr, ...], NoDecode] = ()
+    """Keys that see a run's build details in ``GET /v1/runs/{run}`` (each
+    iteration's ``git describe`` and dependency digest, which tell an attacker
+    which commit and which dependency versions to look up); in production mode
+    every other key gets null for them, in development mode (loopback only)
+    every accepted key sees them."""
+
     max_eval_cost: float = Field(400.0, gt=0.0, le=1e6)
     """Largest cost of one evaluation job, in ``medium``-control equivalents:
     controls x (elements x time steps of the preset) / (those of ``medium``).
@@ -191,7 +198,7 @@ class ApiSettings(BaseSettings):
             sources.append(TomlConfigSettingsSource(settings_cls, toml_file=Path(path)))
         return tuple(sources)
 
-    @field_validator("api_keys", "paper_keys", "serve_runs", "serve_models", mode="before")
+    @field_validator("api_keys", "paper_keys", "admin_keys", "serve_runs", "serve_models", mode="before")
     @classmethod
     def _split_commas(cls, value: object) -> object:
         if isinstance(value, str):
@@ -220,6 +227,12 @@ class ApiSettings(BaseSettings):
         if self.mode == "development":
             return True
         return key_matches(key, tuple(k.get_secret_value() for k in self.paper_keys))
+
+    def may_see_build(self, key: str) -> bool:
+        """Whether ``key`` may see the build details of a run (``admin_keys``)."""
+        if self.mode == "development":
+            return True
+        return key_matches(key, tuple(k.get_secret_value() for k in self.admin_keys))
 
     def accepted_keys(self) -> tuple[str, ...]:
         """The keys a request may present: the configured ones, else the dev key."""

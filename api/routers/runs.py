@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Path
 
 from api import schemas
-from api.deps import ServicesDep, require_api_key
+from api.deps import ApiKeyDep, ServicesDep, SettingsDep, require_api_key
 from api.errors import NotReady
 from api.routers._responses import problems
 
@@ -17,6 +17,9 @@ router = APIRouter(
     dependencies=[Depends(require_api_key)],
     responses=problems(401, 404, 503),
 )
+
+#: the fields of an iteration's versions shown to admin keys only
+BUILD_DETAILS = ("git_describe", "deps_digest")
 
 RunName = Annotated[str, Path(min_length=1, max_length=200)]
 
@@ -33,5 +36,19 @@ def list_runs(services: ServicesDep) -> schemas.RunList:
 
 
 @router.get("/{run}", response_model=schemas.RunDetail, summary="One run's progress and iterations")
-def get_run(run: RunName, services: ServicesDep) -> schemas.RunDetail:
-    return _catalog(services).run(run)
+def get_run(
+    run: RunName, services: ServicesDep, settings: SettingsDep, key: ApiKeyDep
+) -> schemas.RunDetail:
+    """Its summary and every iteration's statistics, timings and code versions.
+    The build details of the versions (``git_describe``, ``deps_digest``) are
+    shown to the keys of ``admin_keys`` only (every key in development mode);
+    other keys get null for them."""
+    detail = _catalog(services).run(run)
+    if settings.may_see_build(key):
+        return detail
+    return detail.model_copy(update={"iterations": [
+        i if i.versions is None else i.model_copy(update={
+            "versions": i.versions.model_copy(update=dict.fromkeys(BUILD_DETAILS))})
+        for i in detail.iterations
+    ]})
+

@@ -2,7 +2,8 @@
 process (TestClient): ``GET /v1/best-controls/{run}`` of a run in the store is
 kept per run and reused until the run's evaluations change, for a bounded
 number of runs (the loads of the run's evaluations are counted); ``GET
-/v1/runs/{run}`` shows each iteration's code versions.
+/v1/runs/{run}`` shows each iteration's code versions (their build details,
+over real HTTP, to admin keys only).
 """
 
 from __future__ import annotations
@@ -287,3 +288,45 @@ def test_not_found_answers_name_no_filesystem_path(served, tmp_path):
         assert str(tmp_path) not in detail and "/" not in detail.split("'nope'")[1]
     assert str(tmp_path) not in StoreCatalog(tmp_path / "runs")._no_paths(
         f"no run 'x' in {tmp_path / 'runs' / 'store.db'}; hint")
+
+
+def test_build_details_of_a_run_are_for_admin_keys_only(tmp_path):
+    """Over real HTTP to a production-mode server with a plain key and an
+    admin key (``admin_keys``): ``GET /v1/runs/{run}`` shows the admin key
+    each iteration's ``git_describe`` and ``deps_digest`` as stored, and the
+    plain key null for both, with the package version and the simulator
+    digest (and everything else) the same for both. An iteration stored
+    without versions is null for both.
+
+    Failed with the route answering every key the admin's view (the
+    ``may_see_build`` check removed): the plain key got
+    ``v0.9.1-3-gabcdef0-dirty``."""
+    from api.server import serve_in_thread
+
+    root = tmp_path / "runs"
+    with Store(root, create=True) as store:
+        _run(store, root, "r1")
+        _add(store, "r1", 0, [0.1, 0.5])
+        made_with = {"package_version": "0.9.1", "sim_digest": "a" * 64,
+                     "git_describe": "v0.9.1-3-gabcdef0-dirty", "deps_digest": "b" * 64}
+        store.set_iteration_versions("r1", 0, made_with)
+        _add(store, "r1", 1, [0.2])
+    settings = ApiSettings(mode="production", api_keys=(KEY, OTHER), admin_keys=(OTHER,),
+                           runs_dir=root)
+    services = Services(models=ModelRegistry(), catalog=StoreCatalog(root), jobs=None)
+    with serve_in_thread(create_app(settings, services)) as url:
+        plain = httpx.get(f"{url}/v1/runs/r1", headers={"X-API-Key": KEY}, timeout=30)
+        admin = httpx.get(f"{url}/v1/runs/r1", headers={"X-API-Key": OTHER}, timeout=30)
+    services.close()
+    assert plain.status_code == 200 and admin.status_code == 200, (plain.text, admin.text)
+    mine, theirs = plain.json(), admin.json()
+    assert theirs["iterations"][0]["versions"] == made_with
+    assert mine["iterations"][0]["versions"] == {
+        **made_with, "git_describe": None, "deps_digest": None}
+    assert "abcdef0" not in plain.text and "b" * 64 not in plain.text
+    assert [i["versions"] for i in mine["iterations"][1:]] == [None]
+    assert [i["versions"] for i in theirs["iterations"][1:]] == [None]
+    for view in (mine, theirs):
+        for it in view["iterations"]:
+            it.pop("versions")
+    assert mine == theirs
