@@ -10,6 +10,7 @@ the deployment may lower them further in :class:`api.settings.ApiSettings`.
 from __future__ import annotations
 
 from datetime import datetime
+from itertools import islice
 from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
@@ -44,6 +45,7 @@ Control = Annotated[
     Field(
         min_length=DIM,
         max_length=DIM,
+        fail_fast=True,
         description=f"flat control, {DIM} values in [-1, 1], arm-major",
     ),
 ]
@@ -81,6 +83,19 @@ NOT_BOTH_TARGETS = {"not": _given("target", "target_fraction")}
 class Strict(BaseModel):
     # strict: no coercion (false is not a seed, "3" is not a count)
     model_config = ConfigDict(extra="forbid", strict=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _not_too_many_fields(cls, data: Any) -> Any:
+        # one error, not one per unknown field: a body of 200,000 unknown keys
+        # cost pydantic 2 s to list them all (on the event loop); the lists
+        # stop at their first bad item (``fail_fast``) for the same reason
+        if isinstance(data, dict) and len(data) > len(cls.model_fields):
+            first = islice(data, len(cls.model_fields) + 3)
+            unknown = [repr(str(k)[:32]) for k in first if k not in cls.model_fields][:3]
+            raise ValueError(f"{len(data)} fields, at most {len(cls.model_fields)} are "
+                             f"known; unknown ones include {', '.join(unknown)}")
+        return data
 
 
 # --- health and models -------------------------------------------------------
@@ -216,6 +231,7 @@ class ChannelConstraint(Strict):
         Field(
             min_length=1,
             max_length=DIM,
+            fail_fast=True,
             description=f"channel indices, names or patterns; at most {MAX_PATTERNS} patterns "
             f"(strings with one of {GLOB_CHARS}), each at most {MAX_CHANNEL_TEXT} characters",
             # the pattern count in JSON Schema (2020-12): strings with a glob character
@@ -261,9 +277,11 @@ class EditRequest(Strict):
     overriding earlier ones on the same channel).
     """
 
-    controls: Annotated[list[Control], Field(min_length=1, max_length=MAX_BATCH)]
+    controls: Annotated[list[Control], Field(min_length=1, max_length=MAX_BATCH, fail_fast=True)]
     preset: ConstraintPreset | None = None
-    constraints: Annotated[list[ChannelConstraint], Field(max_length=MAX_CONSTRAINTS)] | None = None
+    constraints: Annotated[
+        list[ChannelConstraint], Field(max_length=MAX_CONSTRAINTS, fail_fast=True)
+    ] | None = None
     target: Target | None = Field(
         None, description="target objective of the edit; default the run's y_max"
     )
@@ -333,7 +351,7 @@ class Modifiers(Strict):
     muscle_scale: Annotated[float, Field(ge=0.0, le=2.0)] = 1.0
     suction_scale: Annotated[float, Field(ge=0.0, le=2.0)] = 1.0
     disabled_arms: Annotated[
-        list[Annotated[int, Field(ge=1, le=N_ARMS)]], Field(max_length=N_ARMS)
+        list[Annotated[int, Field(ge=1, le=N_ARMS)]], Field(max_length=N_ARMS, fail_fast=True)
     ] = []
     friction: Annotated[float, Field(gt=0.0, le=10.0)] | None = Field(
         None, description="scale of the floor's friction coefficients; default nominal"
@@ -341,7 +359,7 @@ class Modifiers(Strict):
 
 
 class EvaluateRequest(Strict):
-    controls: Annotated[list[Control], Field(min_length=1, max_length=MAX_BATCH)]
+    controls: Annotated[list[Control], Field(min_length=1, max_length=MAX_BATCH, fail_fast=True)]
     modifiers: Modifiers | None = None
     sim_preset: Literal["fast", "medium", "medium40", "paper"] | None = Field(
         None, description="simulator fidelity; default: the served run's, else fast"
@@ -485,7 +503,8 @@ class TrajectoryRequest(Strict):
     server's ``max_eval_cost``.
     """
 
-    controls: Annotated[list[Control], Field(min_length=1, max_length=MAX_TRAJECTORY_CONTROLS)]
+    controls: Annotated[list[Control], Field(min_length=1, max_length=MAX_TRAJECTORY_CONTROLS,
+                                             fail_fast=True)]
     direction_deg: Finite = Field(
         0.0, ge=-360.0, le=360.0, description="commanded crawling direction [deg]"
     )

@@ -198,7 +198,8 @@ class ApiSettings(BaseSettings):
             sources.append(TomlConfigSettingsSource(settings_cls, toml_file=Path(path)))
         return tuple(sources)
 
-    @field_validator("api_keys", "paper_keys", "admin_keys", "serve_runs", "serve_models", mode="before")
+    @field_validator("api_keys", "paper_keys", "admin_keys", "serve_runs", "serve_models",
+                     mode="before")
     @classmethod
     def _split_commas(cls, value: object) -> object:
         if isinstance(value, str):

@@ -1,8 +1,9 @@
 """Abuse over real HTTP: ``duo serve`` in a subprocess (uvicorn with the
 settings' connection limits and timeouts) against slow, keyless and oversized
 clients on raw sockets, an in-process check of the cost of a huge channel
-pattern, and health and readiness with 70 samples and edits queued (per-key
-limits over HTTP). Each test notes the broken variant it was run against and failed on.
+pattern, health while big bodies are decoded, and health and readiness with
+70 samples and edits queued (per-key limits over HTTP). Each test notes the
+broken variant it was run against and failed on.
 """
 
 from __future__ import annotations
@@ -433,3 +434,68 @@ def test_health_and_ready_answer_fast_with_70_requests_queued(served_shipped):
     for key in KEYS[:3]:
         assert codes[key] == [200] * 2 * PER_KEY, codes[key]
     assert sorted(codes[KEYS[3]]) == [200] * PER_KEY + [429] * 4, codes[KEYS[3]]
+
+
+# --- big bodies: decoded off the event loop, in pieces of bounded work ---
+
+def _long_number_edit() -> bytes:
+    """A valid edit of 1024 controls whose values have 56 digits: 13.3 MB (the
+    body limit is 16 MB), for a run that is not served (404 once decoded and
+    validated, so no model work follows)."""
+    row = "[" + ",".join(["-0.12345678901234567890123456789012345678901234567890123456"] * 216)
+    return ('{"run": "not-served", "preset": "arms_1357_off", "controls": ['
+            + ",".join([row + "]"] * 1024) + "]}").encode()
+
+
+def _many_keys() -> bytes:
+    """1,000,000 keys (13.9 MB): the C decoder took 2.5 s over it, pydantic 8 s
+    to list its unknown fields; now refused at its 65th key."""
+    return json.dumps({f"k{i}": 0 for i in range(1_000_000)}).encode()
+
+
+def test_health_answers_fast_while_big_bodies_are_decoded(served):
+    """Two clients send big JSON bodies back to back: a valid 13.3 MB edit
+    (answered 404: it was decoded and validated in full) three times, and a
+    13.9 MB object of a million keys (413 at its 65th key) twice.
+    Meanwhile ``/v1/health`` on new connections answers in under 100 ms (the
+    median of the probes; the slowest under 250 ms).
+
+    Measured (2 shared cores, load average 3-4, 2026-12-24): idle 2-3 ms;
+    while decoding, median 19 ms, slowest 114 ms, 22 probes.
+
+    Failed on two broken variants: (a) every body decoded on the event loop
+    by ``json.loads`` (FastAPI's own way): the slowest probe 2,572 ms (median
+    92), and one edit got 408, its body unread while the loop was held;
+    (b) ``json.loads`` moved into a thread (the naive fix): the C decoder
+    holds the GIL throughout, slowest probe 2,454 ms (median 72). Both
+    answered the million keys 422 after decoding them all."""
+    url, _ = served
+    valid, keys = _long_number_edit(), _many_keys()
+    headers = {"X-API-Key": KEY, "content-type": "application/json"}
+    answers: list[int] = []
+    sending = threading.Event()
+
+    def send(body: bytes, times: int) -> None:
+        with httpx.Client(base_url=url, headers=headers, timeout=120) as client:
+            for _ in range(times):
+                sending.set()
+                answers.append(client.post("/v1/edits", content=body).status_code)
+
+    idle = sorted(_raw_get(f"{url}/v1/health")[1] * 1000 for _ in range(5))
+    with ThreadPoolExecutor(2) as pool:
+        senders = [pool.submit(send, valid, 3), pool.submit(send, keys, 2)]
+        sending.wait(10)
+        probes = []
+        while not all(s.done() for s in senders):
+            probes.append(_raw_get(f"{url}/v1/health"))
+            time.sleep(0.05)
+        for s in senders:
+            s.result()
+    took = sorted(p[1] * 1000 for p in probes)
+    median = took[len(took) // 2]
+    print(f"health idle median {idle[2]:.1f} ms; while {len(valid) / 1e6:.1f} MB and "
+          f"{len(keys) / 1e6:.1f} MB bodies were decoded: {len(probes)} probes, median "
+          f"{median:.1f} ms, slowest {took[-1]:.1f} ms; answers {sorted(answers)}")
+    assert all(p[0] == 200 for p in probes) and len(probes) >= 5, probes
+    assert median < 100 and took[-1] < 250
+    assert sorted(answers) == [404] * 3 + [413] * 2
