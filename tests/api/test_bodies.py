@@ -29,7 +29,7 @@ def test_decode_gives_what_json_loads_gives():
     NaN, big integers, escapes), compact and indented: the same value.
 
     Failed with the flat-array fast path taking any text up to the first
-    ``]`` (``[^\]"]*`` for the characters of numbers): a nested array was
+    closing bracket (not only the characters of numbers): a nested array was
     handed to the C decoder cut short (JSONDecodeError); with the next test
     (3 of its cases differed)."""
     rng = random.Random(1)
