@@ -85,6 +85,13 @@ class Forbidden(ServiceError):
     status, title = 403, "Forbidden"
 
 
+class ClientGone(ServiceError):
+    """The client closed its connection while its request waited; the work was
+    not started. Nobody reads the answer: its status is for the log."""
+
+    status, title = 499, "Client closed request"
+
+
 class Conflict(ServiceError):
     status, title = 409, "Conflict"
 

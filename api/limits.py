@@ -32,17 +32,19 @@ Keys are counted by a digest, never kept as they are.
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import AsyncIterator, Callable, Iterator
+from contextlib import asynccontextmanager, contextmanager
 from typing import Literal
 
 import anyio.to_thread
 from anyio import CapacityLimiter
+from fastapi import Request
 from fastapi.responses import Response
 from pydantic import BaseModel
 
@@ -139,7 +141,11 @@ class KeyRoundRobin:
         self._free = permits
 
     def acquire(self, key: str | None, blocking: bool = True,
-                timeout: float | None = -1) -> bool:
+                timeout: float | None = -1,
+                cancelled: Callable[[], bool] | None = None) -> bool:
+        """Take a slot; False if none came within ``timeout`` or once
+        ``cancelled()`` is true (checked every :data:`CANCEL_POLL_S` while
+        waiting), the waiter then leaving its line."""
         bucket = key_id(key)
         with self._mutex:
             if self._free and not self._turn:
@@ -152,7 +158,7 @@ class KeyRoundRobin:
                 self._waiting[bucket] = deque()
                 self._turn.append(bucket)
             self._waiting[bucket].append(handed)
-        handed.wait(None if timeout is None or timeout < 0 else timeout)
+        _wait(handed, None if timeout is None or timeout < 0 else timeout, cancelled)
         with self._mutex:
             if handed.is_set():  # handed over (perhaps just as the wait timed out)
                 return True
@@ -186,6 +192,25 @@ class KeyRoundRobin:
     def locked(self) -> bool:
         """Whether no permit is free."""
         return self._free == 0
+
+
+#: how often a waiter for a simulator slot checks whether its client has gone [s]
+CANCEL_POLL_S = 0.05
+
+
+def _wait(event: threading.Event, timeout: float | None,
+          cancelled: Callable[[], bool] | None) -> None:
+    """Wait for ``event`` at most ``timeout`` [s] (None: no bound), and no longer
+    once ``cancelled()`` is true."""
+    if cancelled is None:
+        event.wait(timeout)
+        return
+    deadline = None if timeout is None else time.monotonic() + timeout
+    while not cancelled():
+        left = CANCEL_POLL_S if deadline is None else min(CANCEL_POLL_S,
+                                                          deadline - time.monotonic())
+        if left <= 0 or event.wait(left):
+            return
 
 
 class FairLock(FairSemaphore):
@@ -258,6 +283,25 @@ class KeyQueues:
                     self._counts[bucket] = left
                 else:
                     del self._counts[bucket]
+
+
+@asynccontextmanager
+async def client_gone(request: Request) -> AsyncIterator[threading.Event]:
+    """An event set once the client of ``request`` has closed its connection
+    (uvicorn's ``http.disconnect``), for work waiting in a thread to give up;
+    the body must have been read already (the route's model has been)."""
+    gone = threading.Event()
+
+    async def watch() -> None:
+        while (await request.receive())["type"] != "http.disconnect":
+            pass
+        gone.set()
+
+    task = asyncio.get_running_loop().create_task(watch())
+    try:
+        yield gone
+    finally:
+        task.cancel()
 
 
 def retry_after_s(wait_s: float) -> int:

@@ -9,7 +9,9 @@ direction 0, 3 otherwise) at most ``max_eval_cost``, the ``paper`` preset only
 for the keys that may run it, and at most ``eval_workers`` requests
 simulating at once (others wait up to :data:`BUSY_WAIT_S`, then 429; waiting
 requests are served one key at a time in rotation, so one key's requests in
-flight never stand in front of another key's more than one at a time). The
+flight never stand in front of another key's more than one at a time; a
+request whose client closes the connection while it waits leaves the line,
+and is never simulated). The
 route (:mod:`api.routers.studio`) runs :func:`trajectories` in a thread pool
 of its own with at most ``max_pending_trajectories_per_key`` requests per key
 (429 beyond), and serialises the answer (up to about 4 MB) there, off the
@@ -32,7 +34,7 @@ import time
 import numpy as np
 
 from api import schemas
-from api.errors import Forbidden, InvalidRequest, NotFound, TooManyJobs
+from api.errors import ClientGone, Forbidden, InvalidRequest, NotFound, TooManyJobs
 from api.limits import KeyRoundRobin
 from api.service import ModelRegistry, RunCatalog, ServedModel, check_limit, eval_cost
 from api.settings import ApiSettings
@@ -161,9 +163,18 @@ def _guarded_simulate(*args):
 
 
 def trajectories(
-    settings: ApiSettings, model: ServedModel | None, req: schemas.TrajectoryRequest, key: str
+    settings: ApiSettings,
+    model: ServedModel | None,
+    req: schemas.TrajectoryRequest,
+    key: str,
+    gone: threading.Event | None = None,
 ) -> schemas.TrajectoryResponse:
-    """The recorded crawls of ``req.controls`` (see :class:`schemas.TrajectoryRequest`)."""
+    """The recorded crawls of ``req.controls`` (see :class:`schemas.TrajectoryRequest`).
+
+    ``gone`` is set once the client has closed its connection: a request still
+    waiting for a simulator slot then leaves the line and nothing is
+    simulated (:class:`ClientGone`); a simulation that has started runs to
+    its end (compiled code cannot be interrupted)."""
     from sim.control import ELEMENTS
     from sim.objective import DEFAULT_UNITS, LAMBDA, f_value, j_ang, unit_length_m
     from sim.octopus import get_preset
@@ -201,9 +212,14 @@ def trajectories(
     phi = math.radians(req.direction_deg)
     u_rec = None if _canonical(req.direction_deg) else np.clip(direction_control(u, phi), -1, 1)
     slot = _slot(settings.eval_workers)
-    if not slot.acquire(key, timeout=BUSY_WAIT_S):
+    left = "the client closed the connection while the request waited for the simulator"
+    if not slot.acquire(key, timeout=BUSY_WAIT_S, cancelled=gone.is_set if gone else None):
+        if gone is not None and gone.is_set():
+            raise ClientGone(f"{left}; nothing was simulated")
         raise TooManyJobs("the simulator is busy with other trajectories; retry later")
     try:
+        if gone is not None and gone.is_set():  # just as the slot came
+            raise ClientGone(f"{left}; nothing was simulated")
         tic = time.perf_counter()
         rec, canon, bound = _guarded_simulate(u, u_rec, preset, mods)
         wall = time.perf_counter() - tic

@@ -18,7 +18,7 @@ from api.bodies import BoundedJSONRoute
 from api.controls import short
 from api.deps import ApiKeyDep, QueuesDep, ServicesDep, SettingsDep, require_api_key
 from api.errors import InvalidRequest, NotFound
-from api.limits import run_pooled
+from api.limits import client_gone, run_pooled
 from api.routers._responses import problems
 
 router = APIRouter(
@@ -39,6 +39,7 @@ router = APIRouter(
 )
 async def create_trajectories(
     req: schemas.TrajectoryRequest,
+    request: Request,
     settings: SettingsDep,
     services: ServicesDep,
     queues: QueuesDep,
@@ -53,12 +54,14 @@ async def create_trajectories(
     without a paper key; 429 (``Retry-After``) when the key already has
     ``max_pending_trajectories_per_key`` in progress, or while the simulator
     stays busy with other trajectories. Runs in a thread pool of its own,
-    never in the one the other routes share."""
+    never in the one the other routes share. A request whose client closes
+    the connection while it waits for the simulator is never simulated."""
     model = trajectories.resolve_model(services.models, req.run)
-    return await run_pooled(
-        queues, "trajectories", key,
-        lambda: trajectories.trajectories(settings, model, req, key),
-    )
+    async with client_gone(request) as gone:
+        return await run_pooled(
+            queues, "trajectories", key,
+            lambda: trajectories.trajectories(settings, model, req, key, gone),
+        )
 
 
 def _only(*names: str):

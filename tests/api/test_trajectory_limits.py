@@ -60,7 +60,7 @@ class Gate:
         self.started = 0
         self._lock = threading.Lock()
 
-    def __call__(self, settings, model, req, key):
+    def __call__(self, settings, model, req, key, gone=None):
         if key == KEY:
             with self._lock:
                 self.started += 1
@@ -209,7 +209,7 @@ def test_the_trajectory_answer_is_serialised_off_the_event_loop(monkeypatch):
     pool's work): it ran in the ``uvicorn`` thread."""
     RecordingAnswer.threads = []
 
-    def work(settings, model, req, key):
+    def work(settings, model, req, key, gone=None):
         fields = _answer().model_dump()
         fields["modifiers"] = schemas.Modifiers()
         return RecordingAnswer(**fields)
@@ -381,3 +381,62 @@ def test_a_served_models_own_preset_is_simulated_not_fast(monkeypatch):
     paper = schemas.TrajectoryRequest(controls=[[0.0] * 216], sim_preset="paper")
     with pytest.raises(Forbidden, match="fast, medium or medium40"):
         traj_module.trajectories(prod, None, paper, "k" * 16)
+
+
+def test_a_trajectory_whose_client_left_while_queued_is_never_simulated(monkeypatch):
+    """Over real HTTP with the real simulator (``fast``, one control, one
+    simulator slot): request A is simulating (held at its start by the test),
+    request B waits for the slot and its client closes the connection. B
+    leaves the line within 0.5 s (measured 0.05-0.1 s) and is never
+    simulated: once A is let go and answered, request C is simulated next,
+    and the simulator saw A and C only.
+
+    Failed on the code before this change (no watch for the client's
+    disconnect): B stayed in the line until A ended, and was then simulated
+    for nobody (A, B, C)."""
+    real = traj_module._simulate
+    seen: list[float] = []
+    go = threading.Event()
+
+    def spy(u, *args):
+        seen.append(float(u[0, 0]))
+        if len(seen) == 1:
+            assert go.wait(60)
+        return real(u, *args)
+
+    monkeypatch.setattr(traj_module, "_simulate", spy)
+    settings = ApiSettings(api_keys=(KEY, OTHER), eval_workers=1)
+    slot = traj_module._slot(settings.eval_workers)
+    services = fake_services(settings)
+
+    def body(value: float) -> dict:
+        return {**BODY, "controls": [[value] * 216]}
+
+    try:
+        with serve_in_thread(create_app(settings, services)) as url, \
+                ThreadPoolExecutor(1) as pool:
+            a = pool.submit(httpx.post, f"{url}/v1/trajectories", json=body(0.1),
+                            headers={"X-API-Key": KEY}, timeout=120)
+            assert _wait_for(lambda: seen == [0.1], 30), seen
+            host, _, port = url.removeprefix("http://").partition(":")
+            data = json.dumps(body(0.2)).encode()
+            with socket.create_connection((host, int(port))) as sock:
+                sock.sendall(f"POST /v1/trajectories HTTP/1.1\r\nHost: t\r\nX-API-Key: "
+                             f"{OTHER}\r\nContent-Type: application/json\r\nContent-Length: "
+                             f"{len(data)}\r\n\r\n".encode() + data)
+                assert _wait_for(lambda: slot.waiting() == 1, 10)
+            t0 = time.monotonic()
+            left = _wait_for(lambda: slot.waiting() == 0, 0.5)
+            left_s = time.monotonic() - t0
+            go.set()
+            assert a.result(120).status_code == 200
+            c = httpx.post(f"{url}/v1/trajectories", json=body(0.3),
+                           headers={"X-API-Key": OTHER}, timeout=120)
+    finally:
+        go.set()
+        services.jobs.shutdown()
+    print(f"B left the line {left_s * 1000:.0f} ms after its client closed; simulated: {seen}")
+    assert left, "B still waiting 0.5 s after its client closed"
+    assert c.status_code == 200, c.text
+    assert seen == [0.1, 0.3]
+    assert slot.waiting() == 0 and not slot.locked()
