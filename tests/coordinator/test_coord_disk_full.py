@@ -1,7 +1,9 @@
 """A full disk stops `duo run` with a clear message and a recorded status, and
 nothing stored before is lost: ENOSPC injected in process (the checkpoint's
-file write; SQLite's SQLITE_FULL on the store's writes), `duo run` through
-Click's runner, then a resume gives the data of an uninterrupted run."""
+file write; SQLite's SQLITE_FULL on the store's writes), and a real small
+file system (a tmpfs mounted for the test, where the process may mount one)
+filled while the run goes on; `duo run` through Click's runner, then a
+resume gives the data of an uninterrupted run."""
 
 from __future__ import annotations
 
@@ -192,3 +194,106 @@ def test_a_full_store_marks_the_run_interrupted_or_says_it_could_not(
     assert full.reserve_when_full  # the run had its reserve when the disk filled
     done = _check_kept_and_resume(root, run.id, reference)
     assert len(done) == 10
+
+
+# --- a real full file system: a small tmpfs, filled while the run goes on ---
+
+#: the small file system's size: the store, the checkpoints and the 1 MiB
+#: disk reserve fit with room to spare, until the test fills the rest
+SMALL_FS = "8m"
+
+
+@pytest.fixture
+def small_fs(tmp_path):
+    """A folder on a tmpfs of :data:`SMALL_FS`, mounted for the test (skipped
+    where this process may not mount one: it needs root or CAP_SYS_ADMIN)."""
+    import subprocess
+
+    folder = tmp_path / "small"
+    folder.mkdir()
+    try:
+        mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={SMALL_FS}", "tmpfs",
+                                  str(folder)], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired) as err:
+        pytest.skip(f"cannot mount a small tmpfs to fill for real here: {err}")
+    if mounted.returncode != 0:
+        pytest.skip("cannot mount a small tmpfs to fill for real here (needs root or "
+                    f"CAP_SYS_ADMIN): {mounted.stderr.strip() or mounted.returncode}")
+    try:
+        yield folder
+    finally:
+        subprocess.run(["umount", "-l", str(folder)], capture_output=True, timeout=30)
+
+
+def _fill(folder, stop) -> int:
+    """Write ``folder/filler`` until the file system says it is full (or
+    ``stop``); the bytes written."""
+    written, block = 0, b"\0" * 65536
+    with open(folder / "filler", "wb", buffering=0) as fh:
+        while not stop.is_set():
+            try:
+                written += fh.write(block)
+            except OSError as err:
+                assert err.errno in (errno.ENOSPC, errno.EDQUOT), err
+                return written
+    return written
+
+
+def test_a_really_full_file_system_stops_the_run_cleanly(tmp_path, small_fs, reference):
+    """The run's folder on a real 8 MiB tmpfs (mounted for the test; skipped
+    where it cannot be), its objective slowed to 0.2 s per evaluation: once
+    iteration 1 has a stored result, the test fills the file system to its
+    last byte. The kernel's own ENOSPC (or SQLite's SQLITE_FULL) reaches the
+    run: `duo run` exits 1 with one "error: disk full" line, the run is
+    marked FAILED or INTERRUPTED (its disk reserve freed to record that), no
+    temporary checkpoint or reserve is left, every finished evaluation is
+    the reference's; with the filler removed, the resume gives the
+    reference's data.
+
+    Measured: the filler took 6.6 MiB; SQLite's write failed first
+    (SQLITE_FULL), the run was marked INTERRUPTED; 6 s for the test.
+
+    Failed with the disk reserve never made (``DiskReserve.make`` a no-op):
+    the status could not be recorded and the store still said RUNNING."""
+    import sqlite3
+    import threading
+
+    slow = tmp_path / "slow.toml"
+    slow.write_text(CONFIG.replace('dim = 4\n', 'dim = 4\ndelay_s = 0.2\n'))
+    root = small_fs / "runs"
+    stop, filled = threading.Event(), []
+
+    def fill_when_iteration_1_has_a_result() -> None:
+        db = root / "duo.sqlite"
+        while not stop.is_set():
+            try:
+                with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5) as conn:
+                    if conn.execute("SELECT 1 FROM evaluations WHERE iteration = 1 "
+                                    "AND status = 'COMPLETE'").fetchall():
+                        filled.append(_fill(small_fs, stop))
+                        return
+            except sqlite3.OperationalError:
+                pass
+            stop.wait(0.02)
+
+    filler = threading.Thread(target=fill_when_iteration_1_has_a_result, daemon=True)
+    filler.start()
+    try:
+        out = CliRunner().invoke(app, ["run", "--config", str(slow), "--run-dir", str(root),
+                                       "--quiet"])
+    finally:
+        stop.set()
+        filler.join(30)
+    (run,) = list_runs(root)
+    print(f"filled with {filled[0] / 2**20:.1f} MiB; exit {out.exit_code}: {out.output!r}; "
+          f"stored: {run.status} {run.error!r}")
+    assert filled, "the run ended before iteration 1 had a result"
+    assert out.exit_code == 1, out.output
+    assert out.exception is None or isinstance(out.exception, SystemExit), repr(out.exception)
+    assert out.output.startswith("error: disk full: "), out.output
+    assert run.status in ("FAILED", "INTERRUPTED"), (run.status, run.error)
+    assert f"Run {run.id} is marked {run.status}" in out.output
+    assert run.error.startswith("disk full: ")
+    (small_fs / "filler").unlink()
+    done = _check_kept_and_resume(root, run.id, reference)
+    assert len(done) >= 9  # the initial design and iteration 1's first result
