@@ -189,6 +189,45 @@ def test_a_changed_simulator_is_refused_on_resume_unless_accepted(tmp_path, monk
     assert view.version_changes[1][1]["sim_digest"] == "e" * 64
 
 
+def test_a_real_edit_of_a_file_under_sim_refuses_a_real_resume(tmp_path):
+    """A file under sim/ really edited: a copy of the simulator package, first
+    on the path of a real `duo run --resume` process (so the process imports
+    and digests the copy), with a comment appended to one of its files. The
+    unedited copy has the run's digest; edited, the resume is refused (exit 1,
+    the message names ``--accept-code-change``), nothing is written and the
+    run stays INTERRUPTED. (About 5 s: one process start.)
+
+    Failed with check_code_change reduced to ``return []``: the process
+    resumed the run (exit 0, COMPLETE)."""
+    import shutil
+    import subprocess
+    import sys
+
+    from support.coord_support import subprocess_env
+
+    from sim._nbcache import sources_digest
+
+    cfg, run = _interrupted_sim_run(tmp_path / "runs")
+    root = tmp_path / "runs"
+    before = (root / run.id / "versions.json").read_text()
+    src = tmp_path / "src"
+    shutil.copytree(versions.sim_sources_dir(), src / "sim",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    assert sources_digest(src / "sim") == versions.current_versions()["sim_digest"]
+    edited = src / "sim" / "octopus" / "presets.py"
+    edited.write_text(edited.read_text() + "\n# an edit\n")
+    env = subprocess_env()
+    env["PYTHONPATH"] = f"{src}:{env['PYTHONPATH']}"  # before the checkout (cwd elsewhere)
+    out = subprocess.run([sys.executable, "-m", "coordinator.cli", "run", "--resume", run.id,
+                          "--run-dir", str(root), "-q"], env=env, cwd=tmp_path, capture_output=True,
+                         text=True, timeout=300)
+    print(out.stdout + out.stderr)
+    assert out.returncode == 1, out.stdout + out.stderr
+    assert "accept-code-change" in out.stdout + out.stderr
+    assert (root / run.id / "versions.json").read_text() == before
+    assert get_run(root, run.id).status == "INTERRUPTED"
+
+
 def test_a_benchmark_run_is_not_refused_for_a_simulator_change(tmp_path, monkeypatch):
     cfg = _config(tmp_path)
 
