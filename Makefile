@@ -29,7 +29,7 @@ demo: $(STAMP)
 # at a time (module fixtures are built once). Two files run on their own
 # after it: the schemathesis file (its generated cases share one test id,
 # and xdist reports, and may run, only one case per id) and the abuse tests,
-# whose latency bounds (health under 100 ms while 1,500 slow clients are
+# whose latency bounds (health under 100 ms while 2,000 slow clients are
 # held) measure the server, not a second test file sharing the two cores.
 # TEST_WORKERS=0 runs everything serially.
 TEST_WORKERS ?= 2

@@ -38,7 +38,7 @@ def _jobs(services: ServicesDep):
     summary="Evaluate controls on the simulator",
     responses={
         200: {"model": schemas.Job, "description": "finished within wait_s"},
-        **problems(403, 429),
+        **problems(403, 413, 429),
     },
 )
 def create_evaluation(

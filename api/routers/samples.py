@@ -17,7 +17,7 @@ router = APIRouter(
     prefix="/v1/samples",
     tags=["sample"],
     dependencies=[Depends(require_api_key)],
-    responses=problems(400, 401, 404, 422, 429, 503),
+    responses=problems(400, 401, 404, 413, 422, 429, 503),
 )
 
 

@@ -35,7 +35,7 @@ router = APIRouter(
     "/trajectories",
     response_model=schemas.TrajectoryResponse,
     summary="Simulate controls and answer their recorded crawls",
-    responses=problems(403, 429),
+    responses=problems(403, 413, 429),
 )
 async def create_trajectories(
     req: schemas.TrajectoryRequest,

@@ -96,25 +96,28 @@ def test_a_slowloris_without_a_key_gets_401_at_once_and_is_closed(served):
 
 def _connections_allowed() -> int:
     """Raise this process's open-files soft limit to the hard one; how many
-    client connections the test may hold (1500, or fewer under a low limit)."""
+    client connections the test may hold (2000, or fewer under a low limit)."""
     soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
     if hard == resource.RLIM_INFINITY or soft < hard:
         resource.setrlimit(resource.RLIMIT_NOFILE, (hard, hard))
         soft = hard
-    return max(100, min(1500, soft - 200))
+    return max(100, min(2000, soft - 200))
 
 
 def _timed_get(url: str) -> tuple[int, float]:
-    t0 = time.monotonic()
-    r = httpx.get(url, timeout=5.0)
-    return r.status_code, time.monotonic() - t0
+    """(status, seconds) of a GET on a new connection (:func:`_raw_get`: a raw
+    socket, not a new ``httpx`` client, whose construction alone cost the
+    loaded test process 50-90 ms)."""
+    return _raw_get(url)
 
 
 def test_many_keyless_slowloris_connections_leave_the_server_serving(served):
-    """1500 such connections (more than uvicorn's ``limit_concurrency`` of 1000;
+    """2000 such connections (twice uvicorn's ``limit_concurrency`` of 1000;
     fewer if the open-files limit is lower), held open by the client: every one
-    gets its 401 and is closed by the server (in batches of 100), and meanwhile ``/v1/health`` and
-    ``/v1/ready`` answer in under 100 ms and a keyed sample succeeds.
+    gets its 401 and is closed by the server (in batches of 100), and meanwhile
+    ``/v1/health`` and ``/v1/ready`` answer in under 100 ms and a keyed sample
+    succeeds. Measured (load average 10 on the 2 cores): 2000 answered and
+    closed in 1.9 s; health median 1.3 ms (slowest 5.8), ready 1.1 (60.6).
 
     Failed on the old guard (with the new uvicorn settings): the server kept
     every connection waiting for its body: the first 100 got no answer in 5 s."""
