@@ -40,6 +40,7 @@ from typing import Any
 
 import anyio.to_thread
 from anyio import CapacityLimiter
+from anyio.lowlevel import RunVar
 from fastapi import HTTPException, Request, Response
 from fastapi.routing import APIRoute
 
@@ -58,7 +59,8 @@ MAX_OBJECT_KEYS = 64
 
 _FLAT_NUMBERS = re.compile(r"\[[0-9eE.+\-, \t\n\r]*\]")
 _WS = json.decoder.WHITESPACE.match
-_limiter: CapacityLimiter | None = None
+#: the decoding threads' limiter, one per event loop (as anyio's own default)
+_limiter: RunVar[CapacityLimiter] = RunVar("duo_body_decode_limiter")
 
 
 class TooManyValues(Exception):
@@ -159,10 +161,12 @@ def decode(body: bytes) -> Any:
 
 
 def _decode_limiter() -> CapacityLimiter:
-    global _limiter
-    if _limiter is None:
-        _limiter = CapacityLimiter(DECODE_THREADS)
-    return _limiter
+    try:
+        return _limiter.get()
+    except LookupError:
+        limiter = CapacityLimiter(DECODE_THREADS)
+        _limiter.set(limiter)
+        return limiter
 
 
 class BoundedJSONRequest(Request):

@@ -451,27 +451,28 @@ def _long_number_edit() -> bytes:
 
 
 def _many_keys() -> bytes:
-    """1,000,000 keys (13.9 MB): the C decoder took 2.5 s over it, pydantic 8 s
-    to list its unknown fields; now refused at its 65th key."""
-    return json.dumps({f"k{i}": 0 for i in range(1_000_000)}).encode()
+    """300,000 keys (4.0 MB; a million took the C decoder 2.5 s and pydantic
+    8 s to list as unknown fields): now refused at its 65th key."""
+    return json.dumps({f"k{i}": 0 for i in range(300_000)}).encode()
 
 
 def test_health_answers_fast_while_big_bodies_are_decoded(served):
     """Two clients send big JSON bodies back to back: a valid 13.3 MB edit
     (answered 404: it was decoded and validated in full) three times, and a
-    13.9 MB object of a million keys (413 at its 65th key) twice.
+    4 MB object of 300,000 keys (413 at its 65th key) twice.
     Meanwhile ``/v1/health`` on new connections answers in under 100 ms (the
     median of the probes; the slowest under 250 ms).
 
-    Measured (2 shared cores, load average 3-4, 2026-12-24): idle 2-3 ms;
-    while decoding, median 19 ms, slowest 114 ms, 22 probes.
+    Measured (2 shared cores, load average 10, 2026-12-24): idle 3 ms; while
+    decoding, median 13 ms, slowest 36 ms, 17 probes.
 
     Failed on two broken variants: (a) every body decoded on the event loop
-    by ``json.loads`` (FastAPI's own way): the slowest probe 2,572 ms (median
-    92), and one edit got 408, its body unread while the loop was held;
-    (b) ``json.loads`` moved into a thread (the naive fix): the C decoder
-    holds the GIL throughout, slowest probe 2,454 ms (median 72). Both
-    answered the million keys 422 after decoding them all."""
+    by ``json.loads`` (FastAPI's own way): median 221 ms, slowest 303 ms;
+    (b) ``json.loads`` moved into a thread (the naive fix; the C decoder
+    holds the GIL throughout): median 115 ms, slowest 570 ms. Both answered
+    the keys 422 after decoding them all. (With a million keys instead the
+    slowest probes were 2.6 and 2.5 s, and under (a) an edit got 408, its
+    body unread while the loop was held.)"""
     url, _ = served
     valid, keys = _long_number_edit(), _many_keys()
     headers = {"X-API-Key": KEY, "content-type": "application/json"}
