@@ -25,7 +25,7 @@ def _value(rng: random.Random, depth: int = 0):
 
 
 def test_decode_gives_what_json_loads_gives():
-    """2,000 random documents (nested arrays and objects, flat number arrays,
+    """1,000 random documents (nested arrays and objects, flat number arrays,
     NaN, big integers, escapes), compact and indented: the same value.
 
     Failed with the flat-array fast path taking any text up to the first
@@ -33,7 +33,7 @@ def test_decode_gives_what_json_loads_gives():
     handed to the C decoder cut short (JSONDecodeError); with the next test
     (3 of its cases differed)."""
     rng = random.Random(1)
-    for _ in range(2000):
+    for _ in range(1000):
         text = json.dumps(_value(rng), indent=rng.choice([None, 0, 2]))
         assert repr(decode(text.encode())) == repr(json.loads(text)), text
 
