@@ -85,6 +85,13 @@ class Forbidden(ServiceError):
     status, title = 403, "Forbidden"
 
 
+class ClientGone(ServiceError):
+    """The client closed its connection while its request waited; the work was
+    not started. Nobody reads the answer: its status is for the log."""
+
+    status, title = 499, "Client closed request"
+
+
 class Conflict(ServiceError):
     status, title = 409, "Conflict"
 
@@ -162,7 +169,8 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> ProblemResponse:
         detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
-        title = {404: "Not found", 405: "Method not allowed"}.get(exc.status_code, "HTTP error")
+        title = {404: "Not found", 405: "Method not allowed", 413: "Request too large"}.get(
+            exc.status_code, "HTTP error")
         headers = dict(exc.headers or {})
         if exc.status_code == 405:
             # Starlette's Allow names only the first route whose path matched; a

@@ -8,11 +8,14 @@ import numpy as np
 from fastapi import APIRouter, Depends, Path, Query, Response
 
 from api import schemas
+from api.bodies import BoundedJSONRoute
 from api.deps import ApiKeyDep, ServicesDep, SettingsDep, require_api_key
 from api.errors import Forbidden, NotReady
 from api.routers._responses import problems
 
 router = APIRouter(
+    # the JSON body is decoded off the event loop, in bounded pieces
+    route_class=BoundedJSONRoute,
     prefix="/v1/evaluations",
     tags=["evaluate"],
     dependencies=[Depends(require_api_key)],
@@ -35,7 +38,7 @@ def _jobs(services: ServicesDep):
     summary="Evaluate controls on the simulator",
     responses={
         200: {"model": schemas.Job, "description": "finished within wait_s"},
-        **problems(403, 429),
+        **problems(403, 413, 429),
     },
 )
 def create_evaluation(
