@@ -43,6 +43,7 @@ from duo.refine import refine
 from duo.schedule import DDPMScheduler
 from duo.served import (
     TrainedModel,
+    chain_scheduler,
     elite_frame,
     from_frame,
     normalise,
@@ -226,12 +227,11 @@ class DUO(Optimizer):
             self._new_models()
         t0 = time.perf_counter()
         u_t = torch.as_tensor(u_np, dtype=torch.float32, device=self.device)
-        # the denoisers' rows: u, or with an elite frame z clipped to its box
+        # the denoisers' rows: u, or with an elite frame z = (u - m)/scale,
+        # unclipped (rows outside the frame's box stay where they are)
         z_t = (
-            torch.as_tensor(
-                np.clip(to_frame(u_np, self._stats), -1.0, 1.0),
-                dtype=torch.float32, device=self.device,
-            )
+            torch.as_tensor(to_frame(u_np, self._stats), dtype=torch.float32,
+                            device=self.device)
             if c.elite_frame
             else u_t
         )
@@ -241,7 +241,7 @@ class DUO(Optimizer):
         )
         d_loss = train_denoisers(
             self._denoiser,
-            self.scheduler,
+            chain_scheduler(self.scheduler, self._stats, self.device),
             z_t,
             yn,
             steps=c.denoiser_steps,
@@ -424,7 +424,7 @@ class DUO(Optimizer):
         )
         u = sampling.sample(
             self._denoiser,
-            self.scheduler,
+            chain_scheduler(self.scheduler, self._stats, self.device),
             y_t,
             guidance_scale=self.config.guidance_scale,
             generator=self._gen,

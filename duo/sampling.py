@@ -44,7 +44,7 @@ def sample(
     """
     e, b = y.shape
     shape = (e, b, net.dim)
-    u = torch.randn(shape, generator=generator, device=y.device).clamp(-sched.clip, sched.clip)
+    u = sched.clamp(torch.randn(shape, generator=generator, device=y.device))
     for k in range(sched.num_steps, 0, -1):
         eps = _eps(net, u, y, k, guidance_scale, bf16)
         noise = torch.randn(shape, generator=generator, device=y.device) if k > 1 else None
@@ -133,7 +133,7 @@ def inpaint(
         eps = _eps(net, u, y, k_from, guidance_scale, bf16)
         noise = torch.randn(shape, generator=generator, device=dev) if k_from > 1 else None
         ab = float(sched.alpha_bar[k_from])
-        u0_hat = ((u - (1.0 - ab) ** 0.5 * eps) / ab**0.5).clamp(-sched.clip, sched.clip)
+        u0_hat = sched.clamp((u - (1.0 - ab) ** 0.5 * eps) / ab**0.5)
         u = sched.step(eps, k_from, u, noise)
         known = project(u0_hat)
         if k_to > 0:

@@ -15,6 +15,8 @@ range gives ᾱ_64 ≈ 1.2e-5 (√ᾱ_64 ≈ 3.5e-3).
 
 from __future__ import annotations
 
+import copy
+
 import torch
 
 
@@ -26,7 +28,9 @@ class DDPMScheduler:
         beta_start, beta_end: β_1 and β_K; None picks the rescaled Ho et al.
             range above.
         clip: bound of the control box; noisy controls are clipped to it
-            (paper, forward process and reverse step).
+            (paper, forward process and reverse step). :meth:`bounded` gives
+            a copy clipped to per-coordinate bounds instead (the elite frame,
+            where the box [-1, 1]^d is a per-coordinate interval of z).
     """
 
     def __init__(
@@ -54,6 +58,27 @@ class DDPMScheduler:
         self.betas = torch.cat([torch.zeros(1, dtype=torch.float64), betas])
         #: (K+1,) float64, ᾱ_k = Π_{s<=k} (1 - β_s), ᾱ_0 = 1
         self.alpha_bar = torch.cumprod(1.0 - self.betas, dim=0)
+        #: per-coordinate bounds (d,) that replace [-clip, clip], or None
+        self.lower: torch.Tensor | None = None
+        self.upper: torch.Tensor | None = None
+
+    def bounded(self, lower: torch.Tensor, upper: torch.Tensor) -> DDPMScheduler:
+        """A copy of this schedule whose clip is the per-coordinate box
+        [lower, upper] (tensors (d,), broadcast over the last axis) instead of
+        [-clip, clip]."""
+        if lower.shape != upper.shape or lower.ndim != 1 or bool((lower > upper).any()):
+            raise ValueError("bounded: need lower <= upper, both of shape (d,)")
+        out = copy.copy(self)
+        out.lower, out.upper = lower, upper
+        return out
+
+    def clamp(self, x: torch.Tensor) -> torch.Tensor:
+        """x clipped to the schedule's box: [-clip, clip], or [lower, upper]."""
+        if self.lower is None:
+            return x.clamp(-self.clip, self.clip)
+        lo, hi = self.lower.to(device=x.device, dtype=x.dtype), self.upper.to(
+            device=x.device, dtype=x.dtype)
+        return torch.maximum(torch.minimum(x, hi), lo)
 
     def _table(
         self, values: torch.Tensor, k: torch.Tensor | int, like: torch.Tensor
@@ -76,7 +101,7 @@ class DDPMScheduler:
             k: step per sample, int or integer tensor of shape ``u0.shape[:-1]``.
         """
         ab = self._table(self.alpha_bar, k, u0)
-        return (ab.sqrt() * u0 + (1.0 - ab).sqrt() * noise).clamp(-self.clip, self.clip)
+        return self.clamp(ab.sqrt() * u0 + (1.0 - ab).sqrt() * noise)
 
     def effective_noise(
         self, u0: torch.Tensor, u_k: torch.Tensor, k: torch.Tensor | int
@@ -114,7 +139,7 @@ class DDPMScheduler:
             if noise is None:
                 raise ValueError("step: noise is required for k > 1")
             mean = mean + beta**0.5 * noise
-        return mean.clamp(-self.clip, self.clip)
+        return self.clamp(mean)
 
     def jump(self, u: torch.Tensor, k_from: int, k_to: int, noise: torch.Tensor) -> torch.Tensor:
         """Re-noise from level k_from to a noisier k_to (RePaint's resampling jump).
@@ -128,4 +153,4 @@ class DDPMScheduler:
                 f"jump: need 0 <= k_from < k_to <= {self.num_steps}, got {k_from}, {k_to}"
             )
         ratio = float(self.alpha_bar[k_to] / self.alpha_bar[k_from])
-        return (ratio**0.5 * u + (1.0 - ratio) ** 0.5 * noise).clamp(-self.clip, self.clip)
+        return self.clamp(ratio**0.5 * u + (1.0 - ratio) ** 0.5 * noise)

@@ -123,6 +123,21 @@ def elite_frame(u: np.ndarray, y: np.ndarray, fraction: float, width: float,
             "frame_scale": [float(v) for v in scale]}
 
 
+def chain_scheduler(sched: DDPMScheduler, stats: dict[str, Any],
+                    device: torch.device | str = "cpu") -> DDPMScheduler:
+    """The schedule the denoisers' chain runs with: ``sched`` itself (clipped to
+    the box [-1, 1]), or with an elite frame in ``stats`` a copy clipped to
+    the same box in frame coordinates, z in [(-1 - m)/scale, (1 - m)/scale]
+    per coordinate. Clipping at |z| <= 1 instead would confine every noisy
+    state, sample and edit to the frame's own box, and teach the denoisers
+    the frame's faces."""
+    if not has_frame(stats):
+        return sched
+    lo, hi = (torch.as_tensor(to_frame(np.full(len(stats["frame_mean"]), v), stats),
+                              dtype=torch.float32, device=device) for v in (-1.0, 1.0))
+    return sched.bounded(lo, hi)
+
+
 def has_frame(stats: dict[str, Any]) -> bool:
     """True when the fitted statistics carry an elite frame."""
     return "frame_mean" in stats
@@ -308,7 +323,7 @@ class TrainedModel:
         y_pad[member, slot] = torch.as_tensor(yn, dtype=torch.float32)
         out = sampling.sample(
             self.denoiser,
-            self.scheduler,
+            chain_scheduler(self.scheduler, self.stats, self.device),
             y_pad.to(self.device),
             guidance_scale=w,
             generator=gen,
@@ -372,12 +387,13 @@ class TrainedModel:
             return torch.as_tensor(out, device=self.device)
 
         f32 = np.float32
-        # with an elite frame the chain runs in z; the constraint's box maps
-        # with it (the final projection below is in u, exact)
+        # with an elite frame the chain runs in z, clipped to the box in frame
+        # coordinates; the constraint's box maps with it (free channels: the
+        # whole box), and the final projection below is in u, exact
         u0_z, lo_z, hi_z = (to_frame(a, self.stats) for a in (u0, lo, hi))
         out = sampling.inpaint(
             self.denoiser,
-            self.scheduler,
+            chain_scheduler(self.scheduler, self.stats, self.device),
             pad(u0_z.astype(f32), 0.0),
             pad(mask_b, False),
             pad(lo_z.astype(f32), -1.0),
@@ -582,6 +598,7 @@ __all__ = [
     "quantile_value",
     "elite_frame",
     "has_frame",
+    "chain_scheduler",
     "to_frame",
     "from_frame",
     "rank_knots",

@@ -127,31 +127,44 @@ def test_duo_refines_its_top_n_and_reports_it():
         np.testing.assert_allclose(p["sigma"], sigma)
 
 
-def test_the_elite_frame_samples_around_the_elite_and_round_trips():
-    """With ``elite_frame``: the proposals and the served samples lie in the
-    frame's box [m - scale, m + scale] (the denoisers sample in z), and the
-    frame survives a bundle (save/load: the same seeded samples and edits) and a
-    checkpoint (resume: the same next proposals).
+def _frame_fitted(seed=5, **kw) -> DUO:
+    """A frame DUO after a D_0 of 40 and one batch, refitted: its frame is the
+    best 20 % of 56 rows, so most rows lie outside the frame's box."""
+    opt = DUO(DUOConfig.preset("test", dim=DIM, seed=seed, elite_frame=True,
+                               elite_fraction=0.2, **{**TINY, **kw}))
+    _asks(opt, asks=2)
+    opt.fit()
+    return opt
+
+
+def _frame_box(opt):
+    m = np.asarray(opt._stats["frame_mean"])
+    scale = np.asarray(opt._stats["frame_scale"])
+    return m, scale
+
+
+def test_the_elite_frame_round_trips_through_bundles_and_checkpoints():
+    """With ``elite_frame``: the frame is floored and shrinks, the proposals and
+    served samples lie in the box, and the frame survives a bundle (save/load:
+    the same seeded samples and edits) and a checkpoint (resume: the same next
+    proposals).
 
     Broken variants, each seen to fail: the sampler's output not mapped
-    back from z (samples outside the frame), and the bundle written without
-    the frame's statistics (the loaded model samples elsewhere)."""
+    back from z (samples far from the elite: they fail the round trip of the
+    frame's statistics below only through the bundle, so the variant was
+    caught by the sample test), and the bundle written without the frame's
+    statistics (the loaded model samples elsewhere)."""
     import tempfile
     from pathlib import Path
 
-    opt = DUO(DUOConfig.preset("test", dim=DIM, seed=5, elite_frame=True, elite_fraction=0.2,
-                               **TINY))
-    _asks(opt, asks=2)
-    opt.fit()
-    m = np.asarray(opt._stats["frame_mean"])
-    scale = np.asarray(opt._stats["frame_scale"])
-    lo, hi = np.maximum(m - scale, -1.0) - 1e-6, np.minimum(m + scale, 1.0) + 1e-6
+    opt = _frame_fitted()
+    m, scale = _frame_box(opt)
     assert np.all(scale >= 2.0 * 0.05) and np.all(scale < 2.0)  # floored, and it shrank
     u = opt.propose(16)
-    assert np.all((u >= lo) & (u <= hi))
+    assert np.all(np.abs(u) <= 1.0)
     served = opt.served(best=8)
     s = served.sample(32, seed=7)
-    assert np.all((s >= lo) & (s <= hi))
+    assert np.all(np.abs(s) <= 1.0)
     mask = np.zeros(DIM, bool)
     mask[:2] = True
     start = opt.best()[0][None].repeat(4, 0)
@@ -165,6 +178,110 @@ def test_the_elite_frame_samples_around_the_elite_and_round_trips():
     state = opt.state_dict()
     resumed = DUO.from_state_dict(state)
     np.testing.assert_array_equal(resumed.propose(16), opt.propose(16))
+
+
+def test_the_elite_frame_samples_near_the_elite_but_not_only_inside_its_box():
+    """The served samples centre on the elite (their mean is closer to the
+    frame's centre m than the fit set's mean is), but the chain is clipped to
+    the box [-1, 1] in frame coordinates, not to the frame's own box
+    |z| <= 1: some sample coordinates lie outside [m - scale, m + scale], and
+    no coordinate sits on the frame's faces (|z| = 1) unless it sits on the
+    box's.
+
+    Broken variant, seen to fail: the chain clipped at |z| <= 1 (the
+    unbounded schedule used in frame coordinates): no coordinate outside the
+    frame's box, and about 2 % of them on its faces."""
+    from duo.served import to_frame
+
+    opt = _frame_fitted(denoiser_steps=300)
+    m, scale = _frame_box(opt)
+    served = opt.served(best=8)
+    s = served.sample(256, seed=3)
+    z = to_frame(s, opt._stats)
+    on_box = np.abs(np.abs(s) - 1.0) < 1e-9
+    assert (np.abs(z) > 1.0 + 1e-6).mean() > 0.02
+    assert not np.any((np.abs(np.abs(z) - 1.0) < 1e-6) & ~on_box)
+    u_fit, _ = opt._training_set()
+    assert np.linalg.norm(s.mean(0) - m) < np.linalg.norm(u_fit.mean(0) - m)
+
+
+def test_the_elite_frame_trains_the_denoisers_on_the_rows_unclipped(monkeypatch):
+    """What the denoisers are fitted on, mapped back from frame coordinates, is
+    the fit set itself, also the rows outside the frame's box (most of them
+    here), and the chain they are trained with is clipped to the box [-1, 1]
+    in frame coordinates.
+
+    Broken variant, seen to fail: the training rows clipped to the frame's
+    box |z| <= 1 (every row outside it moved onto the frame's faces)."""
+    from duo import optimizer as duo_optimizer
+    from duo.served import from_frame, to_frame
+
+    seen = {}
+    real = duo_optimizer.train_denoisers
+
+    def spy(net, sched, u, y, **kw):
+        seen["z"], seen["sched"] = u.detach().numpy().astype(np.float64), sched
+        return real(net, sched, u, y, **kw)
+
+    monkeypatch.setattr(duo_optimizer, "train_denoisers", spy)
+    opt = _frame_fitted()
+    u_fit, _ = opt._training_set()
+    outside = (np.abs(to_frame(u_fit, opt._stats)) > 1.0).any(axis=1)
+    assert outside.mean() > 0.5
+    np.testing.assert_allclose(from_frame(seen["z"], opt._stats), u_fit, atol=1e-5)
+    lo, hi = seen["sched"].lower.numpy(), seen["sched"].upper.numpy()
+    np.testing.assert_allclose(from_frame(lo, opt._stats), -1.0, atol=1e-5)
+    np.testing.assert_allclose(from_frame(hi, opt._stats), 1.0, atol=1e-5)
+
+
+def test_editing_in_the_elite_frame_can_leave_the_frames_box():
+    """Edits at noise level 1 (SDEdit from a barely noised start) of the fit
+    set's worst rows, which lie outside the frame's box, stay near their
+    starts (median move < 0.05 √d) and keep most of the free coordinates that
+    were outside the frame's box outside it; the masked channel is exact.
+
+    Broken variant, seen to fail: editing with the chain clipped at |z| <= 1
+    (free channels confined to the frame: every edited coordinate inside its
+    box, and the edits moved about 0.24 √d on Ackley-20)."""
+    from duo.served import to_frame
+
+    opt = _frame_fitted()
+    u_fit, y_fit = opt._training_set()
+    worst = u_fit[np.argsort(y_fit, kind="stable")[:16]]
+    out0 = np.abs(to_frame(worst, opt._stats)[:, 1:]) > 1.0
+    assert out0.mean() > 0.1
+    mask = np.zeros(DIM, bool)
+    mask[0] = True
+    e = opt.served(best=8).edit(worst, mask, values=worst, noise_level=1, seed=2)
+    assert np.all(e[:, 0] == worst[:, 0])
+    moved = np.linalg.norm(e - worst, axis=1) / math.sqrt(DIM)
+    assert np.median(moved) < 0.05
+    out1 = np.abs(to_frame(e, opt._stats)[:, 1:]) > 1.0
+    assert out1[out0].mean() > 0.5
+
+
+def test_a_bounded_schedule_clips_per_coordinate_and_leaves_the_original():
+    """``DDPMScheduler.bounded`` clips the forward process, the reverse step and
+    the jump to its per-coordinate box, and the schedule it came from still
+    clips to [-1, 1].
+
+    Broken variant, seen to fail: ``bounded`` setting the bounds on the
+    schedule itself (the unbounded original then clips per coordinate)."""
+    from duo.schedule import DDPMScheduler
+
+    base = DDPMScheduler(64)
+    lo, hi = torch.tensor([-3.0, 0.5]), torch.tensor([2.0, 4.0])
+    b = base.bounded(lo, hi)
+    x = torch.tensor([[-10.0, 0.0], [10.0, 10.0], [1.5, 1.5]])
+    zero = torch.zeros_like(x)
+    np.testing.assert_array_equal(b.add_noise(x, zero, 0).numpy(),
+                                  [[-3.0, 0.5], [2.0, 4.0], [1.5, 1.5]])
+    np.testing.assert_array_equal(base.add_noise(x, zero, 0).numpy(),
+                                  [[-1.0, 0.0], [1.0, 1.0], [1.0, 1.0]])
+    assert torch.all((b.step(zero, 1, x, None) >= lo) & (b.step(zero, 1, x, None) <= hi))
+    assert torch.all((b.jump(x, 0, 3, zero) >= lo) & (b.jump(x, 0, 3, zero) <= hi))
+    with pytest.raises(ValueError, match="lower <= upper"):
+        base.bounded(hi, lo)
 
 
 def test_the_options_are_validated_and_off_in_the_papers_duo():
