@@ -183,10 +183,12 @@ class DUOConfig:
     #: the elite frame (ours, off by default): the denoisers are fitted and
     #: sample in z = (u - m)/(elite_width·s), m and s the mean and the
     #: per-coordinate std (floored at elite_floor) of the fit set's best
-    #: elite_fraction rows; training rows are clipped to the frame's box
-    #: |z| <= 1 and samples map back to u = m + elite_width·s·z, clipped to
-    #: [-1, 1]. The frame moves and shrinks with the elite, like CMA-ES's mean
-    #: and step size. The surrogates stay in u
+    #: elite_fraction rows; the training rows are not clipped in z (rows
+    #: outside the frame's box |z| <= 1 stay where they are), the chain is
+    #: clipped to the box [-1, 1]^d expressed in z, and samples map back to
+    #: u = m + elite_width·s·z, clipped to [-1, 1]. The frame moves and
+    #: shrinks with the elite, like CMA-ES's mean and step size. The
+    #: surrogates stay in u
     elite_frame: bool = False
     #: fraction of the fit set's rows (best first, at least 2) that define the frame
     elite_fraction: float = 0.1
@@ -194,6 +196,12 @@ class DUOConfig:
     elite_width: float = 2.0
     #: floor of the elite's per-coordinate std s (box units)
     elite_floor: float = 0.05
+    #: the uniform share (ours, off by default): ⌊uniform_share·n⌋ of every
+    #: proposed batch of n, the lowest-scored of the selected, are replaced by
+    #: controls drawn uniformly in the box (the numpy stream), so that a
+    #: contracting sampler (the elite frame) keeps sampling the whole box.
+    #: 0 = off; at most 0.5
+    uniform_share: float = 0.0
 
     def __post_init__(self) -> None:
         positive_ints = (
@@ -288,6 +296,12 @@ class DUOConfig:
             raise ValueError(
                 f"DUOConfig.elite_fraction must be in (0, 1], got {self.elite_fraction!r}"
             )
+        if not (isinstance(self.uniform_share, (int, float))
+                and not isinstance(self.uniform_share, bool)
+                and 0.0 <= self.uniform_share <= 0.5):
+            raise ValueError(
+                f"DUOConfig.uniform_share must be in [0, 0.5], got {self.uniform_share!r}"
+            )
         if not isinstance(self.device, str) or not _DEVICE.fullmatch(self.device):
             raise ValueError(f"DUOConfig.device must be one of {DEVICES}, got {self.device!r}")
 
@@ -372,7 +386,8 @@ class DUOConfig:
 #: sizes are the paper's too). Network widths, blocks, training steps, warm
 #: start, batch, lr, the target grid's size and Δ_epi's samples per member
 #: are not fixed: the paper defers them to its code. The project's options
-#: that change the algorithm (refinement, the elite frame) are off in it.
+#: that change the algorithm (refinement, the elite frame, the uniform share)
+#: are off in it.
 PAPER_ALGORITHM: dict[str, Any] = {
     "diffusion_steps": 64,
     "beta_start": None,
@@ -392,4 +407,5 @@ PAPER_ALGORITHM: dict[str, Any] = {
     "fit_window": None,
     "refine_steps": 0,
     "elite_frame": False,
+    "uniform_share": 0.0,
 }

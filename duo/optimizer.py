@@ -15,11 +15,13 @@ Rules that are ours (see docs/optimizer.md):
     torch Generators (initialisation on CPU, training and sampling on the
     device); all are in ``state_dict`` so a resumed run proposes exactly what
     the uninterrupted one would.
-  * Two options, off by default (docs/optimizer.md): ``refine_steps`` > 0
+  * Three options, off by default (docs/optimizer.md): ``refine_steps`` > 0
     climbs the surrogates' score from each selected candidate inside a
-    trust region (``duo.refine``), and ``elite_frame`` fits and samples the
-    denoisers in coordinates standardised by the fit set's elite. With both
-    off the proposals are bit for bit those of the code before them.
+    trust region (``duo.refine``), ``elite_frame`` fits and samples the
+    denoisers in coordinates standardised by the fit set's elite, and
+    ``uniform_share`` > 0 replaces that share of every batch by uniform
+    controls. With all off the proposals are bit for bit those of the code
+    before them.
 """
 
 from __future__ import annotations
@@ -345,6 +347,13 @@ class DUO(Optimizer):
             chosen, mu_top, sigma_top = self._refine(chosen)
         else:
             mu_top, sigma_top = mu[top], sigma[top]
+        n_uniform = int(math.floor(c.uniform_share * n))
+        if n_uniform > 0:  # the lowest-scored of the top n (top is best first)
+            chosen = chosen.copy()
+            chosen[n - n_uniform:] = self._rng.uniform(-1.0, 1.0, (n_uniform, self.dim))
+            mu_u, sigma_u = self.predict(chosen[n - n_uniform:])
+            mu_top, sigma_top = mu_top.copy(), sigma_top.copy()
+            mu_top[n - n_uniform:], sigma_top[n - n_uniform:] = mu_u, sigma_u
         self.last_proposal = {
             "pool_size": len(cand),
             "samples": int(g * e * m),
@@ -359,6 +368,7 @@ class DUO(Optimizer):
             "mu": mu_top,
             "sigma": sigma_top,
             **({"refined": self.last_refine} if c.refine_steps > 0 else {}),
+            **({"uniform": np.arange(n) >= n - n_uniform} if n_uniform > 0 else {}),
         }
         return np.clip(chosen, -1.0, 1.0)
 

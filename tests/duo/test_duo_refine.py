@@ -149,10 +149,7 @@ def test_the_elite_frame_round_trips_through_bundles_and_checkpoints():
     the same seeded samples and edits) and a checkpoint (resume: the same next
     proposals).
 
-    Broken variants, each seen to fail: the sampler's output not mapped
-    back from z (samples far from the elite: they fail the round trip of the
-    frame's statistics below only through the bundle, so the variant was
-    caught by the sample test), and the bundle written without the frame's
+    Broken variant, seen to fail: the bundle written without the frame's
     statistics (the loaded model samples elsewhere)."""
     import tempfile
     from pathlib import Path
@@ -181,16 +178,19 @@ def test_the_elite_frame_round_trips_through_bundles_and_checkpoints():
 
 
 def test_the_elite_frame_samples_near_the_elite_but_not_only_inside_its_box():
-    """The served samples centre on the elite (their mean is closer to the
-    frame's centre m than the fit set's mean is), but the chain is clipped to
+    """The served samples centre on the elite (more of their coordinates lie in
+    the frame's box than of the fit set's rows, and their median distance to
+    the frame's centre m is under 3/4 of the rows'), but the chain is clipped to
     the box [-1, 1] in frame coordinates, not to the frame's own box
     |z| <= 1: some sample coordinates lie outside [m - scale, m + scale], and
     no coordinate sits on the frame's faces (|z| = 1) unless it sits on the
     box's.
 
-    Broken variant, seen to fail: the chain clipped at |z| <= 1 (the
-    unbounded schedule used in frame coordinates): no coordinate outside the
-    frame's box, and about 2 % of them on its faces."""
+    Broken variants, each seen to fail: the chain clipped at |z| <= 1 (the
+    unbounded schedule used in frame coordinates: no coordinate outside the
+    frame's box); the training rows clipped to |z| <= 1; the served samples
+    not mapped back from z (0.64 of their coordinates in the frame's box, as
+    many as of the fit set's rows, and a median distance of 1.16 to m)."""
     from duo.served import to_frame
 
     opt = _frame_fitted(denoiser_steps=300)
@@ -202,7 +202,10 @@ def test_the_elite_frame_samples_near_the_elite_but_not_only_inside_its_box():
     assert (np.abs(z) > 1.0 + 1e-6).mean() > 0.02
     assert not np.any((np.abs(np.abs(z) - 1.0) < 1e-6) & ~on_box)
     u_fit, _ = opt._training_set()
-    assert np.linalg.norm(s.mean(0) - m) < np.linalg.norm(u_fit.mean(0) - m)
+    inside_fit = (np.abs(to_frame(u_fit, opt._stats)) <= 1.0).mean()
+    assert (np.abs(z) <= 1.0).mean() > inside_fit + 0.1  # 0.88 against 0.64
+    d_s = np.median(np.linalg.norm(s - m, axis=1))
+    assert d_s < 0.75 * np.median(np.linalg.norm(u_fit - m, axis=1))  # 0.74 against 1.40
 
 
 def test_the_elite_frame_trains_the_denoisers_on_the_rows_unclipped(monkeypatch):
@@ -284,16 +287,36 @@ def test_a_bounded_schedule_clips_per_coordinate_and_leaves_the_original():
         base.bounded(hi, lo)
 
 
+def test_the_uniform_share_replaces_the_lowest_scored_of_the_batch():
+    """With ``uniform_share`` = 0.2 a batch of 10 is the batch of the same DUO
+    without the share in its 8 best-scored rows, and 2 uniform draws in its
+    last 2 (flagged in ``last_proposal["uniform"]``, their μ and σ their own).
+
+    Broken variant, seen to fail: the share replacing the best-scored rows
+    (chosen[:k]) instead of the lowest-scored."""
+    plain, shared = _fitted(elite_frame=True), _fitted(elite_frame=True, uniform_share=0.2)
+    a, b = plain.propose(10), shared.propose(10)
+    np.testing.assert_array_equal(a[:8], b[:8])
+    assert not np.any(np.all(a[8:, None] == b[None, 8:], axis=-1))
+    assert list(shared.last_proposal["uniform"]) == [False] * 8 + [True] * 2
+    assert "uniform" not in plain.last_proposal
+    mu, sigma = shared.predict(b)
+    np.testing.assert_allclose(shared.last_proposal["mu"], mu, rtol=1e-5)
+    np.testing.assert_allclose(shared.last_proposal["sigma"], sigma, rtol=1e-5)
+    assert np.all(np.abs(b) <= 1.0)
+
+
 def test_the_options_are_validated_and_off_in_the_papers_duo():
     """Broken variant, seen to fail: ``PAPER_ALGORITHM`` without the two
     options (``paper_duo`` then accepts ``refine_steps = 5``)."""
     for bad in (dict(refine_steps=-1), dict(refine_steps=True), dict(refine_radius=0.0),
                 dict(refine_lr=-1.0), dict(refine_score="lcb"), dict(elite_frame=1),
                 dict(elite_fraction=0.0), dict(elite_fraction=1.5), dict(elite_width=0.0),
-                dict(elite_floor=float("inf"))):
+                dict(elite_floor=float("inf")), dict(uniform_share=0.6),
+                dict(uniform_share=-0.1), dict(uniform_share=True)):
         with pytest.raises(ValueError, match=next(iter(bad))):
             DUOConfig.preset("test", dim=DIM, **bad)
-    for on in (dict(refine_steps=5), dict(elite_frame=True)):
+    for on in (dict(refine_steps=5), dict(elite_frame=True), dict(uniform_share=0.1)):
         with pytest.raises(ValueError, match=next(iter(on))):
             DUOConfig.paper_duo("test", dim=DIM, **on)
         assert not DUOConfig.preset("test", dim=DIM, **on).is_paper_algorithm
