@@ -2,7 +2,7 @@
 batches onto its incumbent, and does that help? (development seeds only).
 
     python -m experiments.duo_refine.screen --objective ackley20 --seeds 0,1,2 \
-        [--methods duo,refine,frame,both,cma] [--json experiments/duo_refine/ackley20.json]
+        [--methods duo,refine,frame,both,frame_uniform,cma] [--json experiments/duo_refine/ackley20.json]
     python -m experiments.duo_refine.screen --objective ackley200 --seeds 0,1,2 ...
 
 Protocols:
@@ -16,8 +16,9 @@ Protocols:
 
 DUO is the adopted one (w = 4, a top-500 fit window; rank ȳ at ``local``)
 with ``refine`` (refine_steps 10, radius 0.1 √d, lr 0.02, UCB), ``frame``
-(elite_frame: best 10 % of the fit set, ±2 std, floor 0.05), ``both``, or
-neither (``duo``); ``cma`` is ``duo.cma_es.CMAES`` (x0 = 0, σ0 = 0.3,
+(elite_frame: best 10 % of the fit set, ±2 std, floor 0.05), ``both``,
+``frame_uniform`` (the frame with ``uniform_share = 0.05``: 5 of every 100
+uniform in the box), or neither (``duo``); ``cma`` is ``duo.cma_es.CMAES`` (x0 = 0, σ0 = 0.3,
 population = batch; its first generation is its D_0). Per run: best f after
 every batch, and the batches' geometry (``experiments.reference_runs.run_geometry``:
 the batch's smallest and median distance to the incumbent / √d and its
@@ -45,7 +46,9 @@ PROTOCOLS = {
 ADOPTED = {"guidance_scale": 4.0, "fit_window": 500, "fit_window_rule": "top"}
 REFINE = {"refine_steps": 10, "refine_radius": 0.1, "refine_lr": 0.02, "refine_score": "ucb"}
 FRAME = {"elite_frame": True, "elite_fraction": 0.1, "elite_width": 2.0, "elite_floor": 0.05}
-VARIANTS = {"duo": {}, "refine": REFINE, "frame": FRAME, "both": {**REFINE, **FRAME}}
+UNIFORM = {"uniform_share": 0.05}
+VARIANTS = {"duo": {}, "refine": REFINE, "frame": FRAME, "both": {**REFINE, **FRAME},
+            "frame_uniform": {**FRAME, **UNIFORM}}
 
 
 def _run(method: str, proto: dict, seed: int) -> dict:
@@ -90,8 +93,9 @@ def summary(figures: dict) -> str:
     methods = [m for m in [*VARIANTS, "cma"] if any(k.startswith(m + "/") for k in runs)]
     seeds = sorted({int(k.split("/")[1]) for k in runs})
     lines = ["| method | best f, seeds " + ", ".join(map(str, seeds)) + " | mean | "
-             "to incumbent min / median (last 3 batches, / √d) | mean \\|u\\| (last 3) |",
-             "|---|---|---|---|---|"]
+             "to incumbent min / median (last 3 batches, / √d) | mean \\|u\\| (last 3) | "
+             "batch std per coordinate (last 3) |",
+             "|---|---|---|---|---|---|"]
     for m in methods:
         got = [runs.get(f"{m}/{s}") for s in seeds]
         have = [r for r in got if r]
@@ -100,7 +104,8 @@ def summary(figures: dict) -> str:
             f"| {m} | {finals} | {np.mean([r['final'] for r in have]):.2f} | "
             f"{np.mean([_last(r, 'to_best_min') for r in have]):.2f} / "
             f"{np.mean([_last(r, 'to_best_median') for r in have]):.2f} | "
-            f"{np.mean([_last(r, 'mean_abs_u') for r in have]):.3f} |")
+            f"{np.mean([_last(r, 'mean_abs_u') for r in have]):.3f} | "
+            f"{np.mean([_last(r, 'coord_sd') for r in have]):.3f} |")
     return "\n".join(lines)
 
 
