@@ -2,7 +2,8 @@
 batches onto its incumbent, and does that help? (development seeds only).
 
     python -m experiments.duo_refine.screen --objective ackley20 --seeds 0,1,2 \
-        [--methods duo,refine,frame,both,frame_uniform,cma] [--json experiments/duo_refine/ackley20.json]
+        [--methods duo,refine,frame,both,frame_uniform,cma] \
+        [--json experiments/duo_refine/ackley20.json]
     python -m experiments.duo_refine.screen --objective ackley200 --seeds 0,1,2 ...
 
 Protocols:
