@@ -34,7 +34,8 @@ def sample(
     """Draw u ~ p_θe(· | y) for every (member e, row b).
 
     Starts from u_K = clip(z), z ~ N(0, I) (ours: the clip makes the first
-    network input follow the training law of u_K, which is clipped too), then
+    network input follow the training law of u_K, which is clipped too; the
+    clip is the schedule's, ``DDPMScheduler.clamp``), then
     K guided reverse steps (Ho et al. 2020, Algorithm 2).
 
     Args:
