@@ -1,6 +1,7 @@
-"""The project's DUO options that move its proposals toward the incumbent, both
+"""The project's DUO options that move its proposals toward the incumbent, all
 off by default: surrogate-gradient refinement (``refine_steps`` > 0,
-``duo.refine``) and the elite frame (``elite_frame``).
+``duo.refine``), the elite frame (``elite_frame``) and the uniform share
+(``uniform_share``).
 
 Every test here was seen to fail once on a deliberately broken variant,
 named in its docstring (the variant was applied by hand and reverted).
@@ -307,8 +308,9 @@ def test_the_uniform_share_replaces_the_lowest_scored_of_the_batch():
 
 
 def test_the_options_are_validated_and_off_in_the_papers_duo():
-    """Broken variant, seen to fail: ``PAPER_ALGORITHM`` without the two
-    options (``paper_duo`` then accepts ``refine_steps = 5``)."""
+    """Broken variants, each seen to fail: ``PAPER_ALGORITHM`` without the
+    refinement and frame options (``paper_duo`` then accepts
+    ``refine_steps = 5``), and without ``uniform_share`` (it accepts 0.1)."""
     for bad in (dict(refine_steps=-1), dict(refine_steps=True), dict(refine_radius=0.0),
                 dict(refine_lr=-1.0), dict(refine_score="lcb"), dict(elite_frame=1),
                 dict(elite_fraction=0.0), dict(elite_fraction=1.5), dict(elite_width=0.0),
