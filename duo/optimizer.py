@@ -15,11 +15,13 @@ Rules that are ours (see docs/optimizer.md):
     torch Generators (initialisation on CPU, training and sampling on the
     device); all are in ``state_dict`` so a resumed run proposes exactly what
     the uninterrupted one would.
-  * Two options, off by default (docs/optimizer.md): ``refine_steps`` > 0
+  * Three options, off by default (docs/optimizer.md): ``refine_steps`` > 0
     climbs the surrogates' score from each selected candidate inside a
-    trust region (``duo.refine``), and ``elite_frame`` fits and samples the
-    denoisers in coordinates standardised by the fit set's elite. With both
-    off the proposals are bit for bit those of the code before them.
+    trust region (``duo.refine``), ``elite_frame`` fits and samples the
+    denoisers in coordinates standardised by the fit set's elite, and
+    ``uniform_share`` > 0 replaces that share of every batch by uniform
+    controls. With all off the proposals are bit for bit those of the code
+    before them.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from duo.refine import refine
 from duo.schedule import DDPMScheduler
 from duo.served import (
     TrainedModel,
+    chain_scheduler,
     elite_frame,
     from_frame,
     normalise,
@@ -226,12 +229,11 @@ class DUO(Optimizer):
             self._new_models()
         t0 = time.perf_counter()
         u_t = torch.as_tensor(u_np, dtype=torch.float32, device=self.device)
-        # the denoisers' rows: u, or with an elite frame z clipped to its box
+        # the denoisers' rows: u, or with an elite frame z = (u - m)/scale,
+        # unclipped (rows outside the frame's box stay where they are)
         z_t = (
-            torch.as_tensor(
-                np.clip(to_frame(u_np, self._stats), -1.0, 1.0),
-                dtype=torch.float32, device=self.device,
-            )
+            torch.as_tensor(to_frame(u_np, self._stats), dtype=torch.float32,
+                            device=self.device)
             if c.elite_frame
             else u_t
         )
@@ -241,7 +243,7 @@ class DUO(Optimizer):
         )
         d_loss = train_denoisers(
             self._denoiser,
-            self.scheduler,
+            chain_scheduler(self.scheduler, self._stats, self.device),
             z_t,
             yn,
             steps=c.denoiser_steps,
@@ -345,6 +347,13 @@ class DUO(Optimizer):
             chosen, mu_top, sigma_top = self._refine(chosen)
         else:
             mu_top, sigma_top = mu[top], sigma[top]
+        n_uniform = int(math.floor(c.uniform_share * n))
+        if n_uniform > 0:  # the lowest-scored of the top n (top is best first)
+            chosen = chosen.copy()
+            chosen[n - n_uniform:] = self._rng.uniform(-1.0, 1.0, (n_uniform, self.dim))
+            mu_u, sigma_u = self.predict(chosen[n - n_uniform:])
+            mu_top, sigma_top = mu_top.copy(), sigma_top.copy()
+            mu_top[n - n_uniform:], sigma_top[n - n_uniform:] = mu_u, sigma_u
         self.last_proposal = {
             "pool_size": len(cand),
             "samples": int(g * e * m),
@@ -359,6 +368,7 @@ class DUO(Optimizer):
             "mu": mu_top,
             "sigma": sigma_top,
             **({"refined": self.last_refine} if c.refine_steps > 0 else {}),
+            **({"uniform": np.arange(n) >= n - n_uniform} if n_uniform > 0 else {}),
         }
         return np.clip(chosen, -1.0, 1.0)
 
@@ -424,7 +434,7 @@ class DUO(Optimizer):
         )
         u = sampling.sample(
             self._denoiser,
-            self.scheduler,
+            chain_scheduler(self.scheduler, self._stats, self.device),
             y_t,
             guidance_scale=self.config.guidance_scale,
             generator=self._gen,

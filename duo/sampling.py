@@ -34,7 +34,8 @@ def sample(
     """Draw u ~ p_θe(· | y) for every (member e, row b).
 
     Starts from u_K = clip(z), z ~ N(0, I) (ours: the clip makes the first
-    network input follow the training law of u_K, which is clipped too), then
+    network input follow the training law of u_K, which is clipped too; the
+    clip is the schedule's, ``DDPMScheduler.clamp``), then
     K guided reverse steps (Ho et al. 2020, Algorithm 2).
 
     Args:
@@ -44,7 +45,7 @@ def sample(
     """
     e, b = y.shape
     shape = (e, b, net.dim)
-    u = torch.randn(shape, generator=generator, device=y.device).clamp(-sched.clip, sched.clip)
+    u = sched.clamp(torch.randn(shape, generator=generator, device=y.device))
     for k in range(sched.num_steps, 0, -1):
         eps = _eps(net, u, y, k, guidance_scale, bf16)
         noise = torch.randn(shape, generator=generator, device=y.device) if k > 1 else None
@@ -133,7 +134,7 @@ def inpaint(
         eps = _eps(net, u, y, k_from, guidance_scale, bf16)
         noise = torch.randn(shape, generator=generator, device=dev) if k_from > 1 else None
         ab = float(sched.alpha_bar[k_from])
-        u0_hat = ((u - (1.0 - ab) ** 0.5 * eps) / ab**0.5).clamp(-sched.clip, sched.clip)
+        u0_hat = sched.clamp((u - (1.0 - ab) ** 0.5 * eps) / ab**0.5)
         u = sched.step(eps, k_from, u, noise)
         known = project(u0_hat)
         if k_to > 0:
