@@ -60,7 +60,7 @@ from sim.octopus.muscles import ML_ROWS, lanes_geometry, muscle_loads_lanes
 from sim.octopus.suckers import SL_ROWS, sucker_grip_lanes, sucker_loads_lanes
 from sim.rod import kernels as RK
 from sim.rod.joints import sphere_gravity, sphere_half_drift, sphere_kick
-from sim.rod.layout import DAMP_UNIFORM, N_WS
+from sim.rod.layout import DAMP_UNIFORM, N_WS, zeros_aligned, zeros_aligned2
 from sim.rod.rod_contact import rod_rod_contact_lanes
 
 PRESET = "medium"
@@ -381,7 +381,7 @@ def components(preset: str = PRESET, control: str = "reference"):
     une = np.uint64(ne)
 
     def chunk(a, rows):
-        out = np.zeros((rows, nnl))
+        out = zeros_aligned2(rows, nnl)
         RK.to_chunk(np.ascontiguousarray(a.reshape(na, rows, -1)), out, na)
         return out
 
@@ -389,21 +389,21 @@ def components(preset: str = PRESET, control: str = "reference"):
     vl = chunk(state.v[0], 3)
     ql = chunk(state.Q[0], 9)
     wl = chunk(state.w[0], 3)
-    prml = np.empty((prm.shape[0], nnl))
+    prml = zeros_aligned2(prm.shape[0], nnl)
     for r in range(prm.shape[0]):
         prml[r] = np.repeat(prm[r], na)
     sx, sv, sQ, sw = (a[0].copy() for a in state.astuple()[4:8])
     sf = np.zeros(3)
     st = np.zeros(3)
-    wsl = np.zeros((N_WS, nnl))
-    intf, intt, extf, extt, mn, mt = (np.zeros((3, nnl)) for _ in range(6))
-    mlanes = np.zeros((ML_ROWS, nnl))
-    fe = np.zeros((3, nnl))
+    wsl = zeros_aligned2(N_WS, nnl)
+    intf, intt, extf, extt, mn, mt = (zeros_aligned2(3, nnl) for _ in range(6))
+    mlanes = zeros_aligned2(ML_ROWS, nnl)
+    fe = zeros_aligned2(3, nnl)
     geoml, tm_fmaxl = lanes_geometry(geom, tm_fmax, na)
     act = np.zeros((na, 9))
-    grip = np.zeros(nnl)
-    slanes = np.zeros((SL_ROWS, nnl))
-    sucker_lenl = np.empty((2, nnl))
+    grip = zeros_aligned(nnl)
+    slanes = zeros_aligned2(SL_ROWS, nnl)
+    sucker_lenl = zeros_aligned2(2, nnl)
     for r in range(2):
         sucker_lenl[r] = np.repeat(np.append(sucker_len[r], 0.0), na)
     boxes = np.zeros((na, 6))

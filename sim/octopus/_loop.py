@@ -77,6 +77,8 @@ from sim.rod.layout import (
     W_KAPPA,
     W_LEN,
     W_RAD,
+    zeros_aligned,
+    zeros_aligned2,
 )
 from sim.rod.rod_contact import rod_rod_contact_lanes
 
@@ -396,13 +398,13 @@ def run_batch(state, scratch, pulses, model, cst, n_steps, rec_every, frames, st
     L = np.uint64(na)
     une = np.uint64(ne)
     nnl = nn * na
-    prml = np.empty((prm.shape[0], nnl))
+    prml = zeros_aligned2(prm.shape[0], nnl)
     for r in range(prm.shape[0]):
         for k in range(nn):
             for m in range(na):
                 prml[r, k * na + m] = prm[r, k]
     # the sucker groups' overlaps on the lanes (every arm has the same)
-    sucker_lenl = np.empty((2, nnl))
+    sucker_lenl = zeros_aligned2(2, nnl)
     for r in range(2):
         for k in range(ne):
             for m in range(na):
@@ -412,10 +414,10 @@ def run_batch(state, scratch, pulses, model, cst, n_steps, rec_every, frames, st
     for b in prange(nb):
         if status[b] != DIV_OK:
             continue
-        xl = np.zeros((3, nnl))
-        vl = np.zeros((3, nnl))
-        ql = np.zeros((9, nnl))
-        wl = np.zeros((3, nnl))
+        xl = zeros_aligned2(3, nnl)
+        vl = zeros_aligned2(3, nnl)
+        ql = zeros_aligned2(9, nnl)
+        wl = zeros_aligned2(3, nnl)
         RK.to_chunk(x[b], xl, na)
         RK.to_chunk(v[b], vl, na)
         RK.to_chunk(Q[b].reshape(na, 9, ne), ql, na)
@@ -423,21 +425,21 @@ def run_batch(state, scratch, pulses, model, cst, n_steps, rec_every, frames, st
         # (3, 3, ·) views for the fold diagnostics and the ventral-grip variant
         ql3 = ql.reshape(3, 3, nnl)
         e_end = ne * na
-        wsl = np.zeros((N_WS, nnl))
-        int_force = np.zeros((3, nnl))
-        ext_force = np.zeros((3, nnl))
-        int_torque = np.zeros((3, nnl))
-        ext_torque = np.zeros((3, nnl))
+        wsl = zeros_aligned2(N_WS, nnl)
+        int_force = zeros_aligned2(3, nnl)
+        ext_force = zeros_aligned2(3, nnl)
+        int_torque = zeros_aligned2(3, nnl)
+        ext_torque = zeros_aligned2(3, nnl)
         # the muscles' extra internal force n [N, material frame, elements] and
         # couple τ [N m, material frame, Voronoi points] (internal_loads' extra_n,
         # extra_tau), next to the external loads ext_force / ext_torque
-        muscle_n = np.zeros((3, nnl))
-        muscle_tau = np.zeros((3, nnl))
+        muscle_n = zeros_aligned2(3, nnl)
+        muscle_tau = zeros_aligned2(3, nnl)
         codes = np.zeros(na, np.int8)
-        grip = np.zeros(nnl)  # the suckers' element damping on the lanes [N s/m]
-        slanes = np.zeros((SL_ROWS, nnl))
-        mlanes = np.zeros((ML_ROWS, nnl))
-        drag_f = np.zeros((3, nnl))
+        grip = zeros_aligned(nnl)  # the suckers' element damping on the lanes [N s/m]
+        slanes = zeros_aligned2(SL_ROWS, nnl)
+        mlanes = zeros_aligned2(ML_ROWS, nnl)
+        drag_f = zeros_aligned2(3, nnl)
         # this candidate's views, made once: inside the step a view costs a
         # reference count update, more than most of the couplings' arithmetic
         amp_b, width_b, peak_b, act_b = amp[b], width[b], peak[b], act[b]

@@ -54,7 +54,17 @@ import numpy as np
 from numba import njit
 
 from sim.octopus.presets import OctopusPreset
-from sim.rod.layout import P_REST_VOR, W_DIL, W_KAPPA, W_RAD, W_SIGMA, W_VDIL, fill_lanes
+from sim.rod.layout import (
+    P_REST_VOR,
+    W_DIL,
+    W_KAPPA,
+    W_RAD,
+    W_SIGMA,
+    W_VDIL,
+    fill_lanes,
+    zeros_aligned,
+    zeros_aligned3,
+)
 
 #: control elements of the straight and helical fibres (indices into ELEMENTS)
 LM_ELEMENTS = (0, 1, 2, 3)
@@ -148,8 +158,8 @@ def lanes_geometry(geom, tm_fmax, na):
     element k of arm m; the 8 arms share one geometry): (NF, G_ROWS, n na)
     and tm_fmax (n na,)."""
     n = geom.shape[2]
-    gl = np.empty((geom.shape[0], geom.shape[1], n * na))
-    tl = np.empty(n * na)
+    gl = zeros_aligned3(geom.shape[0], geom.shape[1], n * na)
+    tl = zeros_aligned(n * na)
     for k in range(n):
         for m in range(na):
             for f in range(geom.shape[0]):
