@@ -236,9 +236,9 @@ def free_port_cluster():
         shutil.rmtree(temp_dir, ignore_errors=True)
 
 
-# slow: 61-63 s on the loaded 2-core VM (three ray start, an actor restarted),
-# above the default suite's ~60 s; once 146 s (a 35 s teardown of Ray)
-@pytest.mark.slow
+# In the default suite: 61-63 s on the loaded 2-core VM (three ray start, an
+# actor restarted); once 146 s (a 35 s teardown of Ray). The plain two-node
+# run above stays slow: this test runs the same cluster and more.
 @pytest.mark.timeout(500)
 def test_a_worker_node_killed_mid_run_loses_nothing(tmp_path, free_port_cluster):
     """``duo run --address`` on the two-node cluster (one actor per node);
