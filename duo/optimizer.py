@@ -347,7 +347,7 @@ class DUO(Optimizer):
             chosen, mu_top, sigma_top = self._refine(chosen)
         else:
             mu_top, sigma_top = mu[top], sigma[top]
-        n_uniform = int(math.floor(c.uniform_share * n))
+        n_uniform = int(math.floor(c.uniform_share * n + 1e-9))  # 0.29 * 100 is 28.999...97
         if n_uniform > 0:  # the lowest-scored of the top n (top is best first)
             chosen = chosen.copy()
             chosen[n - n_uniform:] = self._rng.uniform(-1.0, 1.0, (n_uniform, self.dim))

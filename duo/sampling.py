@@ -41,7 +41,8 @@ def sample(
     Args:
         y: (E, B) normalised targets.
     Returns:
-        (E, B, d) float32 controls in [-1, 1].
+        (E, B, d) float32 states of the chain: controls in [-1, 1], or with an
+        elite frame its coordinates z (mapped back to u by the caller).
     """
     e, b = y.shape
     shape = (e, b, net.dim)

@@ -122,7 +122,9 @@ def test_runs_off_the_protocols_code_are_void_and_never_tested():
 def test_the_dibo_part_runs_four_fresh_seeds_of_four_methods_on_both_functions():
     """The pinned DiBO-protocol part: seeds 100-103, both functions, the four
     methods, 10,000 evaluations of the configured 200-d function in-process,
-    with no ``--set`` besides seed and name (the configs are the protocol)."""
+    with no ``--set`` besides seed and name (the configs are the protocol), and
+    every setting the amendment states. Failed with CMA-ES's population set to
+    20 in one config (checked once)."""
     from coordinator.config import load_config
 
     entries = q.dibo_entries()
@@ -139,10 +141,25 @@ def test_the_dibo_part_runs_four_fresh_seeds_of_four_methods_on_both_functions()
         sets = [s for s in q.command(e) if "=" in s and not s.startswith("/")]
         assert sorted(sets) == sorted([f"seed={e.seed}", f"name={e.name}"])
         assert e.result.parent.name == "dibo_protocol"
-    # DiBO's buffer is the authors' per function
-    buffers = {e.function: load_config(q._config_file(e)).optimizer.options["buffer_size"]
-               for e in entries if e.label == "dibo_faithful"}
-    assert buffers == {"ackley": 500, "rastrigin": 1000}
+    # every setting the amendment states, method by method
+    stated = {
+        "cma": ({"popsize": 100, "sigma0": 0.3}, 100, 99),
+        "duo": ({"guidance_scale": 4.0, "fit_window": 500, "fit_window_rule": "top",
+                 "denoiser_steps": 400, "surrogate_steps": 200}, 200, 98),
+        "duo_paper": ({"denoiser_steps": 400, "surrogate_steps": 200}, 200, 98),
+        "dibo_faithful": ({}, 200, 98),
+    }
+    for e in entries:
+        cfg = load_config(q._config_file(e))
+        options, d0, iterations = stated[e.label]
+        extra = {"buffer_size": {"ackley": 500, "rastrigin": 1000}[e.function]} \
+            if e.label == "dibo_faithful" else {}
+        assert dict(cfg.optimizer.options) == {**options, **extra}, e.name
+        assert (cfg.budget.initial_evals, cfg.budget.iterations,
+                cfg.budget.evals_per_iteration) == (d0, iterations, 100), e.name
+        if e.label != "cma":
+            assert cfg.optimizer.preset == "local", e.name
+        assert cfg.torch_threads == 1
 
 
 def test_the_dibo_analysis_tests_only_complete_families_and_voids_other_code(
