@@ -74,12 +74,14 @@ class StoreCatalog(RunCatalog):
             log.warning("store not ready: %s", err)
             raise NotReady(self._no_paths(str(err))) from err
 
-    def _no_paths(self, message: str) -> str:
+    def _no_paths(self, message: str, any_path: bool = False) -> str:
         """``message`` with the store's filesystem paths replaced (they are logged,
-        never answered)."""
+        never answered); with ``any_path`` every other absolute path too."""
         roots = {str(self.runs_dir), str(self.runs_dir.resolve())}
         for root in sorted(roots, key=len, reverse=True):
             message = re.sub(re.escape(root) + r"\S*", "the run store", message)
+        if any_path:
+            message = re.sub(r"(?<![\w.~-])(?:~|[A-Za-z]:)?[/\\][^\s'\",:;)]+", "a path", message)
         return message
 
     def ping(self) -> str:
@@ -127,7 +129,8 @@ class StoreCatalog(RunCatalog):
             best=_opt(p.best_y),
             created_at=_utc(run.created_at),
             updated_at=_utc(run.updated_at),
-            error=run.error,
+            # a run's error names the files it failed on: never answered
+            error=None if run.error is None else self._no_paths(run.error, any_path=True),
         )
 
     def list_runs(self) -> list[schemas.RunSummary]:

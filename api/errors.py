@@ -119,14 +119,25 @@ def problem(
     return ProblemResponse(body, status_code=status, headers=headers)
 
 
+#: longest part of an error's location echoed back (a key the client sent)
+MAX_LOC_TEXT = 64
+#: longest error message echoed back
+MAX_MSG_TEXT = 256
+
+
+def _cut(text: str, most: int) -> str:
+    return text if len(text) <= most else text[: most - 1] + "\u2026"
+
+
 def _jsonable_errors(errors: list[dict[str, Any]]) -> list[dict[str, Any]]:
     # pydantic puts the offending input and exception objects in ``input`` and
-    # ``ctx``; they may be huge or not JSON (NaN), so keep the location and text.
+    # ``ctx``; they may be huge or not JSON (NaN), so keep the location and text,
+    # each cut short: a location names the client's own keys, of any length
     return [
         {
-            "loc": [str(p) for p in e.get("loc", ())],
-            "msg": str(e.get("msg", "")),
-            "type": str(e.get("type", "")),
+            "loc": [_cut(str(p), MAX_LOC_TEXT) for p in e.get("loc", ())],
+            "msg": _cut(str(e.get("msg", "")), MAX_MSG_TEXT),
+            "type": _cut(str(e.get("type", "")), MAX_LOC_TEXT),
         }
         for e in errors[:50]
     ]

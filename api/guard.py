@@ -18,6 +18,12 @@ is read for a request that will be refused anyway:
   answer instead of a reset connection), each chunk awaited at most
   ``body_receive_timeout_s`` and the whole body at most ``body_deadline_s``
   (408 past either, connection closed), then replayed to the app unchanged;
+* a body of more ``,``, ``[`` and ``{`` bytes than the largest valid request
+  has (:meth:`api.settings.ApiSettings.item_limit`, an upper bound of its
+  JSON values; counted in C, about a millisecond for the largest body) is
+  answered 413 before it is parsed: :func:`json.loads` of a body of the
+  largest size made of empty arrays or short keys took ten times longer than
+  of the largest valid request;
 * a request without a body (GET, DELETE) passes straight through (the routers'
   own key dependency still applies); a body it declares anyway is never read
   by the app, and uvicorn's connection is closed within ``header_timeout_s``
@@ -124,7 +130,7 @@ class BodyGuard:
             )
             await _problem(send, 401, "Unauthorized", detail, path)
             return
-        limit = self.settings.max_body_bytes
+        limit = self.settings.body_limit()
         if length is not None and length > limit:
             await _problem(send, 413, "Request too large",
                            f"body of {length} bytes is above the limit of {limit}", path)
@@ -134,6 +140,12 @@ class BodyGuard:
             return
         body = await self._read(receive, send, path)
         if body is None:
+            return
+        items = body.count(b",") + body.count(b"[") + body.count(b"{")
+        if items > self.settings.item_limit():
+            await _problem(send, 413, "Request too large",
+                           f"body of more than {self.settings.item_limit()} JSON values; "
+                           "the largest valid request has fewer", path)
             return
         replayed = False
 
@@ -148,7 +160,7 @@ class BodyGuard:
 
     async def _read(self, receive, send, path: str) -> bytes | None:
         """The whole body, or None once it was refused (or the client left)."""
-        limit = self.settings.max_body_bytes
+        limit = self.settings.body_limit()
         per_receive = self.settings.body_receive_timeout_s
         deadline = time.monotonic() + self.settings.body_deadline_s
         chunks, size, more = [], 0, True

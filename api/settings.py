@@ -29,6 +29,14 @@ from pydantic_settings import (
 )
 
 from api.keys import key_matches
+from api.schemas import (
+    MAX_CHANNEL_TEXT,
+    MAX_CONSTRAINTS,
+    MAX_PATTERNS,
+    MAX_RUN_TEXT,
+    MAX_TRAJECTORY_CONTROLS,
+)
+from sim.control import DIM
 
 #: the request header that carries the key
 API_KEY_HEADER = "X-API-Key"
@@ -36,6 +44,48 @@ API_KEY_HEADER = "X-API-Key"
 DEV_API_KEY = "duo-dev-key"
 MIN_PRODUCTION_KEY_LEN = 16
 SETTINGS_FILE_ENV = "DUO_API_SETTINGS_FILE"
+
+# --- the largest valid request body, for the default of ``max_body_bytes`` ---
+#: longest JSON text of one number of a control, with its separator: the
+#: shortest round-trip text of a double in [-1, 1] has at most 17 significant
+#: digits, e.g. ``-2.2250738585072014e-308`` (24 characters), then ``", "``
+NUMBER_TEXT = 26
+#: one channel selector of a constraint: a quoted pattern of at most
+#: ``MAX_CHANNEL_TEXT`` characters, then ``", "``
+SELECTOR_TEXT = MAX_CHANNEL_TEXT + 4
+#: a constraint's keys and its value or bounds, besides its channels
+CONSTRAINT_TEXT = 128
+#: a request's fields besides its controls and constraints (run name, preset,
+#: target, seed, modifiers, ...)
+FIELDS_TEXT = 2048
+#: the default limit is this many times the largest valid request: room for
+#: indentation, line breaks and numbers written with more digits than needed
+BODY_MARGIN = 1.5
+
+
+def largest_valid_body(edit_controls: int, eval_controls: int) -> int:
+    """Bytes of the largest request body any route accepts (before the margin):
+    an edit of ``edit_controls`` controls with ``MAX_CONSTRAINTS`` constraints
+    of ``DIM`` selectors each, or an evaluation (or trajectory) of the most
+    controls it accepts, written compactly with the longest numbers."""
+    control = DIM * NUMBER_TEXT + 4
+    constraints = MAX_CONSTRAINTS * (DIM * SELECTOR_TEXT + CONSTRAINT_TEXT)
+    edit = edit_controls * control + constraints
+    evaluation = max(eval_controls, MAX_TRAJECTORY_CONTROLS) * control
+    return max(edit, evaluation) + FIELDS_TEXT
+
+
+def largest_valid_items(edit_controls: int, eval_controls: int) -> int:
+    """Most ``,``, ``[`` and ``{`` bytes of a valid request body: a body of N
+    JSON values has at least N - 1 of them, so this also bounds its values.
+    The largest edit's control values and their arrays, its constraints'
+    selectors, and every character of its patterns (``"arm[1,3].*"`` is one)
+    and run names counted as one too."""
+    control = DIM + 1
+    constraint = DIM + 4 + MAX_PATTERNS * MAX_CHANNEL_TEXT
+    edit = edit_controls * control + MAX_CONSTRAINTS * constraint
+    evaluation = max(eval_controls, MAX_TRAJECTORY_CONTROLS) * control
+    return max(edit, evaluation) + 2 * MAX_RUN_TEXT + 256
 
 
 class ApiSettings(BaseSettings):
@@ -66,8 +116,13 @@ class ApiSettings(BaseSettings):
     """torch intra-op threads of the server; None = torch's default. On a
     shared or busy CPU, 1 avoids the spin-wait slowdown of oversubscription."""
 
-    max_body_bytes: int = Field(16_000_000, ge=1_000, le=1_000_000_000)
-    """Largest request body (declared Content-Length) accepted; above: 413."""
+    max_body_bytes: int | None = Field(None, ge=1_000, le=1_000_000_000)
+    """Largest request body accepted (declared Content-Length, or counted as it
+    arrives); above: 413. None (the default): :data:`BODY_MARGIN` times
+    :func:`largest_valid_body` of ``max_edit_controls`` and
+    ``max_eval_controls`` (3.6 MB for the defaults), see :meth:`body_limit`.
+    A body is parsed by :func:`json.loads` on the event loop, so this bound is
+    also what bounds the time one body holds the loop."""
 
     body_receive_timeout_s: float = Field(5.0, gt=0.0, le=300.0)
     """Longest wait for the next chunk of a (keyed) request body [s]; past it:
@@ -76,7 +131,7 @@ class ApiSettings(BaseSettings):
     body_deadline_s: float = Field(30.0, gt=0.0, le=3600.0)
     """Longest a (keyed) request body may take to arrive in all [s]; past it:
     408 and the connection is closed. The default admits the largest body
-    (``max_body_bytes``) at about 0.5 MB/s."""
+    (``max_body_bytes``, 3.6 MB) at about 0.12 MB/s."""
 
     limit_concurrency: int = Field(1000, ge=1, le=100_000)
     """uvicorn: open connections (or requests in progress) beyond which new
@@ -234,6 +289,18 @@ class ApiSettings(BaseSettings):
         if self.mode == "development":
             return True
         return key_matches(key, tuple(k.get_secret_value() for k in self.admin_keys))
+
+    def body_limit(self) -> int:
+        """``max_body_bytes``, or the limit derived from the control limits."""
+        if self.max_body_bytes is not None:
+            return self.max_body_bytes
+        return int(BODY_MARGIN * largest_valid_body(self.max_edit_controls,
+                                                    self.max_eval_controls))
+
+    def item_limit(self) -> int:
+        """Most ``,``, ``[`` and ``{`` bytes of a body (:func:`largest_valid_items`
+        of the control limits); above: 413 before the body is parsed."""
+        return largest_valid_items(self.max_edit_controls, self.max_eval_controls)
 
     def accepted_keys(self) -> tuple[str, ...]:
         """The keys a request may present: the configured ones, else the dev key."""

@@ -11,8 +11,7 @@ def problems(*codes: int) -> dict[int | str, dict]:
         403: "this key may not ask for that (e.g. paper-preset evaluations)",
         404: "no such resource",
         409: "the job is running and this server cannot interrupt it (thread isolation)",
-        413: "the body is too large: above max_body_bytes, more than 262,144 JSON values, "
-        "or an object of more than 64 keys",
+        413: "the body is larger than max_body_bytes",
         422: "the request is invalid (see detail and errors)",
         429: "too many pending jobs or requests (of all keys, or of this key); see Retry-After",
         503: "not ready (no model loaded, or the store does not answer), or the model was "

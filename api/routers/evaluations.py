@@ -8,14 +8,11 @@ import numpy as np
 from fastapi import APIRouter, Depends, Path, Query, Response
 
 from api import schemas
-from api.bodies import BoundedJSONRoute
 from api.deps import ApiKeyDep, ServicesDep, SettingsDep, require_api_key
 from api.errors import Forbidden, NotReady
 from api.routers._responses import problems
 
 router = APIRouter(
-    # the JSON body is decoded off the event loop, in bounded pieces
-    route_class=BoundedJSONRoute,
     prefix="/v1/evaluations",
     tags=["evaluate"],
     dependencies=[Depends(require_api_key)],

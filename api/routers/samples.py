@@ -6,14 +6,11 @@ from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 
 from api import schemas, service
-from api.bodies import BoundedJSONRoute
 from api.deps import ApiKeyDep, QueuesDep, ServicesDep, SettingsDep, require_api_key
 from api.limits import run_model_work
 from api.routers._responses import problems
 
 router = APIRouter(
-    # the JSON body is decoded off the event loop, in bounded pieces
-    route_class=BoundedJSONRoute,
     prefix="/v1/samples",
     tags=["sample"],
     dependencies=[Depends(require_api_key)],

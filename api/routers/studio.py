@@ -14,7 +14,6 @@ from fastapi import APIRouter, Depends, Path, Request
 from fastapi.responses import Response
 
 from api import schemas, trajectories
-from api.bodies import BoundedJSONRoute
 from api.controls import short
 from api.deps import ApiKeyDep, QueuesDep, ServicesDep, SettingsDep, require_api_key
 from api.errors import InvalidRequest, NotFound
@@ -22,8 +21,6 @@ from api.limits import client_gone, run_pooled
 from api.routers._responses import problems
 
 router = APIRouter(
-    # the JSON body is decoded off the event loop, in bounded pieces
-    route_class=BoundedJSONRoute,
     prefix="/v1",
     tags=["studio"],
     dependencies=[Depends(require_api_key)],

@@ -1,7 +1,7 @@
 """Abuse over real HTTP: ``duo serve`` in a subprocess (uvicorn with the
 settings' connection limits and timeouts) against slow, keyless and oversized
 clients on raw sockets, an in-process check of the cost of a huge channel
-pattern, health while big bodies are decoded, and health and readiness with
+pattern, health while the largest bodies are parsed, and health and readiness with
 70 samples and edits queued (per-key limits over HTTP). Each test notes the
 broken variant it was run against and failed on.
 """
@@ -439,42 +439,50 @@ def test_health_and_ready_answer_fast_with_70_requests_queued(served_shipped):
     assert sorted(codes[KEYS[3]]) == [200] * PER_KEY + [429] * 4, codes[KEYS[3]]
 
 
-# --- big bodies: decoded off the event loop, in pieces of bounded work ---
+# --- big bodies: parsed by json.loads on the event loop, bounded in size ---
 
-def _long_number_edit() -> bytes:
-    """A valid edit of 1024 controls whose values have 56 digits: 13.3 MB (the
-    body limit is 16 MB), for a run that is not served (404 once decoded and
-    validated, so no model work follows)."""
-    row = "[" + ",".join(["-0.12345678901234567890123456789012345678901234567890123456"] * 216)
-    return ('{"run": "not-served", "preset": "arms_1357_off", "controls": ['
-            + ",".join([row + "]"] * 1024) + "]}").encode()
+def _largest_edits() -> tuple[bytes, bytes]:
+    """(the largest valid edit, indented and padded with spaces to the body
+    limit; an object of short keys up to the item limit), both for a run that
+    is not served: the first is parsed and validated in full (404), the
+    second refused by the field count once parsed (422)."""
+    from test_bodies import _largest_edit
+
+    from api.settings import ApiSettings
+
+    settings = ApiSettings()  # the served defaults: the derived limits
+    limit, items = settings.body_limit(), settings.item_limit()
+    body = _largest_edit(settings.max_edit_controls)
+    body["run"] = "not-served"
+    edit = json.dumps(body, indent=2).encode()
+    edit += b" " * (limit - len(edit))
+    # "k000000000000000000":0, is 24 bytes
+    n = min(items - 1, limit // 24 - 1)
+    keys = json.dumps({f"k{i:018d}": 0 for i in range(n)}, separators=(",", ":"))
+    assert len(edit) == limit and len(keys) <= limit
+    return edit, keys.encode()
 
 
-def _many_keys() -> bytes:
-    """300,000 keys (4.0 MB; a million took the C decoder 2.5 s and pydantic
-    8 s to list as unknown fields): now refused at its 65th key."""
-    return json.dumps({f"k{i}": 0 for i in range(300_000)}).encode()
+def test_health_answers_fast_while_the_largest_bodies_are_parsed(served):
+    """Three clients send the largest valid edit (padded to the body limit,
+    3.6 MB by default; 404 once parsed and validated) three times each, and a
+    fourth an object of as many short keys as the item limit allows (3.4 MB;
+    422 once parsed) twice. Meanwhile ``/v1/health`` on new connections
+    answers in under 100 ms (the median of the probes; the slowest under
+    500 ms).
 
+    Measured (2 shared cores, load average 7, 2026-12-24): json.loads of the
+    edit alone 57 ms, of the keys 135 ms (the most costly body within both
+    bounds); health idle 3 ms, while the bodies were parsed median 49 ms,
+    slowest 326 ms.
 
-def test_health_answers_fast_while_big_bodies_are_decoded(served):
-    """Two clients send big JSON bodies back to back: a valid 13.3 MB edit
-    (answered 404: it was decoded and validated in full) three times, and a
-    4 MB object of 300,000 keys (413 at its 65th key) twice.
-    Meanwhile ``/v1/health`` on new connections answers in under 100 ms (the
-    median of the probes; the slowest under 250 ms).
-
-    Measured (2 shared cores, load average 10, 2026-12-24): idle 3 ms; while
-    decoding, median 13 ms, slowest 36 ms, 17 probes.
-
-    Failed on two broken variants: (a) every body decoded on the event loop
-    by ``json.loads`` (FastAPI's own way): median 221 ms, slowest 303 ms;
-    (b) ``json.loads`` moved into a thread (the naive fix; the C decoder
-    holds the GIL throughout): median 115 ms, slowest 570 ms. Both answered
-    the keys 422 after decoding them all. (With a million keys instead the
-    slowest probes were 2.6 and 2.5 s, and under (a) an edit got 408, its
-    body unread while the loop was held.)"""
+    Failed with the previous default limit (16 MB, ``BODY_MARGIN = 6.7``)
+    and no item bound (the keys object then fills the 16 MB: 700,000 keys):
+    the slowest probe took 1,266 ms and 3 of the 9 edits got 408 (their
+    bodies not read within the 2 s deadline while the loop was held); the
+    median, 58 ms, still passed."""
     url, _ = served
-    valid, keys = _long_number_edit(), _many_keys()
+    edit, keys = _largest_edits()
     headers = {"X-API-Key": KEY, "content-type": "application/json"}
     answers: list[int] = []
     sending = threading.Event()
@@ -486,8 +494,8 @@ def test_health_answers_fast_while_big_bodies_are_decoded(served):
                 answers.append(client.post("/v1/edits", content=body).status_code)
 
     idle = sorted(_raw_get(f"{url}/v1/health")[1] * 1000 for _ in range(5))
-    with ThreadPoolExecutor(2) as pool:
-        senders = [pool.submit(send, valid, 3), pool.submit(send, keys, 2)]
+    with ThreadPoolExecutor(4) as pool:
+        senders = [pool.submit(send, edit, 3) for _ in range(3)] + [pool.submit(send, keys, 2)]
         sending.wait(10)
         probes = []
         while not all(s.done() for s in senders):
@@ -497,9 +505,9 @@ def test_health_answers_fast_while_big_bodies_are_decoded(served):
             s.result()
     took = sorted(p[1] * 1000 for p in probes)
     median = took[len(took) // 2]
-    print(f"health idle median {idle[2]:.1f} ms; while {len(valid) / 1e6:.1f} MB and "
-          f"{len(keys) / 1e6:.1f} MB bodies were decoded: {len(probes)} probes, median "
+    print(f"health idle median {idle[2]:.1f} ms; while {len(edit) / 1e6:.2f} MB edits and "
+          f"{len(keys) / 1e6:.2f} MB keys were parsed: {len(probes)} probes, median "
           f"{median:.1f} ms, slowest {took[-1]:.1f} ms; answers {sorted(answers)}")
     assert all(p[0] == 200 for p in probes) and len(probes) >= 5, probes
-    assert median < 100 and took[-1] < 250
-    assert sorted(answers) == [404] * 3 + [413] * 2
+    assert sorted(answers) == [404] * 9 + [422] * 2
+    assert median < 100 and took[-1] < 500

@@ -330,3 +330,19 @@ def test_build_details_of_a_run_are_for_admin_keys_only(tmp_path):
         for it in view["iterations"]:
             it.pop("versions")
     assert mine == theirs
+
+
+def test_a_failed_runs_error_names_no_filesystem_path(served, tmp_path):
+    """A run's stored error (what the coordinator wrote when it failed) names
+    the files it failed on; the runs list and the run detail answer it with
+    the store's directory and any other absolute path replaced.
+
+    Failed with the error passed through as stored: both paths were answered."""
+    client, store, _ = served
+    store.set_run_status("r2", "FAILED", error=(
+        f"OSError: [Errno 28] No space left on device: '{tmp_path / 'runs' / 'r2' / 'c.pt'}' "
+        "(from /opt/duo/coordinator/loop.py)"))
+    listed = {r["run"]: r for r in client.get("/v1/runs").json()["runs"]}
+    for error in (listed["r2"]["error"], client.get("/v1/runs/r2").json()["summary"]["error"]):
+        assert error.startswith("OSError: [Errno 28] No space left on device"), error
+        assert str(tmp_path) not in error and "/opt" not in error and "/" not in error, error
