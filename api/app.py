@@ -16,7 +16,7 @@ from fastapi.openapi.utils import get_openapi
 
 from api import __version__, errors, routers
 from api.deps import Services
-from api.guard import BodyGuard
+from api.guard import BodyGuard, KeyedResponses
 from api.limits import KeyQueues
 from api.routers.health import ReadyCache
 from api.schemas import Problem
@@ -63,6 +63,8 @@ def create_app(settings: ApiSettings | None = None, services: Services | None = 
 
     # the key and the body size are checked before a body is read (api.guard)
     app.add_middleware(BodyGuard, settings=settings)
+    # outermost: a keyed answer, the guard's own included, is never cached shared
+    app.add_middleware(KeyedResponses)
 
     for router in routers.ALL:
         app.include_router(router)

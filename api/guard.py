@@ -192,3 +192,30 @@ class BodyGuard:
             chunks.append(chunk)
             more = message.get("more_body", False)
         return b"".join(chunks)
+
+
+class KeyedResponses:
+    """ASGI middleware: the answer to a request that presents an API key is the
+    key's own (its runs, jobs, limits), so it says ``Cache-Control: private,
+    no-store`` and ``Vary: X-API-Key``: no shared cache keeps it or gives it to
+    another key."""
+
+    HEADERS = ((b"cache-control", b"private, no-store"), (b"vary", API_KEY_HEADER.encode()))
+
+    def __init__(self, app: Any) -> None:
+        self.app = app
+        self.header = API_KEY_HEADER.lower().encode()
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http" or not any(k == self.header for k, _ in scope["headers"]):
+            await self.app(scope, receive, send)
+            return
+
+        async def keyed(message) -> None:
+            if message["type"] == "http.response.start":
+                headers = [(k, v) for k, v in message.get("headers", ())
+                           if k.lower() not in (b"cache-control", b"vary")]
+                message = {**message, "headers": [*headers, *self.HEADERS]}
+            await send(message)
+
+        await self.app(scope, receive, keyed)

@@ -89,7 +89,16 @@ class FairSemaphore:
                 return False
             handed = threading.Event()
             self._waiting.append(handed)
-        handed.wait(None if timeout is None or timeout < 0 else timeout)
+        try:
+            handed.wait(None if timeout is None or timeout < 0 else timeout)
+        except BaseException:
+            if self._leave(handed):  # interrupted: pass on a permit handed over
+                self.release()
+            raise
+        return self._leave(handed)
+
+    def _leave(self, handed: threading.Event) -> bool:
+        """Whether the permit was handed to ``handed``; if not, it leaves the line."""
         with self._mutex:
             if handed.is_set():  # handed over (perhaps just as the wait timed out)
                 return True
@@ -158,7 +167,18 @@ class KeyRoundRobin:
                 self._waiting[bucket] = deque()
                 self._turn.append(bucket)
             self._waiting[bucket].append(handed)
-        _wait(handed, None if timeout is None or timeout < 0 else timeout, cancelled)
+        try:
+            _wait(handed, None if timeout is None or timeout < 0 else timeout, cancelled)
+        except BaseException:
+            # interrupted (``cancelled()`` raised, KeyboardInterrupt, ...): leave
+            # the line, or pass on a slot handed over meanwhile, so none is lost
+            if self._leave(bucket, handed):
+                self.release()
+            raise
+        return self._leave(bucket, handed)
+
+    def _leave(self, bucket: str, handed: threading.Event) -> bool:
+        """Whether the slot was handed to ``handed``; if not, it leaves its line."""
         with self._mutex:
             if handed.is_set():  # handed over (perhaps just as the wait timed out)
                 return True

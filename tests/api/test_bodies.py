@@ -134,3 +134,22 @@ def test_validation_errors_echo_the_clients_keys_cut_short(fake_client):
     assert all(len(p) <= 64 for e in errors for p in e["loc"]) and all(
         len(e["msg"]) <= 256 for e in errors)
     assert len(r.content) < 2_000
+
+
+def test_keyed_answers_are_private_and_vary_by_key(fake_client):
+    """Every answer to a request with a key (an answer, a validation error,
+    the guard's own 413) says ``Cache-Control: private, no-store`` and
+    ``Vary: X-API-Key``; an answer to one without (health) does not.
+
+    Failed with the :class:`api.guard.KeyedResponses` middleware left out:
+    no Cache-Control on any of them."""
+    answers = [fake_client.get("/v1/models"), fake_client.post("/v1/edits", json={}),
+               fake_client.post("/v1/edits", content=b" " * (ApiSettings().body_limit() + 1),
+                                headers=HEADERS)]
+    assert [r.status_code for r in answers] == [200, 422, 413]
+    for r in answers:
+        assert r.headers["cache-control"] == "private, no-store", r.headers
+        assert r.headers["vary"] == "X-API-Key", r.headers
+    del fake_client.headers["X-API-Key"]
+    r = fake_client.get("/v1/health")
+    assert r.status_code == 200 and "no-store" not in r.headers.get("cache-control", "")

@@ -233,8 +233,13 @@ def test_a_connection_that_never_completes_its_headers_is_closed(served):
         assert closed and data == b"" and took < HEADER_TIMEOUT_S + 1.0
 
 
+#: a glob of 7 characters, no ``[``: a body of more ``,``, ``[`` and ``{`` than
+#: the largest valid request is refused 413 before it is parsed (``test_bodies``)
+GLOB_UNIT = "*?a?z*?"
+
+
 def _huge_pattern_body(size: int) -> bytes:
-    pattern = "arm*" + "*?[a-z]" * (size // 7)
+    pattern = "arm*" + GLOB_UNIT * (size // 7)
     return json.dumps({"controls": [[0.0] * 216],
                        "constraints": [{"channels": [pattern], "value": 0.0}]}).encode()
 
@@ -245,7 +250,9 @@ def test_a_one_megabyte_channel_pattern_is_refused_fast_and_small(fake_client):
     (tracemalloc, the whole in-process request), and the error does not echo it.
 
     Failed on the old schema and fnmatch: 422 after 26.4 s (on the loaded 2-core
-    machine), peak +172 MB, +13 MB kept, a 1,048,742-byte answer echoing it all."""
+    machine), peak +172 MB, +13 MB kept, a 1,048,742-byte answer echoing it all
+    (measured with the unit ``*?[a-z]``, whose 150,000 ``[`` the guard's item
+    bound now refuses 413 before parsing)."""
     body = _huge_pattern_body(2**20)
     assert len(body) > 2**20
     headers = {"content-type": "application/json"}
@@ -266,7 +273,7 @@ def test_a_one_megabyte_channel_pattern_is_refused_fast_and_small(fake_client):
           f"kept {kept_mb:+.2f} MB, answer {len(r.content)} bytes")
     assert r.status_code == 422, r.text
     assert "at most 64 characters" in r.text
-    assert len(r.content) < 2000 and "*?[a-z]*?[a-z]" not in r.text
+    assert len(r.content) < 2000 and GLOB_UNIT * 2 not in r.text
     assert took < 0.050
     assert peak_mb < 5 and kept_mb < 1
 
@@ -473,8 +480,9 @@ def test_health_answers_fast_while_the_largest_bodies_are_parsed(served):
 
     Measured (2 shared cores, load average 7, 2026-12-24): json.loads of the
     edit alone 57 ms, of the keys 135 ms (the most costly body within both
-    bounds); health idle 3 ms, while the bodies were parsed median 49 ms,
-    slowest 326 ms.
+    bounds); health idle 1-4 ms, while the bodies were parsed median 49 and
+    60 ms (slowest 326 and 206 ms) in two runs alone; 171 ms (slowest 540) in
+    one beside other test runs, so the bound is near on a busier machine.
 
     Failed with the previous default limit (16 MB, ``BODY_MARGIN = 6.7``)
     and no item bound (the keys object then fills the 16 MB: 700,000 keys):

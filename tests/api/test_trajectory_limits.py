@@ -440,3 +440,43 @@ def test_a_trajectory_whose_client_left_while_queued_is_never_simulated(monkeypa
     assert c.status_code == 200, c.text
     assert seen == [0.1, 0.3]
     assert slot.waiting() == 0 and not slot.locked()
+
+
+class _Interrupted(BaseException):
+    """What a KeyboardInterrupt or a cancelled thread raises: not an Exception."""
+
+
+def test_an_interrupted_waiter_leaves_its_line_and_loses_no_slot(monkeypatch):
+    """A waiter for a simulator slot interrupted while it waits (the wait
+    raises a BaseException) leaves its line: the next release frees the slot.
+    One interrupted just after the slot was handed to it passes the slot on:
+    it is free again at once.
+
+    Failed with the wait not guarded (the exception passing straight out of
+    ``acquire``): the interrupted waiter stayed in line (``waiting() == 1``),
+    where the next release would have handed it the slot, lost."""
+    from api import limits
+
+    slots = limits.KeyRoundRobin(1)
+    assert slots.acquire("a")
+
+    def interrupted(event, timeout, cancelled):
+        raise _Interrupted
+
+    monkeypatch.setattr(limits, "_wait", interrupted)
+    with pytest.raises(_Interrupted):
+        slots.acquire("b", timeout=5, cancelled=lambda: False)
+    assert slots.waiting() == 0
+    slots.release()
+    assert slots.acquire("c", blocking=False)  # the slot is free: nobody in line took it
+
+    def handed_then_interrupted(event, timeout, cancelled):
+        threading.Thread(target=slots.release).start()
+        assert event.wait(5)
+        raise _Interrupted
+
+    monkeypatch.setattr(limits, "_wait", handed_then_interrupted)
+    with pytest.raises(_Interrupted):
+        slots.acquire("b", timeout=5, cancelled=lambda: False)
+    assert slots.waiting() == 0 and not slots.locked()
+    assert slots.acquire("c", blocking=False)
