@@ -17,6 +17,7 @@ import schemathesis
 from api_fakes import KEY
 from hypothesis import HealthCheck, settings
 from schemathesis.checks import not_a_server_error, positive_data_acceptance
+from schemathesis.errors import FailureGroup
 
 from api.app import create_app
 from api.backends import build_services
@@ -71,9 +72,18 @@ def test_no_server_error_with_key(case, fuzz_server):
     # accepted": the cross-field rules are in the schema now (test_schema_rules),
     # but this server's deliberately lower limits (max_samples=16, ...) and
     # lower <= upper are not, and answer a documented 422.
-    case.call_and_validate(
-        base_url=fuzz_server, headers={"X-API-Key": KEY}, excluded_checks=[positive_data_acceptance]
-    )
+    # A schema-violating body may also be refused 413 (a body larger than this
+    # server's limits allow, derived from its lower control limits) before it is
+    # parsed: a rejection schemathesis does not list (ST201), and the only
+    # failure let pass.
+    headers = {"X-API-Key": KEY}
+    response = case.call(base_url=fuzz_server, headers=headers)
+    try:
+        case.validate_response(response, excluded_checks=[positive_data_acceptance],
+                               headers=headers)
+    except FailureGroup as group:
+        if response.status_code != 413 or any(f.code != "ST201" for f in group.exceptions):
+            raise
 
 
 @schema.parametrize()
