@@ -480,3 +480,38 @@ def test_an_interrupted_waiter_leaves_its_line_and_loses_no_slot(monkeypatch):
         slots.acquire("b", timeout=5, cancelled=lambda: False)
     assert slots.waiting() == 0 and not slots.locked()
     assert slots.acquire("c", blocking=False)
+
+
+def test_an_interrupted_wait_for_the_model_leaves_its_line(monkeypatch):
+    """The same for :class:`api.limits.FairSemaphore` (the wait for the model):
+    a waiter interrupted while it waits leaves the line, and one interrupted
+    just after the permit was handed to it passes the permit on.
+
+    Failed with the wait not guarded: the interrupted waiter stayed in line
+    and took the next released permit with it (``acquire(blocking=False)``
+    then failed for good)."""
+    import types
+
+    from api import limits
+
+    lock = limits.FairSemaphore(1)
+    assert lock.acquire()
+    hand_over = {"on": False}
+
+    class Interrupting(threading.Event):
+        def wait(self, timeout=None):
+            if hand_over["on"]:
+                threading.Thread(target=lock.release).start()
+                assert super().wait(5)
+            raise _Interrupted
+
+    monkeypatch.setattr(limits, "threading", types.SimpleNamespace(
+        Event=Interrupting, Lock=threading.Lock))
+    with pytest.raises(_Interrupted):
+        lock.acquire(timeout=5)
+    lock.release()
+    assert lock.acquire(blocking=False)  # nobody in line took the permit
+    hand_over["on"] = True
+    with pytest.raises(_Interrupted):
+        lock.acquire(timeout=5)
+    assert not lock.locked() and lock.acquire(blocking=False)
