@@ -480,8 +480,8 @@ def test_health_answers_fast_while_the_largest_bodies_are_parsed(served):
 
     Measured (2 shared cores, load average 7, 2026-12-24): json.loads of the
     edit alone 57 ms, of the keys 135 ms (the most costly body within both
-    bounds); health idle 1-4 ms, while the bodies were parsed median 49 and
-    60 ms (slowest 326 and 206 ms) in two runs alone; 171 ms (slowest 540) in
+    bounds); health idle 1-4 ms, while the bodies were parsed median 49, 60
+    and 61 ms (slowest 326, 206 and 120 ms) in three runs alone; 171 ms (slowest 540) in
     one beside other test runs, so the bound is near on a busier machine.
 
     Failed with the previous default limit (16 MB, ``BODY_MARGIN = 6.7``)
