@@ -170,7 +170,12 @@ def zeros_aligned(n):
     row of a chunk (8 lanes: nn L float64, a multiple of 64 bytes) started in the
     middle of a line half the time, and then every 512-bit load and store of
     the lanes kernels spanned two lines (measured: the muscles 16 % slower).
-    Layout only: the values and the arithmetic are the same."""
+    Layout only: the values and the arithmetic are the same. Rows of
+    :func:`zeros_aligned2`/``3`` start a line only when a row is a whole
+    number of lines (8 lanes of float64: yes; a one-lane chunk: not always),
+    which costs speed, never correctness. numba's cache does not recompile
+    callers in other files when these helpers change: after editing them,
+    run ``python -m sim.warm`` on a cold cache."""
     pad = CACHE_LINE // 8
     buf = np.zeros(n + pad)
     off = ((CACHE_LINE - buf.ctypes.data % CACHE_LINE) % CACHE_LINE) // 8
