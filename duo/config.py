@@ -196,6 +196,14 @@ class DUOConfig:
     elite_width: float = 2.0
     #: floor of the elite's per-coordinate std s (box units)
     elite_floor: float = 0.05
+    #: carry a warm start into the new frame (ours, off by default; acts only
+    #: with elite_frame and warm_start both on): before a refit whose frame
+    #: differs from the previous fit's, the frame change is folded into the
+    #: denoisers' layers that read the noisy state (the input layer, and the
+    #: linear skip where there is one), so that the warm network's function
+    #: of u is what it was. Approximate: the noise process is defined in z,
+    #: so the distribution of the noisy states still changes with the frame
+    frame_warm_fold: bool = False
     #: the uniform share (ours, off by default): ⌊uniform_share·n⌋ of every
     #: proposed batch of n, the lowest-scored of the selected, are replaced by
     #: controls drawn uniformly in the box (the numpy stream), so that a
@@ -288,8 +296,11 @@ class DUOConfig:
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0
                     and v < float("inf")):
                 raise ValueError(f"DUOConfig.{name} must be a finite number > 0, got {v!r}")
-        if not isinstance(self.elite_frame, bool):
-            raise ValueError(f"DUOConfig.elite_frame must be a bool, got {self.elite_frame!r}")
+        for name in ("elite_frame", "frame_warm_fold"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(
+                    f"DUOConfig.{name} must be a bool, got {getattr(self, name)!r}"
+                )
         if not (isinstance(self.elite_fraction, (int, float))
                 and not isinstance(self.elite_fraction, bool)
                 and 0.0 < self.elite_fraction <= 1.0):
@@ -386,8 +397,8 @@ class DUOConfig:
 #: sizes are the paper's too). Network widths, blocks, training steps, warm
 #: start, batch, lr, the target grid's size and Δ_epi's samples per member
 #: are not fixed: the paper defers them to its code. The project's options
-#: that change the algorithm (refinement, the elite frame, the uniform share)
-#: are off in it.
+#: that change the algorithm (refinement, the elite frame and its warm fold,
+#: the uniform share) are off in it.
 PAPER_ALGORITHM: dict[str, Any] = {
     "diffusion_steps": 64,
     "beta_start": None,
@@ -407,5 +418,6 @@ PAPER_ALGORITHM: dict[str, Any] = {
     "fit_window": None,
     "refine_steps": 0,
     "elite_frame": False,
+    "frame_warm_fold": False,
     "uniform_share": 0.0,
 }

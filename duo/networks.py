@@ -177,6 +177,22 @@ class EnsembleDenoiser(nn.Module):
             out = out + self.skip(u)
         return out
 
+    @torch.no_grad()
+    def fold_input(self, gain: torch.Tensor, shift: torch.Tensor) -> None:
+        """Re-express the layers that read the noisy state for a change of its
+        coordinates x = gain·x' + shift (elementwise, (d,) each): the input
+        layer x W + b becomes x' (diag(gain) W) + (b + shift W), and so does
+        the linear skip where there is one, so every member maps x' as it
+        mapped x. In place; the rest of the network is untouched."""
+        gain = gain.to(self.inp.weight.device, self.inp.weight.dtype)
+        shift = shift.to(self.inp.weight.device, self.inp.weight.dtype)
+        for layer in (self.inp, self.skip):
+            if layer is None:
+                continue
+            # bias first: it needs the weight before the gain
+            layer.bias.add_(torch.einsum("i,eio->eo", shift, layer.weight).unsqueeze(1))
+            layer.weight.mul_(gain.view(1, -1, 1))
+
     def guided(
         self, u: torch.Tensor, y: torch.Tensor, k: torch.Tensor, scale: float
     ) -> torch.Tensor:

@@ -20,7 +20,8 @@ Rules that are ours (see docs/optimizer.md):
     trust region (``duo.refine``), ``elite_frame`` fits and samples the
     denoisers in coordinates standardised by the fit set's elite, and
     ``uniform_share`` > 0 replaces that share of every batch by uniform
-    controls. With all off the proposals are bit for bit those of the code
+    controls; ``frame_warm_fold`` carries warm-started denoisers into each
+    refit's new frame. With all off the proposals are bit for bit those of the code
     before them.
 """
 
@@ -48,6 +49,7 @@ from duo.served import (
     chain_scheduler,
     elite_frame,
     from_frame,
+    has_frame,
     normalise,
     quantile_value,
     rank_knots,
@@ -201,6 +203,7 @@ class DUO(Optimizer):
         wall time [s].
         """
         c = self.config
+        previous = self._stats
         u_np, y_np = self._training_set()
         # the range of the rows fitted on (all successful values unless a
         # fit_window leaves some out: the model knows only its window)
@@ -227,6 +230,8 @@ class DUO(Optimizer):
         )
         if self._denoiser is None or not c.warm_start:
             self._new_models()
+        elif c.elite_frame and c.frame_warm_fold and previous is not None:
+            self._fold_frame(previous, self._stats)
         t0 = time.perf_counter()
         u_t = torch.as_tensor(u_np, dtype=torch.float32, device=self.device)
         # the denoisers' rows: u, or with an elite frame z = (u - m)/scale,
@@ -274,6 +279,20 @@ class DUO(Optimizer):
             "wall_s": time.perf_counter() - t0,
         }
         return self.last_fit
+
+    def _fold_frame(self, old: dict[str, Any], new: dict[str, Any]) -> None:
+        """Carry the warm denoisers from the frame of ``old`` into that of ``new``
+        (``frame_warm_fold``). With z = (u - m)/S and z' = (u - m')/S' (S the
+        frame's scale, elite_width·s), z = (S'/S) z' + (m' - m)/S, which
+        :meth:`EnsembleDenoiser.fold_input` folds into the layers that read
+        the state. Approximate: it keeps the network's function of the
+        state's u consistent, not the chain (the noise is added in z, so the
+        noisy states' distribution in u changes with the frame)."""
+        if not (has_frame(old) and has_frame(new)):
+            return
+        m, s = np.asarray(old["frame_mean"]), np.asarray(old["frame_scale"])
+        m2, s2 = np.asarray(new["frame_mean"]), np.asarray(new["frame_scale"])
+        self._denoiser.fold_input(torch.as_tensor(s2 / s), torch.as_tensor((m2 - m) / s))
 
     def served(self, best: int = 0, provenance: dict[str, Any] | None = None) -> TrainedModel:
         """The fitted model as a :class:`duo.served.TrainedModel` view (networks

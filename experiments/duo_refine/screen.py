@@ -2,7 +2,7 @@
 batches onto its incumbent, and does that help? (development seeds only).
 
     python -m experiments.duo_refine.screen --objective ackley20 --seeds 0,1,2 \
-        [--methods duo,refine,frame,both,frame_uniform,cma] \
+        [--methods duo,refine,frame,both,frame_uniform,frame_fold,cma] \
         [--json experiments/duo_refine/ackley20.json]
     python -m experiments.duo_refine.screen --objective ackley200 --seeds 0,1,2 ...
 
@@ -19,7 +19,8 @@ DUO is the adopted one (w = 4, a top-500 fit window; rank ȳ at ``local``)
 with ``refine`` (refine_steps 10, radius 0.1 √d, lr 0.02, UCB), ``frame``
 (elite_frame: best 10 % of the fit set, ±2 std, floor 0.05), ``both``,
 ``frame_uniform`` (the frame with ``uniform_share = 0.05``: 5 of every 100
-uniform in the box), or neither (``duo``); ``cma`` is ``duo.cma_es.CMAES`` (x0 = 0, σ0 = 0.3,
+uniform in the box), ``frame_fold`` (the frame with ``frame_warm_fold``: the
+warm start carried into each refit's frame), or neither (``duo``); ``cma`` is ``duo.cma_es.CMAES`` (x0 = 0, σ0 = 0.3,
 population = batch; its first generation is its D_0). Per run: best f after
 every batch, and the batches' geometry (``experiments.reference_runs.run_geometry``:
 the batch's smallest and median distance to the incumbent / √d and its
@@ -48,8 +49,9 @@ ADOPTED = {"guidance_scale": 4.0, "fit_window": 500, "fit_window_rule": "top"}
 REFINE = {"refine_steps": 10, "refine_radius": 0.1, "refine_lr": 0.02, "refine_score": "ucb"}
 FRAME = {"elite_frame": True, "elite_fraction": 0.1, "elite_width": 2.0, "elite_floor": 0.05}
 UNIFORM = {"uniform_share": 0.05}
+FOLD = {"frame_warm_fold": True}
 VARIANTS = {"duo": {}, "refine": REFINE, "frame": FRAME, "both": {**REFINE, **FRAME},
-            "frame_uniform": {**FRAME, **UNIFORM}}
+            "frame_uniform": {**FRAME, **UNIFORM}, "frame_fold": {**FRAME, **FOLD}}
 
 
 def _run(method: str, proto: dict, seed: int) -> dict:
