@@ -20,9 +20,10 @@ with ``refine`` (refine_steps 10, radius 0.1 √d, lr 0.02, UCB), ``frame``
 (elite_frame: best 10 % of the fit set, ±2 std, floor 0.05), ``both``,
 ``frame_uniform`` (the frame with ``uniform_share = 0.05``: 5 of every 100
 uniform in the box), ``frame_fold`` (the frame with ``frame_warm_fold``: the
-warm start carried into each refit's frame), or neither (``duo``); ``cma`` is ``duo.cma_es.CMAES`` (x0 = 0, σ0 = 0.3,
-population = batch; its first generation is its D_0). Per run: best f after
-every batch, and the batches' geometry (``experiments.reference_runs.run_geometry``:
+warm start carried into each refit's frame), or neither (``duo``); ``cma``
+is ``duo.cma_es.CMAES`` (x0 = 0, σ0 = 0.3, population = batch; its first
+generation is its D_0). Per run: best f after every batch, and the batches'
+geometry (``experiments.reference_runs.run_geometry``:
 the batch's smallest and median distance to the incumbent / √d and its
 mean |u|). A rerun with the same ``--json`` skips the runs already there.
 Seeds >= 100 are refused: they belong to the pre-registered confirmation.
