@@ -147,8 +147,11 @@ def fill_lanes(a, row, act, el, L, n):
     """a[row, j] = act[j mod L, el] for j < n: a per-rod value (column el of act
     (L, ·)) on every column of its lane. The first L columns, then copies of
     what is filled, doubling, in loops that vectorise (a column-by-column fill
-    does not)."""
-    for m in range(act.shape[0]):
+    does not). ``act`` must have exactly L rows (one per lane): with fewer, the
+    lanes past them would keep stale values (checked: a ValueError)."""
+    if act.shape[0] != L:
+        raise ValueError("fill_lanes: act must have one row per lane (L rows)")
+    for m in range(L):
         a[row, m] = act[m, el]
     w = L
     while w < n:

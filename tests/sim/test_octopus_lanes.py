@@ -640,3 +640,24 @@ def test_arm_contact_with_a_nan_node(chunk):
     expected[:, a], expected[:, b] = f1, f2
     assert np.isnan(ext_f).any()
     _same_bits(ext_f, expected, "contact loads with a NaN node")
+
+
+def test_fill_lanes_puts_each_rods_value_on_its_whole_lane_and_refuses_a_short_act():
+    """``fill_lanes`` writes act[m, el] on every column k L + m of lane m; an
+    ``act`` with fewer than L rows is refused. Checked to fail: with the
+    row-count check removed, the 7-row call returns and lane 7 keeps the 99.0
+    it held before."""
+    from sim.rod.layout import fill_lanes
+
+    @njit(cache=False)
+    def call(a, act, L, n):
+        fill_lanes(a, 0, act, 1, L, n)
+
+    L, nel = 8, 5
+    act = np.arange(L * 3, dtype=np.float64).reshape(L, 3)
+    a = np.full((2, L * nel), 99.0)
+    call(a, act, L, L * nel)
+    assert np.array_equal(a[0], np.tile(act[:, 1], nel))
+    assert np.all(a[1] == 99.0)
+    with pytest.raises(ValueError, match="one row per lane"):
+        call(np.full((2, L * nel), 99.0), act[:7], L, L * nel)
