@@ -5,6 +5,8 @@ batches onto its incumbent, and does that help? (development seeds only).
         [--methods duo,refine,frame,both,frame_uniform,frame_fold,cma] \
         [--json experiments/duo_refine/ackley20.json]
     python -m experiments.duo_refine.screen --objective ackley200 --seeds 0,1,2 ...
+    python -m experiments.duo_refine.screen --objective rastrigin200 --seeds 0,1 \
+        --methods duo,frame,cma,cma20 --json experiments/duo_refine/rastrigin200.json
 
 Protocols:
 
@@ -14,6 +16,8 @@ Protocols:
 * ``ackley200``: Ackley-200 on DiBO's domain [-5, 10]^d (``ackley_dibo``,
   ``experiments/dibo_protocol``): D_0 of 200, batches of 100 to 2,000
   evaluations; DUO at ``local`` with 400/200 Adam steps per fit.
+* ``rastrigin200``: the same on Rastrigin-200 on DiBO's domain [-5, 5]^d
+  (``rastrigin_dibo``; its optimum, 0, is the box centre where CMA-ES starts).
 
 DUO is the adopted one (w = 4, a top-500 fit window; rank ȳ at ``local``)
 with ``refine`` (refine_steps 10, radius 0.1 √d, lr 0.02, UCB), ``frame``
@@ -22,7 +26,8 @@ with ``refine`` (refine_steps 10, radius 0.1 √d, lr 0.02, UCB), ``frame``
 uniform in the box), ``frame_fold`` (the frame with ``frame_warm_fold``: the
 warm start carried into each refit's frame), or neither (``duo``); ``cma``
 is ``duo.cma_es.CMAES`` (x0 = 0, σ0 = 0.3, population = batch; its first
-generation is its D_0). Per run: best f after every batch, and the batches'
+generation is its D_0), ``cma20`` the same with population 20 and σ0 = 0.1
+(the strongest of ``cma_probe`` on Ackley-200). Per run: best f after every batch, and the batches'
 geometry (``experiments.reference_runs.run_geometry``:
 the batch's smallest and median distance to the incumbent / √d and its
 mean |u|). A rerun with the same ``--json`` skips the runs already there.
@@ -45,7 +50,13 @@ PROTOCOLS = {
     "ackley200": {"name": "ackley_dibo", "dim": 200, "n_init": 200, "batch": 100,
                   "budget": 2000, "preset": "local",
                   "duo": {"denoiser_steps": 400, "surrogate_steps": 200}},
+    "rastrigin200": {"name": "rastrigin_dibo", "dim": 200, "n_init": 200, "batch": 100,
+                     "budget": 2000, "preset": "local",
+                     "duo": {"denoiser_steps": 400, "surrogate_steps": 200}},
 }
+#: the strongest centre-started CMA-ES of ``cma_probe`` on Ackley-200 at 2,000
+#: evaluations (population 20, σ0 0.1; cma_probe.json)
+CMA20 = {"popsize": 20, "sigma0": 0.1}
 ADOPTED = {"guidance_scale": 4.0, "fit_window": 500, "fit_window_rule": "top"}
 REFINE = {"refine_steps": 10, "refine_radius": 0.1, "refine_lr": 0.02, "refine_score": "ucb"}
 FRAME = {"elite_frame": True, "elite_fraction": 0.1, "elite_width": 2.0, "elite_floor": 0.05}
@@ -61,9 +72,10 @@ def _run(method: str, proto: dict, seed: int) -> dict:
     from experiments.reference_runs.run_geometry import geometry
 
     obj = make_benchmark(proto["name"], proto["dim"], seed=0)
-    if method == "cma":
-        opt = CMAES(proto["dim"], seed=seed, popsize=proto["batch"])
-        sizes = [proto["batch"]] * (proto["budget"] // proto["batch"])
+    if method in ("cma", "cma20"):
+        kw = CMA20 if method == "cma20" else {"popsize": proto["batch"]}
+        opt = CMAES(proto["dim"], seed=seed, **kw)
+        sizes = [kw["popsize"]] * (proto["budget"] // kw["popsize"])
     else:
         cfg = DUOConfig.preset(proto["preset"], dim=proto["dim"], seed=seed, threads=1,
                                **{**proto["duo"], **ADOPTED, **VARIANTS[method]})
@@ -94,7 +106,7 @@ def _last(run: dict, key: str, k: int = 3) -> float:
 def summary(figures: dict) -> str:
     """The markdown table of the runs in ``figures``."""
     runs = figures["runs"]
-    methods = [m for m in [*VARIANTS, "cma"] if any(k.startswith(m + "/") for k in runs)]
+    methods = [m for m in [*VARIANTS, "cma", "cma20"] if any(k.startswith(m + "/") for k in runs)]
     seeds = sorted({int(k.split("/")[1]) for k in runs})
     lines = ["| method | best f, seeds " + ", ".join(map(str, seeds)) + " | mean | "
              "to incumbent min / median (last 3 batches, / √d) | mean \\|u\\| (last 3) | "
@@ -124,9 +136,9 @@ def main() -> None:
     if any(s >= 100 for s in seeds):
         raise SystemExit("seeds >= 100 are reserved for the pre-registered confirmation")
     methods = args.methods.split(",")
-    unknown = set(methods) - {*VARIANTS, "cma"}
+    unknown = set(methods) - {*VARIANTS, "cma", "cma20"}
     if unknown:
-        raise SystemExit(f"unknown methods {sorted(unknown)}: use {[*VARIANTS, 'cma']}")
+        raise SystemExit(f"unknown methods {sorted(unknown)}: use {[*VARIANTS, 'cma', 'cma20']}")
     proto = PROTOCOLS[args.objective]
     figures = {"objective": args.objective, "protocol": proto, "adopted": ADOPTED,
                "variants": VARIANTS, "runs": {}}
