@@ -16,7 +16,10 @@ Here:
   job manager (``max_pending_jobs_per_key``);
 * a request waits at most ``model_lock_wait_s`` for the model
   (:meth:`api.service.ServedModel.locked`), then gets 503 with
-  ``Retry-After``: the queue in front of it was at least that long;
+  ``Retry-After``: the queue in front of it was at least that long. One
+  whose client closes its connection while it waits for the model or a
+  simulator slot (:func:`client_gone`) leaves the line within
+  :data:`CANCEL_POLL_S`, and nothing is run for it;
 * :func:`run_model_work` and :func:`run_pooled` run the work in a thread of a
   pool of its own (one for the model's work, one for trajectories, one for
   best controls), with a
@@ -61,62 +64,121 @@ def key_id(key: str | None) -> str:
     return hashlib.sha256((key or "").encode()).hexdigest()[:16]
 
 
-class FairSemaphore:
-    """A semaphore of ``permits`` whose waiters get a permit in arrival order,
-    with a timeout.
+class _HandOver:
+    """Permits handed to waiters one at a time, with a timeout and a way out.
 
-    ``threading.Semaphore`` lets a newly arriving thread take a permit that a
-    release meant for a waiter, so with a bounded wait an early request could
-    time out while later ones went first. A release hands the permit to the
-    first waiter and wakes only that one: with a condition variable and
-    ``notify_all``, every release woke all 60 waiting threads of a deep queue,
-    which then fought the event loop for the GIL."""
+    The waiting and leaving that :class:`FairSemaphore` and
+    :class:`KeyRoundRobin` share; a subclass keeps the waiters' lines
+    (``_join``, ``_remove``) and picks who is next (``_next``), under
+    ``_mutex``. A release hands the permit to the next waiter and wakes only
+    that one: with a condition variable and ``notify_all``, every release
+    woke all 60 waiting threads of a deep queue, which then fought the event
+    loop for the GIL."""
 
-    def __init__(self, permits: int = 1) -> None:
+    def __init__(self, permits: int) -> None:
         if permits < 1:
             raise ValueError(f"permits must be >= 1, got {permits}")
         self.permits = permits
         self._mutex = threading.Lock()
-        self._waiting: deque[threading.Event] = deque()
         self._free = permits
 
-    def acquire(self, blocking: bool = True, timeout: float | None = -1) -> bool:
+    def _anyone_waiting(self) -> bool:
+        raise NotImplementedError
+
+    def _join(self, line: str | None, handed: threading.Event) -> None:
+        raise NotImplementedError
+
+    def _remove(self, line: str | None, handed: threading.Event) -> None:
+        raise NotImplementedError
+
+    def _next(self) -> threading.Event | None:
+        """The waiter to hand a released permit to (out of its line), or None."""
+        raise NotImplementedError
+
+    def _take(self, line: str | None, blocking: bool, timeout: float | None,
+              cancelled: Callable[[], bool] | None) -> bool:
+        """Take a permit, waiting in ``line``; False if none came within
+        ``timeout`` (None or < 0: no bound) or once ``cancelled()`` is true
+        (checked every :data:`CANCEL_POLL_S` while waiting), the waiter then
+        leaving its line and passing on a permit handed to it meanwhile."""
         with self._mutex:
-            if self._free and not self._waiting:
+            if self._free and not self._anyone_waiting():
                 self._free -= 1
                 return True
             if not blocking:
                 return False
             handed = threading.Event()
-            self._waiting.append(handed)
+            self._join(line, handed)
         try:
-            handed.wait(None if timeout is None or timeout < 0 else timeout)
+            _wait(handed, None if timeout is None or timeout < 0 else timeout, cancelled)
+            gave_up = cancelled is not None and cancelled()
         except BaseException:
-            if self._leave(handed):  # interrupted: pass on a permit handed over
+            # interrupted (``cancelled()`` raised, KeyboardInterrupt, ...): leave
+            # the line, or pass on a permit handed over meanwhile, so none is lost
+            if self._leave(line, handed):
                 self.release()
             raise
-        return self._leave(handed)
+        got = self._leave(line, handed)
+        if got and gave_up:  # handed over just as the waiter gave up: pass it on
+            self.release()
+            return False
+        return got
 
-    def _leave(self, handed: threading.Event) -> bool:
-        """Whether the permit was handed to ``handed``; if not, it leaves the line."""
+    def _leave(self, line: str | None, handed: threading.Event) -> bool:
+        """Whether the permit was handed to ``handed``; if not, it leaves its line."""
         with self._mutex:
             if handed.is_set():  # handed over (perhaps just as the wait timed out)
                 return True
-            self._waiting.remove(handed)
+            self._remove(line, handed)
             return False
 
     def release(self) -> None:
         with self._mutex:
             if self._free >= self.permits:
                 raise RuntimeError(f"release of an unheld {type(self).__name__}")
-            if self._waiting:
-                self._waiting.popleft().set()  # the permit passes on, still taken
-            else:
+            handed = self._next()
+            if handed is None:
                 self._free += 1
+            else:
+                handed.set()  # the permit passes on, still taken
 
     def locked(self) -> bool:
         """Whether no permit is free."""
         return self._free == 0
+
+
+class FairSemaphore(_HandOver):
+    """A semaphore of ``permits`` whose waiters get a permit in arrival order,
+    with a timeout and a way out (``cancelled``).
+
+    ``threading.Semaphore`` lets a newly arriving thread take a permit that a
+    release meant for a waiter, so with a bounded wait an early request could
+    time out while later ones went first. A release hands the permit to the
+    first waiter and wakes only that one (:class:`_HandOver`)."""
+
+    def __init__(self, permits: int = 1) -> None:
+        super().__init__(permits)
+        self._waiting: deque[threading.Event] = deque()
+
+    def acquire(self, blocking: bool = True, timeout: float | None = -1,
+                cancelled: Callable[[], bool] | None = None) -> bool:
+        """Take a permit; False if none came within ``timeout`` or once
+        ``cancelled()`` is true (checked every :data:`CANCEL_POLL_S` while
+        waiting), the waiter then leaving the line (a permit handed to it
+        just then passes on to the next)."""
+        return self._take(None, blocking, timeout, cancelled)
+
+    def _anyone_waiting(self) -> bool:
+        return bool(self._waiting)
+
+    def _join(self, line: str | None, handed: threading.Event) -> None:
+        self._waiting.append(handed)
+
+    def _remove(self, line: str | None, handed: threading.Event) -> None:
+        self._waiting.remove(handed)
+
+    def _next(self) -> threading.Event | None:
+        return self._waiting.popleft() if self._waiting else None
 
     def __enter__(self) -> FairSemaphore:
         self.acquire()
@@ -126,10 +188,10 @@ class FairSemaphore:
         self.release()
 
 
-class KeyRoundRobin:
+class KeyRoundRobin(_HandOver):
     """``permits`` slots shared by all keys, whose waiters are served one key at
     a time in rotation (each key's own waiters in arrival order), with a
-    timeout.
+    timeout and a way out (``cancelled``).
 
     With one queue in arrival order (:class:`FairSemaphore`), a key keeping
     its limit of requests in flight (re-sending each as it was answered) had
@@ -141,80 +203,55 @@ class KeyRoundRobin:
     waiting (plus those already running), whatever their per-key limits."""
 
     def __init__(self, permits: int = 1) -> None:
-        if permits < 1:
-            raise ValueError(f"permits must be >= 1, got {permits}")
-        self.permits = permits
-        self._mutex = threading.Lock()
+        super().__init__(permits)
         self._waiting: dict[str, deque[threading.Event]] = {}
         self._turn: deque[str] = deque()  # the keys with waiters, next first
-        self._free = permits
 
     def acquire(self, key: str | None, blocking: bool = True,
                 timeout: float | None = -1,
                 cancelled: Callable[[], bool] | None = None) -> bool:
         """Take a slot; False if none came within ``timeout`` or once
         ``cancelled()`` is true (checked every :data:`CANCEL_POLL_S` while
-        waiting), the waiter then leaving its line."""
-        bucket = key_id(key)
-        with self._mutex:
-            if self._free and not self._turn:
-                self._free -= 1
-                return True
-            if not blocking:
-                return False
-            handed = threading.Event()
-            if bucket not in self._waiting:
-                self._waiting[bucket] = deque()
-                self._turn.append(bucket)
-            self._waiting[bucket].append(handed)
-        try:
-            _wait(handed, None if timeout is None or timeout < 0 else timeout, cancelled)
-        except BaseException:
-            # interrupted (``cancelled()`` raised, KeyboardInterrupt, ...): leave
-            # the line, or pass on a slot handed over meanwhile, so none is lost
-            if self._leave(bucket, handed):
-                self.release()
-            raise
-        return self._leave(bucket, handed)
+        waiting), the waiter then leaving its line (a slot handed to it just
+        then passes on to the next)."""
+        return self._take(key_id(key), blocking, timeout, cancelled)
 
-    def _leave(self, bucket: str, handed: threading.Event) -> bool:
-        """Whether the slot was handed to ``handed``; if not, it leaves its line."""
-        with self._mutex:
-            if handed.is_set():  # handed over (perhaps just as the wait timed out)
-                return True
-            line = self._waiting[bucket]
-            line.remove(handed)
-            if not line:
-                del self._waiting[bucket]
-                self._turn.remove(bucket)
-            return False
+    def _anyone_waiting(self) -> bool:
+        return bool(self._turn)
 
-    def release(self) -> None:
-        with self._mutex:
-            if self._free >= self.permits:
-                raise RuntimeError(f"release of an unheld {type(self).__name__}")
-            if not self._turn:
-                self._free += 1
-                return
-            bucket = self._turn.popleft()
-            line = self._waiting[bucket]
-            line.popleft().set()  # the permit passes on, still taken
-            if line:
-                self._turn.append(bucket)
-            else:
-                del self._waiting[bucket]
+    def _join(self, line: str | None, handed: threading.Event) -> None:
+        if line not in self._waiting:
+            self._waiting[line] = deque()
+            self._turn.append(line)
+        self._waiting[line].append(handed)
+
+    def _remove(self, line: str | None, handed: threading.Event) -> None:
+        waiters = self._waiting[line]
+        waiters.remove(handed)
+        if not waiters:
+            del self._waiting[line]
+            self._turn.remove(line)
+
+    def _next(self) -> threading.Event | None:
+        if not self._turn:
+            return None
+        bucket = self._turn.popleft()
+        waiters = self._waiting[bucket]
+        handed = waiters.popleft()
+        if waiters:
+            self._turn.append(bucket)
+        else:
+            del self._waiting[bucket]
+        return handed
 
     def waiting(self) -> int:
         """Requests waiting for a slot, all keys together."""
         with self._mutex:
             return sum(len(line) for line in self._waiting.values())
 
-    def locked(self) -> bool:
-        """Whether no permit is free."""
-        return self._free == 0
 
-
-#: how often a waiter for a simulator slot checks whether its client has gone [s]
+#: how often a waiter for the model or a simulator slot checks whether its
+#: client has gone [s]
 CANCEL_POLL_S = 0.05
 
 
@@ -346,10 +383,18 @@ async def run_pooled(
 
 
 async def run_model_work(
-    queues: KeyQueues, kind: Kind, key: str | None, work: Callable[[float], BaseModel]
+    queues: KeyQueues,
+    kind: Kind,
+    key: str | None,
+    request: Request,
+    work: Callable[[float, Callable[[], bool]], BaseModel],
 ) -> Response:
-    """:func:`run_pooled` of ``work(deadline)``, ``deadline`` being the
+    """:func:`run_pooled` of ``work(deadline, gone)``, ``deadline`` being the
     ``time.monotonic()`` by which it must hold the model's lock
-    (``model_lock_wait_s`` after the request was admitted)."""
+    (``model_lock_wait_s`` after the request was admitted) and ``gone()``
+    true once the client of ``request`` has closed its connection
+    (:func:`client_gone`): a request still waiting for the lock then leaves
+    the line and the model does nothing for it."""
     deadline = time.monotonic() + queues.lock_wait_s
-    return await run_pooled(queues, kind, key, lambda: work(deadline))
+    async with client_gone(request) as gone:
+        return await run_pooled(queues, kind, key, lambda: work(deadline, gone.is_set))

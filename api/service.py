@@ -35,6 +35,7 @@ import numpy as np
 from api import schemas
 from api.controls import build_constraint, channel_list, structured
 from api.errors import (
+    ClientGone,
     Conflict,
     InvalidRequest,
     KeyOverLimit,
@@ -74,20 +75,27 @@ class ServedModel:
     lock: FairLock = field(default_factory=FairLock, repr=False)
 
     @contextmanager
-    def locked(self, deadline: float | None = None) -> Iterator[None]:
+    def locked(self, deadline: float | None = None,
+               gone: Callable[[], bool] | None = None) -> Iterator[None]:
         """Hold the model's lock; :class:`ModelBusy` (503) if it is not free by
-        ``deadline`` (``time.monotonic()``; None = wait as long as it takes)."""
-        if deadline is None:
-            self.lock.acquire()
-        else:
-            t0 = time.monotonic()
-            if not self.lock.acquire(timeout=max(0.0, deadline - t0)):
-                waited = time.monotonic() - t0
-                raise ModelBusy(
-                    f"the model {self.run!r} was busy with other requests for {waited:.1f} s "
-                    "(DUO_API_MODEL_LOCK_WAIT_S); retry later",
-                    retry_after=retry_after_s(waited),
+        ``deadline`` (``time.monotonic()``; None = wait as long as it takes),
+        :class:`ClientGone` as soon as ``gone()`` is true while waiting (the
+        client closed its connection: the request leaves the line and the
+        model does nothing for it)."""
+        t0 = time.monotonic()
+        timeout = None if deadline is None else max(0.0, deadline - t0)
+        if not self.lock.acquire(timeout=timeout, cancelled=gone):
+            waited = time.monotonic() - t0
+            if gone is not None and gone():
+                raise ClientGone(
+                    f"the client closed the connection after {waited:.1f} s waiting for "
+                    f"the model {self.run!r}; the model did nothing for it"
                 )
+            raise ModelBusy(
+                f"the model {self.run!r} was busy with other requests for {waited:.1f} s "
+                "(DUO_API_MODEL_LOCK_WAIT_S); retry later",
+                retry_after=retry_after_s(waited),
+            )
         try:
             yield
         finally:
@@ -226,9 +234,11 @@ def sample(
     model: ServedModel,
     req: schemas.SampleRequest,
     deadline: float | None = None,
+    gone: Callable[[], bool] | None = None,
 ) -> schemas.SampleResponse:
     """N controls at a target and direction (see :class:`schemas.SampleRequest`);
-    :class:`ModelBusy` if the model is not free by ``deadline``."""
+    :class:`ModelBusy` if the model is not free by ``deadline``,
+    :class:`ClientGone` (nothing sampled) once ``gone()`` is true while it waits."""
     check_limit("n", req.n, settings.max_samples)
     target = _target(model, req.target, req.target_fraction)
     seed = _seed(req.seed)
@@ -236,7 +246,7 @@ def sample(
     gamma, delta = split_direction(phi)
     from duo.served import serve_samples
 
-    with model.locked(deadline):
+    with model.locked(deadline, gone):
         # the best n of a larger pool by the served ranking, best first
         out = serve_samples(model.model, req.n, target, req.guidance_scale, seed)
         u = np.asarray(out["u"])
@@ -271,9 +281,11 @@ def edit(
     model: ServedModel,
     req: schemas.EditRequest,
     deadline: float | None = None,
+    gone: Callable[[], bool] | None = None,
 ) -> schemas.EditResponse:
     """Edited controls that satisfy the request's constraints exactly;
-    :class:`ModelBusy` if the model is not free by ``deadline``."""
+    :class:`ModelBusy` if the model is not free by ``deadline``,
+    :class:`ClientGone` (nothing edited) once ``gone()`` is true while it waits."""
     check_limit("controls", len(req.controls), settings.max_edit_controls)
     check_limit("resample_steps", req.resample_steps, settings.max_resample_steps)
     u = np.asarray(req.controls, dtype=np.float64)
@@ -284,7 +296,7 @@ def edit(
     constrained = con.impose(u)
     lower, upper = con.box()
     k0 = max(1, round(req.noise_level * model.diffusion_steps))
-    with model.locked(deadline):
+    with model.locked(deadline, gone):
         edited = np.asarray(
             model.model.edit(
                 u,

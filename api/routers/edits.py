@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Request
 from fastapi.responses import Response
 
 from api import schemas, service
@@ -25,13 +25,17 @@ async def create_edit(
     services: ServicesDep,
     queues: QueuesDep,
     key: ApiKeyDep,
+    request: Request,
 ) -> Response:
     """RePaint-style editing with the run's diffusion model: the constrained
     channels are held (or kept in their bounds) at every reverse step and
     projected exactly at the end; the rest is re-generated to stay good. At
     most ``max_pending_edits_per_key`` of a key's edits are in progress (429
-    beyond); one waits at most ``model_lock_wait_s`` for the model (503 past it)."""
+    beyond); one waits at most ``model_lock_wait_s`` for the model (503 past it),
+    and one whose client closes the connection meanwhile leaves the line
+    unserved."""
     model = services.models.get(req.run)
     return await run_model_work(
-        queues, "edits", key, lambda deadline: service.edit(settings, model, req, deadline)
+        queues, "edits", key, request,
+        lambda deadline, gone: service.edit(settings, model, req, deadline, gone),
     )
