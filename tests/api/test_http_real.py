@@ -3,8 +3,12 @@ model of a small real coordinator run, its store and the real simulator."""
 
 from __future__ import annotations
 
+import json
 import math
+import socket
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import httpx
 import numpy as np
@@ -346,3 +350,96 @@ def test_an_unauthenticated_or_oversized_chunked_body_is_refused_unread(real_ser
           f"resident memory grew {grew_mb:.1f} MB")
     assert no_key_s < 1.0, no_key_s  # 0.14 s measured on the loaded 2-core machine
     assert grew_mb < 20, grew_mb
+
+
+def _wait_for(cond, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+def test_samples_and_edits_whose_client_left_while_queued_never_run(real_settings, monkeypatch):
+    """Over real HTTP with the real model: sample A holds the model (held at
+    the start of its sampling by the test), then a sample B and an edit E
+    queue for the model's lock, each on a raw socket that the client then
+    closes. Both leave the lock's line within 1 s (measured 0.05 s) and
+    the model never runs for them: once A is let go and answered, sample C
+    and edit F run next, and the model saw A, C and F only; no sample or
+    edit is left in progress and the lock is free.
+
+    Failed with the cancellation removed (``ServedModel.locked`` passing
+    ``cancelled=None`` to the lock): "B and E still waiting 1 s after their
+    clients closed"; they stayed in the line until A ended and were then
+    sampled and edited for nobody (the model ran for A, B, E, C, F)."""
+    import duo.served
+    from api.server import serve_in_thread
+
+    real_sample = duo.served.serve_samples
+    seen: list[str] = []
+    go = threading.Event()
+
+    def spy_sample(model, n, target, guidance_scale, seed):
+        seen.append(f"sample {seed}")
+        if len(seen) == 1:
+            assert go.wait(60)
+        return real_sample(model, n, target, guidance_scale, seed)
+
+    monkeypatch.setattr(duo.served, "serve_samples", spy_sample)
+    headers = {"X-API-Key": KEY}
+
+    def edit_body(seed: int) -> dict:
+        return {"controls": [[0.1] * DIM], "preset": "muscles_x0.75", "seed": seed,
+                "resample_steps": 2}
+
+    app = create_app(real_settings)
+    try:
+        with serve_in_thread(app) as url, ThreadPoolExecutor(1) as pool:
+            served = app.state.services.models.get(None)
+            real_edit = served.model.edit
+
+            def spy_edit(*args, **kwargs):
+                seen.append(f"edit {kwargs['seed']}")
+                return real_edit(*args, **kwargs)
+
+            monkeypatch.setattr(served.model, "edit", spy_edit)
+            lock, queues = served.lock, app.state.key_queues
+            a = pool.submit(httpx.post, f"{url}/v1/samples", json={"n": 2, "seed": 1},
+                            headers=headers, timeout=120)
+            assert _wait_for(lambda: seen == ["sample 1"], 60), seen
+            host, _, port = url.removeprefix("http://").partition(":")
+            socks = []
+            try:
+                for path, body in (("/v1/samples", {"n": 2, "seed": 2}),
+                                   ("/v1/edits", edit_body(5))):
+                    data = json.dumps(body).encode()
+                    sock = socket.create_connection((host, int(port)))
+                    socks.append(sock)
+                    sock.sendall(f"POST {path} HTTP/1.1\r\nHost: t\r\nX-API-Key: {KEY}\r\n"
+                                 f"Content-Type: application/json\r\nContent-Length: "
+                                 f"{len(data)}\r\n\r\n".encode() + data)
+                    assert _wait_for(lambda n=len(socks): len(lock._waiting) == n, 10)
+            finally:
+                for sock in socks:
+                    sock.close()
+            t0 = time.monotonic()
+            left = _wait_for(lambda: not lock._waiting, 1.0)
+            left_s = time.monotonic() - t0
+            go.set()
+            assert a.result(120).status_code == 200
+            c = httpx.post(f"{url}/v1/samples", json={"n": 2, "seed": 3}, headers=headers,
+                           timeout=120)
+            f = httpx.post(f"{url}/v1/edits", json=edit_body(6), headers=headers, timeout=120)
+            in_progress = [queues.in_progress(kind, KEY) for kind in ("samples", "edits")]
+            free = not lock.locked()
+    finally:
+        go.set()
+    print(f"B and E {'left the line' if left else 'still waiting'} {left_s * 1000:.0f} ms "
+          f"after their clients closed; the model ran: {seen}")
+    assert left, "B and E still waiting 1 s after their clients closed"
+    assert c.status_code == 200, c.text
+    assert f.status_code == 200, f.text
+    assert seen == ["sample 1", "sample 3", "edit 6"]
+    assert in_progress == [0, 0] and free

@@ -515,3 +515,70 @@ def test_an_interrupted_wait_for_the_model_leaves_its_line(monkeypatch):
     with pytest.raises(_Interrupted):
         lock.acquire(timeout=5)
     assert not lock.locked() and lock.acquire(blocking=False)
+
+
+def test_a_wait_for_the_model_whose_client_left_leaves_the_line():
+    """:class:`api.limits.FairSemaphore` with ``cancelled`` (the wait for the
+    model, whose client may leave): with the permit held, waiter B (whose
+    client leaves) and then C queue; once B's ``cancelled()`` is true B's
+    acquire answers False within 0.5 s and B is out of the line, and the
+    next release hands the permit to C. A waiter handed the permit at the
+    very moment it is cancelled (its ``cancelled()`` releases the permit,
+    which goes to it, first in line, then answers True) answers False and
+    passes the permit on to the next waiter.
+
+    Failed with the permit handed at that moment kept (``_take`` returning
+    the hand-over as it is): the cancelled waiter answered True (``'w':
+    (True, 0.05)``), holding the permit for a client that had gone, while D
+    still waited."""
+    from api.limits import FairSemaphore
+
+    lock = FairSemaphore(1)
+    assert lock.acquire()
+    b_gone, results = threading.Event(), {}
+
+    def wait(name, **kwargs):
+        t0 = time.monotonic()
+        results[name] = (lock.acquire(timeout=30, **kwargs), time.monotonic() - t0)
+
+    b = threading.Thread(target=wait, args=("b",), kwargs={"cancelled": b_gone.is_set})
+    c = threading.Thread(target=wait, args=("c",))
+    b.start()
+    assert _wait_for(lambda: len(lock._waiting) == 1, 10)
+    c.start()
+    assert _wait_for(lambda: len(lock._waiting) == 2, 10)
+    gone_at = time.monotonic()
+    b_gone.set()
+    b.join(10)
+    left_s = time.monotonic() - gone_at
+    assert results["b"][0] is False and left_s < 0.5, (results, left_s)
+    assert len(lock._waiting) == 1 and "c" not in results
+    lock.release()
+    c.join(10)
+    assert results["c"][0] is True and lock.locked() and not lock._waiting
+
+    # handed the permit just as it is cancelled: it passes on to D
+    trigger, handed = threading.Event(), []
+
+    def handed_then_cancelled() -> bool:
+        if not trigger.is_set():
+            return False
+        if not handed:
+            handed.append(True)
+            lock.release()  # C's permit, handed to W, first in line
+        return True
+
+    w = threading.Thread(target=wait, args=("w",), kwargs={"cancelled": handed_then_cancelled})
+    d = threading.Thread(target=wait, args=("d",))
+    w.start()
+    assert _wait_for(lambda: len(lock._waiting) == 1, 10)
+    d.start()
+    assert _wait_for(lambda: len(lock._waiting) == 2, 10)
+    trigger.set()
+    w.join(10)
+    d.join(10)
+    assert results["w"][0] is False, results
+    assert results["d"][0] is True and results["d"][1] < 5, results
+    assert lock.locked() and not lock._waiting
+    lock.release()
+    assert not lock.locked() and lock.acquire(blocking=False)
