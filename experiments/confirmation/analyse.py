@@ -9,7 +9,9 @@ exact Mann–Whitney p-values, the best controls' f at ``paper``), the figures
 A comparison whose seeds are not all in is shown as incomplete, without a
 test (the protocol allows no interim test). The DiBO-protocol part
 (``results/dibo_protocol/*.json``) gets its own table and tests, per function,
-in ``analysis_dibo.json`` and between README's ``dibo`` markers.
+in ``analysis_dibo.json`` and between README's ``dibo`` markers; the frame
+part (``results/confirm-duo_frame-*.json`` against the main part's ``cma``
+and ``duo``) in ``analysis_frame.json`` and between the ``frame`` markers.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from experiments.confirmation.queue import (
     BASELINES,
     DIBO_FUNCTIONS,
     DIBO_LABELS,
+    FRAME_LABEL,
     HERE,
     RESULTS,
     SEEDS_MAIN,
@@ -31,6 +34,7 @@ from experiments.confirmation.queue import (
     chosen_cma,
     confirm_entries,
     dibo_entries,
+    frame_entries,
 )
 
 ALPHA = 0.05
@@ -41,6 +45,11 @@ LABELS = (OURS, *BASELINES)
 #: the commit that pinned the DiBO-protocol part (its runs execute exactly this code)
 DIBO_COMMIT: str | None = "9e8769b"
 DIBO_BASELINES = tuple(k for k in DIBO_LABELS if k != OURS)
+#: the commit that pinned the frame part (its runs execute exactly this code;
+#: recorded in the commit after it, as DIBO_COMMIT was)
+FRAME_COMMIT: str | None = None
+#: what the frame part's duo_frame is compared with (the main part's runs), Holm over both
+FRAME_BASELINES = ("cma", "duo")
 #: DiBO's published best at 10,000 evaluations (umkiyoung/DiBO, baselines/plot.ipynb,
 #: mean over seeds 0-3; experiments/dibo_protocol/README.md)
 DIBO_PUBLISHED = {"ackley": -0.64, "rastrigin": -586.0}
@@ -298,6 +307,66 @@ def table_dibo(out: dict) -> str:
     return "\n".join(lines)
 
 
+def analyse_frame() -> dict:
+    """The frame part: ``duo_frame`` (its own commit, ``FRAME_COMMIT``)
+    against the main part's valid ``cma`` and ``duo`` runs, best f and its f
+    at ``paper``, Holm over the two; no test before all 24 runs are in."""
+    frame = [json.loads(e.result.read_text()) for e in frame_entries() if e.result.is_file()]
+    mark_void(frame, FRAME_COMMIT)
+    main = load()
+    runs = {FRAME_LABEL: [r for r in frame if not r["void"]],
+            **{k: main[k] for k in FRAME_BASELINES}}
+    complete = {k: len(v) == len(SEEDS_MAIN) for k, v in runs.items()}
+    out: dict = {"commit": FRAME_COMMIT, "cma_config": chosen_cma(), "complete": complete,
+                 "runs": {k: sorted(({"seed": r["seed"], "best_f": r["best_f"],
+                                      "best_f_paper": r.get("best_f_paper")} for r in v),
+                                    key=lambda r: r["seed"]) for k, v in runs.items()},
+                 "void": [{"name": r["name"], "reason": r["void_reason"]}
+                          for r in frame if r["void"]]}
+    tests: dict = {}
+    if all(complete.values()):
+        ours = runs[FRAME_LABEL]
+        tests["best_f"] = verdicts([r["best_f"] for r in ours],
+                                   {k: [r["best_f"] for r in runs[k]] for k in FRAME_BASELINES})
+        tests["best_f_paper"] = verdicts(
+            [_paper(r.get("best_f_paper")) for r in ours],
+            {k: [_paper(r.get("best_f_paper")) for r in runs[k]] for k in FRAME_BASELINES})
+    out["tests"] = tests
+    (HERE / "analysis_frame.json").write_text(json.dumps(out, indent=1) + "\n")
+    return out
+
+
+def table_frame(out: dict) -> str:
+    """The frame part's pre-registered table (markdown)."""
+    lines = ["| method | seeds in | best f (medium40) per seed | median | best f at paper per "
+             "seed | median at paper |", "|---|---|---|---|---|---|"]
+    for label, runs in out["runs"].items():
+        if not runs:
+            lines.append(f"| `{label}` | 0 of {len(SEEDS_MAIN)} | | | | |")
+            continue
+        f = [r["best_f"] for r in runs]
+        fp = [_paper(r["best_f_paper"]) for r in runs]
+        lines.append(f"| `{label}` | {len(runs)} of {len(SEEDS_MAIN)} | "
+                     + ", ".join(f"{r['seed']}: {v:.4f}" for r, v in zip(runs, f, strict=True))
+                     + f" | {np.median(f):.4f} | " + ", ".join(f"{v:.4f}" for v in fp)
+                     + f" | {np.median(fp):.4f} |")
+    for v in out.get("void", []):
+        lines.append(f"| void: `{v['name']}` | | {v['reason']} | | | |")
+    lines.append("")
+    if out["tests"]:
+        lines += [f"| `{FRAME_LABEL}` against | p (Holm), medium40 | verdict | p (Holm), paper "
+                  "| verdict |", "|---|---|---|---|---|"]
+        for k in FRAME_BASELINES:
+            a, b = out["tests"]["best_f"][k], out["tests"]["best_f_paper"][k]
+            lines.append(f"| `{k}` | {a['p_holm']:.4g} | {a['verdict']} | "
+                         f"{b['p_holm']:.4g} | {b['verdict']} |")
+    else:
+        missing = [k for k, done in out["complete"].items() if not done]
+        lines.append("**Incomplete** (no test before every seed is in, as pre-registered): "
+                     + ", ".join(f"`{k}`" for k in missing) + " still running or queued.")
+    return "\n".join(lines) + "\n"
+
+
 def write_readme_table(out: dict, marker: str = "table", render=table) -> None:
     path = HERE / "README.md"
     begin, end = f"<!-- {marker}:begin -->", f"<!-- {marker}:end -->"
@@ -311,4 +380,5 @@ def main() -> None:
     out = analyse()
     write_readme_table(out)
     write_readme_table(analyse_dibo(), "dibo", table_dibo)
+    write_readme_table(analyse_frame(), "frame", table_frame)
     print(json.dumps({k: v for k, v in out.items() if k != "runs"}, indent=1))

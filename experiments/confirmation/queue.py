@@ -3,6 +3,7 @@
     python -m experiments.confirmation.queue screen     # the CMA-ES development screen
     python -m experiments.confirmation.queue confirm    # the confirmation runs, in order
     python -m experiments.confirmation.queue dibo       # the DiBO-protocol part, in order
+    python -m experiments.confirmation.queue frame      # the frame part (duo_frame), in order
     python -m experiments.confirmation.queue extract NAME   # one finished run's result file
     python -m experiments.confirmation.queue analyse    # README table + figures
 
@@ -47,6 +48,8 @@ SEEDS_OTHER = tuple(range(100, 104))
 #: the DiBO-protocol part: its functions (config suffixes) and methods, in run order
 DIBO_FUNCTIONS = ("ackley", "rastrigin")
 DIBO_LABELS = ("cma", "duo", "duo_paper", "dibo_faithful")
+#: the frame part: our DUO with the elite frame, against the main part's cma and duo
+FRAME_LABEL = "duo_frame"
 
 
 @dataclass(frozen=True)
@@ -96,6 +99,11 @@ def dibo_entries() -> list[Entry]:
     functions, the four methods; 10,000 evaluations each, as configured."""
     return [Entry(label, f"dibo_protocol/{label}_{fn}", s, evals=10_000, function=fn)
             for s in SEEDS_OTHER for fn in DIBO_FUNCTIONS for label in DIBO_LABELS]
+
+
+def frame_entries() -> list[Entry]:
+    """The frame part (PROTOCOL.md's amendment): ``duo_frame`` seeds 100-107 in order."""
+    return [Entry(FRAME_LABEL, FRAME_LABEL, s) for s in SEEDS_MAIN]
 
 
 def chosen_cma() -> str | None:
@@ -263,7 +271,7 @@ def choose() -> str | None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("what", choices=["screen", "confirm", "dibo", "extract", "analyse"])
+    ap.add_argument("what", choices=["screen", "confirm", "dibo", "frame", "extract", "analyse"])
     ap.add_argument("name", nargs="?", help="extract: the run's name")
     ap.add_argument("--only", default=None, help="confirm: comma-separated labels to run")
     args = ap.parse_args()
@@ -274,7 +282,7 @@ def main() -> None:
         return
     if args.what == "extract":
         match = [e for e in screen_entries() + confirm_entries() + dibo_entries()
-                 if e.name == args.name]
+                 + frame_entries() if e.name == args.name]
         if not match:
             raise SystemExit(f"no queue entry named {args.name!r}")
         print(json.dumps({k: v for k, v in extract(match[0]).items()
@@ -285,6 +293,10 @@ def main() -> None:
         for e in dibo_entries():
             if args.only is None or e.label in args.only.split(","):
                 run(e, log)
+        return
+    if args.what == "frame":
+        for e in frame_entries():
+            run(e, log)
         return
     if args.what == "screen":
         for e in screen_entries():

@@ -192,3 +192,62 @@ def test_the_dibo_analysis_tests_only_complete_families_and_voids_other_code(
     assert ack["dibo_within_2x_of_published"] is False  # -1.985 against -0.64
     text = an.table_dibo(out)
     assert "rastrigin-200 incomplete" in text and "ackley-200: ours against" in text
+
+
+def test_the_frame_part_is_the_adopted_duo_plus_exactly_the_screened_frame():
+    """``duo_frame`` is ``duo`` with the four frame options of the screens and
+    nothing else, run on seeds 100-107 with no ``--set`` besides seed and
+    name. Failed with ``elite_floor = 0.1`` in duo_frame.toml (checked once)."""
+    from coordinator.config import load_config
+
+    entries = q.frame_entries()
+    assert [e.seed for e in entries] == list(q.SEEDS_MAIN)
+    assert {e.label for e in entries} == {q.FRAME_LABEL}
+    assert not {e.name for e in entries} & {e.name for e in q.confirm_entries()}
+    duo = load_config(q.HERE / "configs" / "duo.toml").model_dump()
+    for e in entries:
+        frame = load_config(q._config_file(e)).model_dump()
+        options = frame["optimizer"].pop("options")
+        assert options == {**duo["optimizer"]["options"], "elite_frame": True,
+                           "elite_fraction": 0.1, "elite_width": 2.0, "elite_floor": 0.05}
+        assert {k: v for k, v in frame.items() if k != "optimizer"} == {
+            k: v for k, v in duo.items() if k != "optimizer"}
+        assert frame["optimizer"] == {k: v for k, v in duo["optimizer"].items()
+                                      if k != "options"}
+        sets = [s for s in q.command(e) if "=" in s and not s.startswith("/")]
+        assert sorted(sets) == sorted([f"seed={e.seed}", f"name={e.name}"])
+
+
+def test_the_frame_analysis_waits_for_all_three_and_voids_other_code(tmp_path, monkeypatch):
+    """``duo_frame`` against the main part's ``cma`` and ``duo``, Holm over the
+    two, only once all 24 runs are in; a ``duo_frame`` run off FRAME_COMMIT is
+    void. Fails if a partial family is tested or an off-commit run counted."""
+    monkeypatch.setattr(q, "RESULTS", tmp_path)
+    monkeypatch.setattr(q, "CHOICE", tmp_path / "choice.json")
+    monkeypatch.setattr(an, "HERE", tmp_path)
+    monkeypatch.setattr(an, "FRAME_COMMIT", "abc1234")
+    (tmp_path / "choice.json").write_text(json.dumps({"chosen": "cma_p20_s05"}))
+
+    def write(e, best, commit):
+        e.result.parent.mkdir(parents=True, exist_ok=True)
+        e.result.write_text(json.dumps({
+            "name": e.name, "label": e.label, "seed": e.seed, "best_f": best,
+            "best_f_paper": best, "sim_digests": ["d"], "git_describe": [commit]}))
+
+    main = [e for e in q.confirm_entries() if e.evals == 2000 and e.label in ("cma", "duo")]
+    for e in main:
+        write(e, {"cma": 0.2, "duo": 0.1}[e.label] + 0.001 * e.seed, an.PROTOCOL_COMMIT)
+    frames = q.frame_entries()
+    for e in frames:
+        write(e, 0.3 + 0.001 * e.seed, "fff0000" if e.seed == 100 else "abc1234")
+    out = an.analyse_frame()
+    assert [v["name"] for v in out["void"]] == ["confirm-duo_frame-s100"]
+    assert not out["tests"] and not out["complete"][q.FRAME_LABEL]
+    write(frames[0], 0.4, "abc1234")
+    out = an.analyse_frame()
+    assert all(out["complete"].values())
+    # 8 against 8, fully separated: p = 1/12870 each, Holm 2/12870 for the first
+    assert {k: t["verdict"] for k, t in out["tests"]["best_f"].items()} == {
+        "cma": "win", "duo": "win"}
+    assert max(t["p_holm"] for t in out["tests"]["best_f"].values()) == pytest.approx(2 / 12870)
+    assert "`duo_frame` against" in an.table_frame(out)
