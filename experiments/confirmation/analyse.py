@@ -47,7 +47,7 @@ DIBO_COMMIT: str | None = "9e8769b"
 DIBO_BASELINES = tuple(k for k in DIBO_LABELS if k != OURS)
 #: the commit that pinned the frame part (its runs execute exactly this code;
 #: recorded in the commit after it, as DIBO_COMMIT was)
-FRAME_COMMIT: str | None = None
+FRAME_COMMIT: str | None = "95c7bf0"
 #: what the frame part's duo_frame is compared with (the main part's runs), Holm over both
 FRAME_BASELINES = ("cma", "duo")
 #: DiBO's published best at 10,000 evaluations (umkiyoung/DiBO, baselines/plot.ipynb,
