@@ -24,7 +24,8 @@ with ``refine`` (refine_steps 10, radius 0.1 √d, lr 0.02, UCB), ``frame``
 (elite_frame: best 10 % of the fit set, ±2 std, floor 0.05), ``both``,
 ``frame_uniform`` (the frame with ``uniform_share = 0.05``: 5 of every 100
 uniform in the box), ``frame_fold`` (the frame with ``frame_warm_fold``: the
-warm start carried into each refit's frame), or neither (``duo``); ``cma``
+warm start carried into each refit's frame), ``pool`` (a candidate pool of
+Î = 10 I instead of 3 I, the same acquisition), or neither (``duo``); ``cma``
 is ``duo.cma_es.CMAES`` (x0 = 0, σ0 = 0.3, population = batch; its first
 generation is its D_0), ``cma20`` the same with population 20 and σ0 = 0.1
 (the strongest of ``cma_probe`` on Ackley-200). Per run: best f after every batch, and the batches'
@@ -62,8 +63,11 @@ REFINE = {"refine_steps": 10, "refine_radius": 0.1, "refine_lr": 0.02, "refine_s
 FRAME = {"elite_frame": True, "elite_fraction": 0.1, "elite_width": 2.0, "elite_floor": 0.05}
 UNIFORM = {"uniform_share": 0.05}
 FOLD = {"frame_warm_fold": True}
+#: a larger candidate pool: Î/I = 10 instead of the paper's 3 (sampling is cheap beside a fit)
+POOL = {"proposal_ratio": 10.0}
 VARIANTS = {"duo": {}, "refine": REFINE, "frame": FRAME, "both": {**REFINE, **FRAME},
-            "frame_uniform": {**FRAME, **UNIFORM}, "frame_fold": {**FRAME, **FOLD}}
+            "frame_uniform": {**FRAME, **UNIFORM}, "frame_fold": {**FRAME, **FOLD},
+            "pool": POOL}
 
 
 def _run(method: str, proto: dict, seed: int) -> dict:
