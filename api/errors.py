@@ -87,7 +87,7 @@ class Forbidden(ServiceError):
 
 class ClientGone(ServiceError):
     """The client closed its connection while its request waited; the work was
-    not started. Nobody reads the answer: its status is for the log."""
+    not started. Nobody reads the answer: the handler logs it (INFO)."""
 
     status, title = 499, "Client closed request"
 
@@ -155,6 +155,10 @@ def install(app: FastAPI) -> None:
             if exc.retry_after is not None
             else None
         )
+        if isinstance(exc, ClientGone):
+            # nobody reads this answer (uvicorn drops it unsent, before its
+            # access log): the log line is the only trace of the request
+            log.info("%s %s: %s", request.method, request.url.path, exc.detail)
         return problem(exc.status, exc.title, exc.detail, request, headers, **exc.extra)
 
     @app.exception_handler(ValueError)

@@ -100,7 +100,10 @@ class _HandOver:
         """Take a permit, waiting in ``line``; False if none came within
         ``timeout`` (None or < 0: no bound) or once ``cancelled()`` is true
         (checked every :data:`CANCEL_POLL_S` while waiting), the waiter then
-        leaving its line and passing on a permit handed to it meanwhile."""
+        leaving its line and passing on a permit handed to it meanwhile. A
+        waiter already cancelled gets none, even when one is free."""
+        if cancelled is not None and cancelled():
+            return False
         with self._mutex:
             if self._free and not self._anyone_waiting():
                 self._free -= 1

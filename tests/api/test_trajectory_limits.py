@@ -582,3 +582,17 @@ def test_a_wait_for_the_model_whose_client_left_leaves_the_line():
     assert lock.locked() and not lock._waiting
     lock.release()
     assert not lock.locked() and lock.acquire(blocking=False)
+
+
+def test_a_waiter_already_cancelled_takes_no_free_permit():
+    """A request whose client left before it reached the lock (it waited for a
+    pool thread, or closed at once while the model was idle) takes no permit,
+    free or not, for either lock. Failed without the check before the free
+    path (both acquires answered True and held a permit for nobody)."""
+    from api.limits import FairSemaphore, KeyRoundRobin
+
+    for lock, args in ((FairSemaphore(1), ()), (KeyRoundRobin(1), ("key",))):
+        assert lock.acquire(*args, timeout=1, cancelled=lambda: True) is False
+        assert not lock.locked()
+        assert lock.acquire(*args, timeout=1) is True
+        lock.release()
