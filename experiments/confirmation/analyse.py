@@ -189,6 +189,28 @@ def _figures(by_label: dict[str, list[dict]], ref: dict) -> None:
         plt.close(fig)
 
 
+def _both_metrics(ours: list[dict], others: dict[str, list[dict]]) -> dict:
+    """:func:`verdicts` on the primary metric (best f) and on the secondary
+    (that control's f at paper, a FAILED re-simulation the worst value)."""
+    return {
+        "best_f": verdicts([r["best_f"] for r in ours],
+                           {k: [r["best_f"] for r in v] for k, v in others.items()}),
+        "best_f_paper": verdicts([_paper(r.get("best_f_paper")) for r in ours],
+                                 {k: [_paper(r.get("best_f_paper")) for r in v]
+                                  for k, v in others.items()}),
+    }
+
+
+def _method_row(label: str, runs: list[dict], planned: int) -> str:
+    """One method's table row: its seeds' best f, the median, the same at paper."""
+    f = [r["best_f"] for r in runs]
+    fp = [_paper(r["best_f_paper"]) for r in runs]
+    return (f"| `{label}` | {len(runs)} of {planned} | "
+            + ", ".join(f"{r['seed']}: {v:.4f}" for r, v in zip(runs, f, strict=True))
+            + f" | {np.median(f):.4f} | " + ", ".join(f"{v:.4f}" for v in fp)
+            + f" | {np.median(fp):.4f} |")
+
+
 def analyse() -> dict:
     by_label = load()
     void = by_label.pop("void")
@@ -201,12 +223,7 @@ def analyse() -> dict:
                  "void": [{"name": r["name"], "reason": r["void_reason"]} for r in void]}
     tests: dict = {}
     if all(complete.values()):
-        ours = by_label[OURS]
-        tests["best_f"] = verdicts([r["best_f"] for r in ours],
-                                   {k: [r["best_f"] for r in by_label[k]] for k in BASELINES})
-        tests["best_f_paper"] = verdicts(
-            [_paper(r.get("best_f_paper")) for r in ours],
-            {k: [_paper(r.get("best_f_paper")) for r in by_label[k]] for k in BASELINES})
+        tests = _both_metrics(by_label[OURS], {k: by_label[k] for k in BASELINES})
     out["tests"] = tests
     (HERE / "analysis.json").write_text(json.dumps(out, indent=1) + "\n")
     if any(by_label.values()):
@@ -223,13 +240,7 @@ def table(out: dict) -> str:
         if not runs:
             lines.append(f"| `{label}` | 0 of {len(planned_seeds(label))} | | | | |")
             continue
-        f = [r["best_f"] for r in runs]
-        fp = [_paper(r["best_f_paper"]) for r in runs]
-        lines.append(
-            f"| `{label}` | {len(runs)} of {len(planned_seeds(label))} | "
-            + ", ".join(f"{r['seed']}: {v:.4f}" for r, v in zip(runs, f, strict=True))
-            + f" | {np.median(f):.4f} | " + ", ".join(f"{v:.4f}" for v in fp)
-            + f" | {np.median(fp):.4f} |")
+        lines.append(_method_row(label, runs, len(planned_seeds(label))))
     for v in out.get("void", []):
         lines.append(f"| void: `{v['name']}` | | {v['reason']} | | | |")
     ref = out["reference_gait"]
@@ -325,12 +336,7 @@ def analyse_frame() -> dict:
                           for r in frame if r["void"]]}
     tests: dict = {}
     if all(complete.values()):
-        ours = runs[FRAME_LABEL]
-        tests["best_f"] = verdicts([r["best_f"] for r in ours],
-                                   {k: [r["best_f"] for r in runs[k]] for k in FRAME_BASELINES})
-        tests["best_f_paper"] = verdicts(
-            [_paper(r.get("best_f_paper")) for r in ours],
-            {k: [_paper(r.get("best_f_paper")) for r in runs[k]] for k in FRAME_BASELINES})
+        tests = _both_metrics(runs[FRAME_LABEL], {k: runs[k] for k in FRAME_BASELINES})
     out["tests"] = tests
     (HERE / "analysis_frame.json").write_text(json.dumps(out, indent=1) + "\n")
     return out
@@ -344,12 +350,7 @@ def table_frame(out: dict) -> str:
         if not runs:
             lines.append(f"| `{label}` | 0 of {len(SEEDS_MAIN)} | | | | |")
             continue
-        f = [r["best_f"] for r in runs]
-        fp = [_paper(r["best_f_paper"]) for r in runs]
-        lines.append(f"| `{label}` | {len(runs)} of {len(SEEDS_MAIN)} | "
-                     + ", ".join(f"{r['seed']}: {v:.4f}" for r, v in zip(runs, f, strict=True))
-                     + f" | {np.median(f):.4f} | " + ", ".join(f"{v:.4f}" for v in fp)
-                     + f" | {np.median(fp):.4f} |")
+        lines.append(_method_row(label, runs, len(SEEDS_MAIN)))
     for v in out.get("void", []):
         lines.append(f"| void: `{v['name']}` | | {v['reason']} | | | |")
     lines.append("")
