@@ -211,6 +211,21 @@ def _method_row(label: str, runs: list[dict], planned: int) -> str:
             + f" | {np.median(fp):.4f} |")
 
 
+def _tests_block(out: dict, ours: str, baselines) -> list[str]:
+    """The verdict table's lines, or the line saying which methods are not in."""
+    if not out["tests"]:
+        missing = [k for k, done in out["complete"].items() if not done]
+        return ["**Incomplete** (no test before every seed is in, as pre-registered): "
+                + ", ".join(f"`{k}`" for k in missing) + " still running or queued."]
+    lines = [f"| {ours} against | p (Holm), medium40 | verdict | p (Holm), paper | verdict |",
+             "|---|---|---|---|---|"]
+    for k in baselines:
+        a, b = out["tests"]["best_f"][k], out["tests"]["best_f_paper"][k]
+        lines.append(f"| `{k}` | {a['p_holm']:.4g} | {a['verdict']} | "
+                     f"{b['p_holm']:.4g} | {b['verdict']} |")
+    return lines
+
+
 def analyse() -> dict:
     by_label = load()
     void = by_label.pop("void")
@@ -246,18 +261,7 @@ def table(out: dict) -> str:
     ref = out["reference_gait"]
     lines.append(f"| hand-made gait | | {ref['medium40']:.4f} | | {ref['paper']:.4f} | |")
     lines.append("")
-    if out["tests"]:
-        lines += ["| ours against | p (Holm), medium40 | verdict | p (Holm), paper | verdict |",
-                  "|---|---|---|---|---|"]
-        for k in BASELINES:
-            a, b = out["tests"]["best_f"][k], out["tests"]["best_f_paper"][k]
-            lines.append(f"| `{k}` | {a['p_holm']:.4g} | {a['verdict']} | "
-                         f"{b['p_holm']:.4g} | {b['verdict']} |")
-    else:
-        missing = [k for k, done in out["complete"].items() if not done]
-        lines.append("**Incomplete** (no test before every seed is in, as pre-registered): "
-                     + ", ".join(f"`{k}`" for k in missing) + " still running or queued.")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + _tests_block(out, "ours", BASELINES)) + "\n"
 
 
 def analyse_dibo() -> dict:
@@ -354,18 +358,7 @@ def table_frame(out: dict) -> str:
     for v in out.get("void", []):
         lines.append(f"| void: `{v['name']}` | | {v['reason']} | | | |")
     lines.append("")
-    if out["tests"]:
-        lines += [f"| `{FRAME_LABEL}` against | p (Holm), medium40 | verdict | p (Holm), paper "
-                  "| verdict |", "|---|---|---|---|---|"]
-        for k in FRAME_BASELINES:
-            a, b = out["tests"]["best_f"][k], out["tests"]["best_f_paper"][k]
-            lines.append(f"| `{k}` | {a['p_holm']:.4g} | {a['verdict']} | "
-                         f"{b['p_holm']:.4g} | {b['verdict']} |")
-    else:
-        missing = [k for k, done in out["complete"].items() if not done]
-        lines.append("**Incomplete** (no test before every seed is in, as pre-registered): "
-                     + ", ".join(f"`{k}`" for k in missing) + " still running or queued.")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + _tests_block(out, f"`{FRAME_LABEL}`", FRAME_BASELINES)) + "\n"
 
 
 def write_readme_table(out: dict, marker: str = "table", render=table) -> None:
