@@ -361,7 +361,8 @@ def _wait_for(cond, timeout_s: float) -> bool:
     return True
 
 
-def test_samples_and_edits_whose_client_left_while_queued_never_run(real_settings, monkeypatch):
+def test_samples_and_edits_whose_client_left_while_queued_never_run(real_settings, monkeypatch,
+                                                                    caplog):
     """Over real HTTP with the real model: sample A holds the model (held at
     the start of its sampling by the test), then a sample B and an edit E
     queue for the model's lock, each on a raw socket that the client then
@@ -373,7 +374,10 @@ def test_samples_and_edits_whose_client_left_while_queued_never_run(real_setting
     Failed with the cancellation removed (``ServedModel.locked`` passing
     ``cancelled=None`` to the lock): "B and E still waiting 1 s after their
     clients closed"; they stayed in the line until A ended and were then
-    sampled and edited for nobody (the model ran for A, B, E, C, F)."""
+    sampled and edited for nobody (the model ran for A, B, E, C, F). Each
+    left as a ClientGone, logged once (so not through some other error)."""
+    import logging
+
     import duo.served
     from api.server import serve_in_thread
 
@@ -395,6 +399,7 @@ def test_samples_and_edits_whose_client_left_while_queued_never_run(real_setting
                 "resample_steps": 2}
 
     app = create_app(real_settings)
+    caplog.set_level(logging.INFO, logger="api.errors")
     try:
         with serve_in_thread(app) as url, ThreadPoolExecutor(1) as pool:
             served = app.state.services.models.get(None)
@@ -443,3 +448,6 @@ def test_samples_and_edits_whose_client_left_while_queued_never_run(real_setting
     assert f.status_code == 200, f.text
     assert seen == ["sample 1", "sample 3", "edit 6"]
     assert in_progress == [0, 0] and free
+    gone = [r.getMessage() for r in caplog.records if "closed the connection" in r.getMessage()]
+    assert len(gone) == 2 and {m.split(":")[0] for m in gone} == {
+        "POST /v1/samples", "POST /v1/edits"}, gone
