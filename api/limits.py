@@ -40,6 +40,7 @@ import hashlib
 import math
 import threading
 import time
+from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import AsyncIterator, Callable, Iterator
 from contextlib import asynccontextmanager, contextmanager
@@ -64,7 +65,7 @@ def key_id(key: str | None) -> str:
     return hashlib.sha256((key or "").encode()).hexdigest()[:16]
 
 
-class _HandOver:
+class _HandOver(ABC):
     """Permits handed to waiters one at a time, with a timeout and a way out.
 
     The waiting and leaving that :class:`FairSemaphore` and
@@ -82,18 +83,21 @@ class _HandOver:
         self._mutex = threading.Lock()
         self._free = permits
 
+    @abstractmethod
     def _anyone_waiting(self) -> bool:
-        raise NotImplementedError
+        """Whether any waiter is in any line."""
 
+    @abstractmethod
     def _join(self, line: str | None, handed: threading.Event) -> None:
-        raise NotImplementedError
+        """Put ``handed`` at the end of ``line``."""
 
+    @abstractmethod
     def _remove(self, line: str | None, handed: threading.Event) -> None:
-        raise NotImplementedError
+        """Take ``handed`` out of ``line`` (it gave up)."""
 
+    @abstractmethod
     def _next(self) -> threading.Event | None:
         """The waiter to hand a released permit to (out of its line), or None."""
-        raise NotImplementedError
 
     def _take(self, line: str | None, blocking: bool, timeout: float | None,
               cancelled: Callable[[], bool] | None) -> bool:

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from api_fakes import KEY
 from fastapi.testclient import TestClient
+from support.polling import wait_for
 
 from api.app import create_app
 from sim.control import DIM, constraint_preset
@@ -352,15 +353,6 @@ def test_an_unauthenticated_or_oversized_chunked_body_is_refused_unread(real_ser
     assert grew_mb < 20, grew_mb
 
 
-def _wait_for(cond, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
-
-
 def test_samples_and_edits_whose_client_left_while_queued_never_run(real_settings, monkeypatch,
                                                                     caplog):
     """Over real HTTP with the real model: sample A holds the model (held at
@@ -413,7 +405,7 @@ def test_samples_and_edits_whose_client_left_while_queued_never_run(real_setting
             lock, queues = served.lock, app.state.key_queues
             a = pool.submit(httpx.post, f"{url}/v1/samples", json={"n": 2, "seed": 1},
                             headers=headers, timeout=120)
-            assert _wait_for(lambda: seen == ["sample 1"], 60), seen
+            assert wait_for(lambda: seen == ["sample 1"], 60), seen
             host, _, port = url.removeprefix("http://").partition(":")
             socks = []
             try:
@@ -425,12 +417,12 @@ def test_samples_and_edits_whose_client_left_while_queued_never_run(real_setting
                     sock.sendall(f"POST {path} HTTP/1.1\r\nHost: t\r\nX-API-Key: {KEY}\r\n"
                                  f"Content-Type: application/json\r\nContent-Length: "
                                  f"{len(data)}\r\n\r\n".encode() + data)
-                    assert _wait_for(lambda n=len(socks): len(lock._waiting) == n, 10)
+                    assert wait_for(lambda n=len(socks): len(lock._waiting) == n, 10)
             finally:
                 for sock in socks:
                     sock.close()
             t0 = time.monotonic()
-            left = _wait_for(lambda: not lock._waiting, 1.0)
+            left = wait_for(lambda: not lock._waiting, 1.0)
             left_s = time.monotonic() - t0
             go.set()
             assert a.result(120).status_code == 200

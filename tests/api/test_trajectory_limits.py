@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from api_fakes import KEY, fake_services
 from pydantic import model_serializer
+from support.polling import wait_for
 
 from api import schemas
 from api import trajectories as traj_module
@@ -66,15 +67,6 @@ class Gate:
                 self.started += 1
             assert self.released.wait(90)
         return _answer()
-
-
-def _wait_for(cond, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 def _raw(url: str, method: str, path: str, key: str | None = None,
@@ -153,7 +145,7 @@ def test_one_keys_trajectories_leave_health_and_other_keys_fast(server):
 
         futures = [pool.submit(send) for _ in range(N_REQUESTS)]
         # the fix answers the 43 at once; a broken server is given 10 s, then probed
-        _wait_for(lambda: gate.started >= PER_KEY and len(codes) >= N_REQUESTS - PER_KEY, 10)
+        wait_for(lambda: gate.started >= PER_KEY and len(codes) >= N_REQUESTS - PER_KEY, 10)
         started, in_progress = gate.started, queues.in_progress("trajectories", KEY)
         probes = {"health": [], "models": [], "best-controls": [], "trajectory": []}
         for _ in range(5):
@@ -249,11 +241,11 @@ def test_the_simulator_slots_are_handed_out_in_arrival_order():
         t = threading.Thread(target=take)
         t.start()
         waiters.append(t)
-        assert _wait_for(lambda n=i + 1: len(slots._waiting) == n, 10)
+        assert wait_for(lambda n=i + 1: len(slots._waiting) == n, 10)
     for i in range(4):
         assert not slots.acquire(blocking=False)
         slots.release()
-        assert _wait_for(lambda n=i + 1: len(order) == n, 10)
+        assert wait_for(lambda n=i + 1: len(order) == n, 10)
     for t in waiters:
         t.join(10)
     assert order == [0, 1, 2, 3]
@@ -417,16 +409,16 @@ def test_a_trajectory_whose_client_left_while_queued_is_never_simulated(monkeypa
                 ThreadPoolExecutor(1) as pool:
             a = pool.submit(httpx.post, f"{url}/v1/trajectories", json=body(0.1),
                             headers={"X-API-Key": KEY}, timeout=120)
-            assert _wait_for(lambda: seen == [0.1], 30), seen
+            assert wait_for(lambda: seen == [0.1], 30), seen
             host, _, port = url.removeprefix("http://").partition(":")
             data = json.dumps(body(0.2)).encode()
             with socket.create_connection((host, int(port))) as sock:
                 sock.sendall(f"POST /v1/trajectories HTTP/1.1\r\nHost: t\r\nX-API-Key: "
                              f"{OTHER}\r\nContent-Type: application/json\r\nContent-Length: "
                              f"{len(data)}\r\n\r\n".encode() + data)
-                assert _wait_for(lambda: slot.waiting() == 1, 10)
+                assert wait_for(lambda: slot.waiting() == 1, 10)
             t0 = time.monotonic()
-            left = _wait_for(lambda: slot.waiting() == 0, 0.5)
+            left = wait_for(lambda: slot.waiting() == 0, 0.5)
             left_s = time.monotonic() - t0
             go.set()
             assert a.result(120).status_code == 200
@@ -544,9 +536,9 @@ def test_a_wait_for_the_model_whose_client_left_leaves_the_line():
     b = threading.Thread(target=wait, args=("b",), kwargs={"cancelled": b_gone.is_set})
     c = threading.Thread(target=wait, args=("c",))
     b.start()
-    assert _wait_for(lambda: len(lock._waiting) == 1, 10)
+    assert wait_for(lambda: len(lock._waiting) == 1, 10)
     c.start()
-    assert _wait_for(lambda: len(lock._waiting) == 2, 10)
+    assert wait_for(lambda: len(lock._waiting) == 2, 10)
     gone_at = time.monotonic()
     b_gone.set()
     b.join(10)
@@ -571,9 +563,9 @@ def test_a_wait_for_the_model_whose_client_left_leaves_the_line():
     w = threading.Thread(target=wait, args=("w",), kwargs={"cancelled": handed_then_cancelled})
     d = threading.Thread(target=wait, args=("d",))
     w.start()
-    assert _wait_for(lambda: len(lock._waiting) == 1, 10)
+    assert wait_for(lambda: len(lock._waiting) == 1, 10)
     d.start()
-    assert _wait_for(lambda: len(lock._waiting) == 2, 10)
+    assert wait_for(lambda: len(lock._waiting) == 2, 10)
     trigger.set()
     w.join(10)
     d.join(10)
