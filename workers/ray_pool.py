@@ -105,10 +105,14 @@ class RayEvaluator(Evaluator):
         max_in_flight: tasks queued per actor at once.
         max_restarts, max_task_retries: Ray's actor fault tolerance.
         resubmits: our resubmissions of a batch after Ray gave up.
-        start_timeout_s: how long to wait for all actors to be built and warm.
+        start_timeout_s: how long to wait for all actors to be built and warm,
+            and for a replacement actor to answer its first call [s].
         task_timeout_s: an actor busy with one task for longer than this [s]
             is taken as hung: it is killed and replaced, and its tasks are
             resubmitted like those of a lost worker (None = wait for ever).
+            A replacement's clock starts when it has started (answered
+            ``info``), so its start-up, bounded by ``start_timeout_s``, is
+            not counted against a task.
     """
 
     def __init__(
@@ -128,6 +132,7 @@ class RayEvaluator(Evaluator):
         if task_timeout_s is not None and not task_timeout_s > 0:
             raise ValueError(f"task_timeout_s must be > 0 or None, got {task_timeout_s}")
         self.task_timeout_s = task_timeout_s
+        self.start_timeout_s = start_timeout_s
         if max_in_flight < 1:
             raise ValueError(f"max_in_flight must be >= 1, got {max_in_flight}")
         self._owns_ray = ensure_ray(address, local_num_cpus)
@@ -144,6 +149,9 @@ class RayEvaluator(Evaluator):
             self.max_in_flight = max_in_flight
             self.resubmits = resubmits
             self._spawned = 0
+            # replacements not yet started: slot -> (their info() ref, when
+            # sent); the hang clock of such a slot starts when the ref completes
+            self._starting: dict[int, tuple[Any, float]] = {}
             self._actors = [self._spawn() for _ in range(self.num_workers)]
             try:
                 infos = ray.get([a.info.remote() for a in self._actors], timeout=start_timeout_s)
@@ -209,14 +217,27 @@ class RayEvaluator(Evaluator):
                 load[slot] += 1
             if not inflight:
                 return
-            ready, _ = ray.wait(list(inflight), num_returns=1, timeout=poll_s)
+            started = {ref: slot for slot, (ref, _) in self._starting.items()}
+            ready, _ = ray.wait([*inflight, *started], num_returns=1, timeout=poll_s)
+            if ready and ready[0] in started:
+                # a replacement answered: its tasks' clock starts now (if it
+                # died instead, its tasks fail below like any lost worker's)
+                slot = started[ready[0]]
+                del self._starting[slot]
+                busy_since[slot] = time.monotonic()
+                continue
             if not ready:
                 now = time.monotonic()
                 for hung in range(len(self._actors)):
-                    if load[hung] and now - busy_since[hung] > self.task_timeout_s:
+                    if hung in self._starting:
+                        since, limit = self._starting[hung][1], self.start_timeout_s
+                        what = "start_timeout_s"
+                    else:
+                        since, limit, what = busy_since[hung], self.task_timeout_s, "task_timeout_s"
+                    if load[hung] and now - since > limit:
                         log.warning(
-                            "worker %d busy for %.0f s (> task_timeout_s %.0f): replacing it",
-                            hung, now - busy_since[hung], self.task_timeout_s,
+                            "worker %d busy for %.0f s (> %s %.0f): replacing it",
+                            hung, now - since, what, limit,
                         )
                         # its tasks now fail with RayActorError and are resubmitted below
                         self._replace(hung)
@@ -260,6 +281,8 @@ class RayEvaluator(Evaluator):
         except Exception:  # noqa: BLE001 - the actor may already be gone
             pass
         self._actors[slot] = self._spawn()
+        # an actor runs its calls in the order sent: this one answers before any task
+        self._starting[slot] = (self._actors[slot].info.remote(), time.monotonic())
 
     def close(self) -> None:
         for actor in getattr(self, "_actors", []):

@@ -81,7 +81,11 @@ def test_ray_run_survives_a_killed_worker_and_records_failures(tmp_path, ray_loc
 def test_a_hung_worker_is_replaced_and_its_batch_resubmitted(tmp_path, ray_local):
     """A task that never returns (ray.wait used to have no timeout, so a hung
     actor hung the run unnoticed) is detected by task_timeout_s: the actor is
-    killed and replaced and the batch comes back evaluated, not lost."""
+    killed and replaced and the batch comes back evaluated, not lost. The
+    replacement takes longer to start (10 s) than task_timeout_s (6 s): its
+    clock starts when it has started. Failed when the clock ran from the
+    send (the replacement was killed while starting, again and again, until
+    the batch came back as an infrastructure failure after 3 attempts)."""
     import time
 
     from coordinator.config import PythonObjective
@@ -89,13 +93,11 @@ def test_a_hung_worker_is_replaced_and_its_batch_resubmitted(tmp_path, ray_local
 
     spec = PythonObjective(
         factory="support.coord_objectives:hangs_once",
-        kwargs={"dim": 4, "marker": str(tmp_path / "hung"), "hang_s": 600.0},
+        kwargs={"dim": 4, "marker": str(tmp_path / "hung"), "hang_s": 600.0, "start_s": 10.0},
     )
     u = np.random.default_rng(0).uniform(-1, 1, (8, 4))
-    # the timeout must exceed a fresh actor's start-up (seconds on a loaded
-    # machine: its clock runs from when the task is sent), and stay far
-    # below the hang
-    with RayEvaluator(spec, num_workers=2, task_timeout_s=15.0, max_in_flight=1) as ev:
+    # one worker: the resubmitted batch must go to the replacement
+    with RayEvaluator(spec, num_workers=1, task_timeout_s=6.0, max_in_flight=1) as ev:
         before = set(ev.worker_pids())
         t0 = time.monotonic()
         results = list(ev.map_batches((i, u[2 * i : 2 * i + 2]) for i in range(4)))
@@ -103,9 +105,10 @@ def test_a_hung_worker_is_replaced_and_its_batch_resubmitted(tmp_path, ray_local
         after = set(ev.worker_pids())
     assert (tmp_path / "hung").exists()
     assert sorted(r.key for r in results) == [0, 1, 2, 3]
+    assert not any(r.infrastructure for r in results)
     assert all(r.result.status.tolist() == [0, 0] for r in results)
     assert max(r.attempts for r in results) == 2
-    assert len(before & after) == 1  # one actor was replaced
+    assert not before & after  # the one actor was replaced
     assert took < 120
 
 
@@ -167,10 +170,9 @@ def test_a_sigstopped_actor_is_replaced_and_its_batch_redispatched(tmp_path, ray
     u = np.random.default_rng(1).uniform(-1, 1, (12, 4))
     stopped = None
     try:
-        # the timeout must exceed a fresh actor's start-up (its clock runs from
-        # when the task is sent; 20 s was once too short under a load of 10 on
-        # 2 cores) plus a 1 s batch, and stay far below the test's limit
-        with RayEvaluator(spec, num_workers=2, task_timeout_s=45.0, max_in_flight=1) as ev:
+        # the timeout must exceed a 1 s batch on a loaded machine (a
+        # replacement's start-up is not counted) and stay far below the limit
+        with RayEvaluator(spec, num_workers=2, task_timeout_s=8.0, max_in_flight=1) as ev:
             pids = set(ev.worker_pids())
             results = []
             t0 = time.monotonic()
@@ -191,8 +193,7 @@ def test_a_sigstopped_actor_is_replaced_and_its_batch_redispatched(tmp_path, ray
                 pass
     assert sorted(r.key for r in results) == list(range(6))
     assert all(r.result.status.tolist() == [0, 0] and not r.infrastructure for r in results)
-    # the frozen actor's batch was sent again (a replacement slower than the
-    # timeout to start would be replaced once more: still redispatched)
+    # the frozen actor's batch was sent again
     assert max(r.attempts for r in results) >= 2
     assert stopped not in after and len(after) == 2
     assert took < 350

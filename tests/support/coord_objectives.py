@@ -57,12 +57,20 @@ def faulty(
 class HangsOnce(BatchObjective):
     """Ackley, except that the first non-zero batch evaluated anywhere hangs
     (sleeps ``hang_s``): the first process to create ``marker`` hangs, every
-    later call (the replacement worker, the resubmitted batch) does not."""
+    later call (the replacement worker, the resubmitted batch) does not. An
+    objective built once ``marker`` exists (a replacement worker's) takes
+    ``start_s`` to build: a slow start-up."""
 
-    def __init__(self, dim: int = 4, marker: str = "", hang_s: float = 600.0) -> None:
+    def __init__(
+        self, dim: int = 4, marker: str = "", hang_s: float = 600.0, start_s: float = 0.0
+    ) -> None:
+        import os
+
         self.dim, self.marker, self.hang_s = dim, marker, hang_s
         self.name = "hangs-once"
         self.inner = make_benchmark("ackley", dim)
+        if start_s > 0 and os.path.exists(marker):
+            time.sleep(start_s)
 
     def evaluate(self, controls: np.ndarray) -> EvaluationBatch:
         import os
@@ -79,8 +87,10 @@ class HangsOnce(BatchObjective):
         return self.inner.evaluate(u)
 
 
-def hangs_once(dim: int = 4, marker: str = "", hang_s: float = 600.0) -> HangsOnce:
-    return HangsOnce(dim, marker, hang_s)
+def hangs_once(
+    dim: int = 4, marker: str = "", hang_s: float = 600.0, start_s: float = 0.0
+) -> HangsOnce:
+    return HangsOnce(dim, marker, hang_s, start_s)
 
 
 def _claim_marker(marker: str, n: int) -> int | None:
