@@ -2,7 +2,8 @@
 
     python -m experiments.editing.adaptation_budget --model models/octopus-medium.pt
         [--starts 4] [--budget 256] [--round 16] [--noise-level 2] [--sigma0 0.1]
-        [--constraints NAME,...] [--seed 0] [--json PATH] [--png PATH] [--quick]
+        [--constraints NAME,...] [--methods edit,cma] [--seed 0] [--json PATH] [--png PATH]
+        [--quick]
 
 For each of the paper's three constraints (``sim.control.constraint_preset``)
 and each of the model's ``--starts`` best stored controls, the constrained
@@ -24,8 +25,9 @@ Both see the same budget and the same objective (the model's own). Reported
 per constraint: the constrained control's f, each method's best after 0,
 ``--round``, 64 and ``--budget`` simulations (mean over starts), the recovery
 (best − f_constrained)/(f_start − f_constrained) of the means, and the
-one-sided Wilcoxon signed-rank p of edit search > CMA-ES over the starts at
-each budget (paired by start). Exploratory: the starts are the model's best,
+one-sided Wilcoxon signed-rank p of edit search > CMA-ES and of CMA-ES > edit
+search over the starts at each budget (paired by start). ``--methods cma``
+runs CMA-ES alone (a screen of its σ0). Exploratory: the starts are the model's best,
 not fresh seeds, and the settings were not screened.
 """
 
@@ -99,12 +101,18 @@ def main() -> None:
     ap.add_argument("--sigma0", type=float, default=0.1)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--constraints", default=None)
+    ap.add_argument("--methods", default="edit,cma", help="comma-separated: edit, cma")
     ap.add_argument("--png", type=Path, default=None)
     args = ap.parse_args()
     if args.quick:
         args.starts, args.budget, args.round = min(args.starts, 2), min(args.budget, 8), 4
     if args.budget % args.round or args.round < 2 or args.starts < 1:
         raise SystemExit("--budget must be a multiple of --round >= 2, --starts >= 1")
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if not methods or set(methods) - {"edit", "cma"} or len(set(methods)) != len(methods):
+        raise SystemExit(f"--methods must list edit and/or cma once each, got {args.methods!r}")
+    if not args.sigma0 > 0:
+        raise SystemExit(f"--sigma0 must be > 0, got {args.sigma0}")
     from coordinator.bundles import resolve
     from duo.adaptation import recovery
     from sim.control import CONSTRAINT_PRESETS, constraint_preset
@@ -134,13 +142,15 @@ def main() -> None:
         t0 = time.perf_counter()
         mask, ucs = constraint_preset(name, u0)
         yc = f(ucs)
-        curves = {"edit": [], "cma": []}
+        curves: dict[str, list] = {m: [] for m in methods}
         for i in range(len(u0)):
-            ce, _ = edit_search(model, f, ucs[i], mask, args.budget, args.round,
-                                args.noise_level, args.seed + i)
-            curves["edit"].append(ce)
-            curves["cma"].append(cma_search(f, ucs[i], mask, args.budget, args.round,
-                                            args.sigma0, args.seed + i))
+            if "edit" in curves:
+                ce, _ = edit_search(model, f, ucs[i], mask, args.budget, args.round,
+                                    args.noise_level, args.seed + i)
+                curves["edit"].append(ce)
+            if "cma" in curves:
+                curves["cma"].append(cma_search(f, ucs[i], mask, args.budget, args.round,
+                                                args.sigma0, args.seed + i))
         cell: dict = {"constrained": yc.tolist(), "curves": {m: [c.tolist() for c in v]
                                                              for m, v in curves.items()},
                       "at": {}}
@@ -150,13 +160,17 @@ def main() -> None:
             cell["at"][str(n)] = {
                 "mean": {m: float(np.nanmean(b)) for m, b in best.items()},
                 "recovery_of_means": {m: recovery(y0, yc, b)[1] for m, b in best.items()},
-                "p_edit>cma": _wilcoxon_greater(best["edit"], best["cma"]),
+                "best": {m: b.tolist() for m, b in best.items()},
             }
+            if len(best) == 2:
+                cell["at"][str(n)]["p_edit>cma"] = _wilcoxon_greater(best["edit"], best["cma"])
+                cell["at"][str(n)]["p_cma>edit"] = _wilcoxon_greater(best["cma"], best["edit"])
         cell["wall_s"] = time.perf_counter() - t0
         out["constraints"][name] = cell
         print(f"{name:>14}: start {np.nanmean(y0):+.4f} constrained {np.nanmean(yc):+.4f}; "
-              + "; ".join(f"{n}: edit {c['mean']['edit']:+.4f} cma {c['mean']['cma']:+.4f} "
-                          f"(p {c['p_edit>cma']:.2g})" for n, c in cell["at"].items()),
+              + "; ".join(f"{n}: " + " ".join(f"{m} {v:+.4f}" for m, v in c["mean"].items())
+                          + (f" (p edit>cma {c['p_edit>cma']:.2g})" if "p_edit>cma" in c else "")
+                          for n, c in cell["at"].items()),
               flush=True)
         emit(out, args.json)
     if args.png is not None:
@@ -174,6 +188,8 @@ def _plot(out: dict, path: Path) -> None:
     for ax, name in zip(axes[0], names, strict=True):
         cell = out["constraints"][name]
         for m, colour in (("edit", "C3"), ("cma", "C0")):
+            if m not in cell["curves"]:
+                continue
             c = np.array(cell["curves"][m], float)
             c = np.where(np.isfinite(c), c, np.nan)
             ax.plot(np.arange(1, c.shape[1] + 1), np.nanmean(c, axis=0), color=colour,
