@@ -187,7 +187,10 @@ class RayEvaluator(Evaluator):
         # when each actor's current task started (its previous one finished or
         # the task was sent to an idle actor): the hang clock
         busy_since = [0.0] * len(self._actors)
-        poll_s = None if self.task_timeout_s is None else min(1.0, self.task_timeout_s / 4)
+        # how often the hang bounds are checked: a quarter of the task bound, at
+        # most 1 s; with no task bound only while a replacement is starting
+        check_s = 1.0 if self.task_timeout_s is None else min(1.0, self.task_timeout_s / 4)
+        last_check = time.monotonic()
         exhausted = False
 
         def next_item() -> tuple[Hashable, np.ndarray, int] | None:
@@ -208,7 +211,8 @@ class RayEvaluator(Evaluator):
                 item = next_item()
                 if item is None:
                     break
-                slot = int(np.argmin(load))
+                # the least loaded actor; of equals, one that has started
+                slot = min(range(len(load)), key=lambda k: (load[k], k in self._starting))
                 actor = self._actors[slot]
                 ref = actor.evaluate.remote(item[1])
                 inflight[ref] = (*item, slot, actor)
@@ -218,30 +222,27 @@ class RayEvaluator(Evaluator):
             if not inflight:
                 return
             started = {ref: slot for slot, (ref, _) in self._starting.items()}
-            ready, _ = ray.wait([*inflight, *started], num_returns=1, timeout=poll_s)
-            if ready and ready[0] in started:
+            bounded = self.task_timeout_s is not None or started
+            ready, _ = ray.wait([*inflight, *started], num_returns=1,
+                                timeout=check_s if bounded else None)
+            now = time.monotonic()
+            if bounded and (not ready or now - last_check >= check_s):
+                # checked on a clock, not only when a poll finds nothing ready:
+                # a steady stream of results must not hide a hung actor
+                last_check = now
+                for hung in self._past_bounds(load, busy_since, now):
+                    # its tasks now fail with RayActorError and are resubmitted below
+                    self._replace(hung)
+                    busy_since[hung] = now
+            if not ready:
+                continue
+            if ready[0] in started:
                 # a replacement answered: its tasks' clock starts now (if it
                 # died instead, its tasks fail below like any lost worker's)
                 slot = started[ready[0]]
-                del self._starting[slot]
-                busy_since[slot] = time.monotonic()
-                continue
-            if not ready:
-                now = time.monotonic()
-                for hung in range(len(self._actors)):
-                    if hung in self._starting:
-                        since, limit = self._starting[hung][1], self.start_timeout_s
-                        what = "start_timeout_s"
-                    else:
-                        since, limit, what = busy_since[hung], self.task_timeout_s, "task_timeout_s"
-                    if load[hung] and now - since > limit:
-                        log.warning(
-                            "worker %d busy for %.0f s (> %s %.0f): replacing it",
-                            hung, now - since, what, limit,
-                        )
-                        # its tasks now fail with RayActorError and are resubmitted below
-                        self._replace(hung)
-                        busy_since[hung] = now
+                if self._starting.get(slot, (None,))[0] is ready[0]:
+                    del self._starting[slot]
+                    busy_since[slot] = now
                 continue
             (ref,) = ready
             key, controls, attempts, slot, actor = inflight.pop(ref)
@@ -275,6 +276,26 @@ class RayEvaluator(Evaluator):
                 continue
             yield BatchResult(key, result, label, wall_s, attempts)
 
+    def _past_bounds(self, load: list[int], busy_since: list[float], now: float) -> list[int]:
+        """Slots holding tasks past their bound: ``start_timeout_s`` from a
+        replacement's creation until it answers, then ``task_timeout_s``."""
+        out = []
+        for slot in range(len(self._actors)):
+            if not load[slot]:
+                continue
+            if slot in self._starting:
+                since, limit = self._starting[slot][1], self.start_timeout_s
+                what = "start_timeout_s"
+            elif self.task_timeout_s is not None:
+                since, limit, what = busy_since[slot], self.task_timeout_s, "task_timeout_s"
+            else:
+                continue
+            if now - since > limit:
+                log.warning("worker %d busy for %.0f s (> %s %.0f): replacing it",
+                            slot, now - since, what, limit)
+                out.append(slot)
+        return out
+
     def _replace(self, slot: int) -> None:
         try:
             ray.kill(self._actors[slot], no_restart=True)
@@ -291,6 +312,7 @@ class RayEvaluator(Evaluator):
             except Exception:  # noqa: BLE001 - best effort at shutdown
                 pass
         self._actors = []
+        getattr(self, "_starting", {}).clear()
         if getattr(self, "_owns_ray", False) and ray.is_initialized():
             ray.shutdown()
             self._owns_ray = False

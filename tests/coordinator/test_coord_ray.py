@@ -77,39 +77,71 @@ def test_ray_run_survives_a_killed_worker_and_records_failures(tmp_path, ray_loc
     assert result.best_y == max(ok) and np.isfinite(result.best_y)
 
 
+def _hang_spec(tmp_path, **kwargs):
+    from coordinator.config import PythonObjective
+
+    return PythonObjective(
+        factory="support.coord_objectives:hangs_once",
+        kwargs={"dim": 4, "marker": str(tmp_path / "hung"), "hang_s": 600.0, **kwargs},
+    )
+
+
 @pytest.mark.timeout(300)
 def test_a_hung_worker_is_replaced_and_its_batch_resubmitted(tmp_path, ray_local):
     """A task that never returns (ray.wait used to have no timeout, so a hung
     actor hung the run unnoticed) is detected by task_timeout_s: the actor is
-    killed and replaced and the batch comes back evaluated, not lost. The
-    replacement takes longer to start (10 s) than task_timeout_s (6 s): its
-    clock starts when it has started. Failed when the clock ran from the
-    send (the replacement was killed while starting, again and again, until
-    the batch came back as an infrastructure failure after 3 attempts)."""
+    killed and replaced and the batch comes back evaluated, not lost. Each
+    replacement takes longer to start (6 s) than task_timeout_s (4 s), and
+    the batch hangs on the first replacement too: a replacement's clock
+    starts when it has started, and restarts then. Failed when the clock ran
+    from the send (each replacement was killed while starting until the batch
+    came back as an infrastructure failure), and with the clock never
+    restarted (the second hang was caught only at start_timeout_s, 120 s)."""
     import time
 
-    from coordinator.config import PythonObjective
     from workers.ray_pool import RayEvaluator
 
-    spec = PythonObjective(
-        factory="support.coord_objectives:hangs_once",
-        kwargs={"dim": 4, "marker": str(tmp_path / "hung"), "hang_s": 600.0, "start_s": 10.0},
-    )
+    spec = _hang_spec(tmp_path, start_s=6.0, hangs=2)
     u = np.random.default_rng(0).uniform(-1, 1, (8, 4))
     # one worker: the resubmitted batch must go to the replacement
-    with RayEvaluator(spec, num_workers=1, task_timeout_s=6.0, max_in_flight=1) as ev:
+    with RayEvaluator(spec, num_workers=1, task_timeout_s=4.0, max_in_flight=1,
+                      start_timeout_s=120.0) as ev:
         before = set(ev.worker_pids())
         t0 = time.monotonic()
         results = list(ev.map_batches((i, u[2 * i : 2 * i + 2]) for i in range(4)))
         took = time.monotonic() - t0
         after = set(ev.worker_pids())
-    assert (tmp_path / "hung").exists()
+    assert (tmp_path / "hung.0").exists() and (tmp_path / "hung.1").exists()
     assert sorted(r.key for r in results) == [0, 1, 2, 3]
     assert not any(r.infrastructure for r in results)
     assert all(r.result.status.tolist() == [0, 0] for r in results)
-    assert max(r.attempts for r in results) == 2
+    assert [r.attempts for r in sorted(results, key=lambda r: r.key)] == [3, 1, 1, 1]
     assert not before & after  # the one actor was replaced
-    assert took < 120
+    assert took < 100
+
+
+@pytest.mark.timeout(300)
+def test_a_replacement_that_never_starts_is_bounded_by_start_timeout(tmp_path, ray_local):
+    """A replacement whose start-up never ends (600 s) holds the batch sent
+    to it for start_timeout_s only: it is replaced in turn, and after the
+    resubmits the batch comes back as an infrastructure failure (PENDING for
+    the loop), within seconds. Failed with the start bound removed (the map
+    waited for the 600 s start-up: the test's timeout fired)."""
+    import time
+
+    from workers.ray_pool import RayEvaluator
+
+    spec = _hang_spec(tmp_path, start_s=600.0)
+    u = np.random.default_rng(0).uniform(-1, 1, (2, 4))
+    with RayEvaluator(spec, num_workers=1, task_timeout_s=3.0, max_in_flight=1) as ev:
+        # the initial actor started within the default bound; replacements
+        # get a short one
+        ev.start_timeout_s = 5.0
+        t0 = time.monotonic()
+        (res,) = list(ev.map_batches([(0, u)]))
+        took = time.monotonic() - t0
+    assert res.infrastructure and res.attempts == 3
+    assert took < 60
 
 
 @pytest.mark.timeout(300)

@@ -55,42 +55,39 @@ def faulty(
 
 
 class HangsOnce(BatchObjective):
-    """Ackley, except that the first non-zero batch evaluated anywhere hangs
-    (sleeps ``hang_s``): the first process to create ``marker`` hangs, every
-    later call (the replacement worker, the resubmitted batch) does not. An
-    objective built once ``marker`` exists (a replacement worker's) takes
-    ``start_s`` to build: a slow start-up."""
+    """Ackley, except that the first ``hangs`` non-zero batches evaluated
+    anywhere hang (sleep ``hang_s``), counted with marker files
+    ``<marker>.<i>``; every later call does not. An objective built once
+    ``<marker>.0`` exists (a replacement worker's) takes ``start_s`` to
+    build: a slow start-up."""
 
     def __init__(
-        self, dim: int = 4, marker: str = "", hang_s: float = 600.0, start_s: float = 0.0
+        self,
+        dim: int = 4,
+        marker: str = "",
+        hang_s: float = 600.0,
+        start_s: float = 0.0,
+        hangs: int = 1,
     ) -> None:
         import os
 
-        self.dim, self.marker, self.hang_s = dim, marker, hang_s
+        self.dim, self.marker, self.hang_s, self.hangs = dim, marker, hang_s, hangs
         self.name = "hangs-once"
         self.inner = make_benchmark("ackley", dim)
-        if start_s > 0 and os.path.exists(marker):
+        if start_s > 0 and os.path.exists(f"{marker}.0"):
             time.sleep(start_s)
 
     def evaluate(self, controls: np.ndarray) -> EvaluationBatch:
-        import os
-
         u = self.check_controls(controls)
-        if np.any(u != 0):
-            try:
-                fd = os.open(self.marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-            except FileExistsError:
-                pass
-            else:
-                os.close(fd)
-                time.sleep(self.hang_s)
+        if np.any(u != 0) and _claim_marker(self.marker, self.hangs) is not None:
+            time.sleep(self.hang_s)
         return self.inner.evaluate(u)
 
 
 def hangs_once(
-    dim: int = 4, marker: str = "", hang_s: float = 600.0, start_s: float = 0.0
+    dim: int = 4, marker: str = "", hang_s: float = 600.0, start_s: float = 0.0, hangs: int = 1
 ) -> HangsOnce:
-    return HangsOnce(dim, marker, hang_s, start_s)
+    return HangsOnce(dim, marker, hang_s, start_s, hangs)
 
 
 def _claim_marker(marker: str, n: int) -> int | None:
