@@ -28,7 +28,10 @@ per constraint: the constrained control's f, each method's best after 0,
 one-sided Wilcoxon signed-rank p of edit search > CMA-ES and of CMA-ES > edit
 search over the starts at each budget (paired by start). ``--methods cma``
 runs CMA-ES alone (a screen of its σ0). Exploratory: the starts are the model's best,
-not fresh seeds, and the settings were not screened.
+not fresh seeds, and the settings were not screened (the confirmation's
+adaptation part runs it under a protocol: experiments/confirmation/PROTOCOL.md).
+The figures record the code that made them (``versions``: git describe, the
+simulator digest).
 """
 
 from __future__ import annotations
@@ -114,6 +117,7 @@ def main() -> None:
     if not args.sigma0 > 0:
         raise SystemExit(f"--sigma0 must be > 0, got {args.sigma0}")
     from coordinator.bundles import resolve
+    from coordinator.versions import current_versions
     from duo.adaptation import recovery
     from sim.control import CONSTRAINT_PRESETS, constraint_preset
     from workers.objectives import build_objective
@@ -134,7 +138,8 @@ def main() -> None:
     y0 = np.asarray(model.best_y[: args.starts], dtype=np.float64)
     names = args.constraints.split(",") if args.constraints else list(CONSTRAINT_PRESETS)
     at = [c for c in CHECKPOINTS if c <= args.budget] or [args.budget]
-    out: dict = {"model": served.name, "objective": str(obj), "starts": len(u0),
+    out: dict = {"versions": current_versions(), "model": served.name, "objective": str(obj),
+                 "starts": len(u0),
                  "budget": args.budget, "round": args.round, "noise_level": args.noise_level,
                  "sigma0": args.sigma0, "seed": args.seed, "initial": y0.tolist(),
                  "constraints": {}}

@@ -101,6 +101,7 @@ def main() -> None:
         args.top = min(args.top, 8)
     if args.top < 2:
         raise SystemExit("--top must be >= 2")
+    from coordinator.versions import current_versions
     from duo.adaptation import recovery
     from sim.control import CONSTRAINT_PRESETS, constraint_preset
 
@@ -129,7 +130,8 @@ def main() -> None:
     if any(not 1 <= v <= k for v in levels):
         raise SystemExit(f"--noise-levels must lie in 1..K = {k}, got {levels}")
     names = args.constraints.split(",") if args.constraints else list(CONSTRAINT_PRESETS)
-    figures: dict = {"model": served.name, "top": len(u0), "start": args.start,
+    figures: dict = {"versions": current_versions(), "model": served.name, "top": len(u0),
+                     "start": args.start,
                      "seed": args.seed, "K": k, "jump": args.jump,
                      "noise_levels": levels, "initial": y0.tolist(), "constraints": {}}
     for name in names:
