@@ -154,3 +154,19 @@ def test_unknown_query_parameters_are_422(client):
     assert client.get("/v1/reference-gait", params={"amplitude": 0.5}).status_code == 422
     assert client.get("/v1/best-controls", params={"k": 3}).status_code == 422
     assert client.get("/v1/reference-gait").status_code == 200
+
+
+def test_the_studio_offers_every_preset_the_trajectory_api_takes():
+    """The studio's preset menu is the API's list (plus the model's own).
+    Failed before medium40, the optimisation default, was on the menu."""
+    import re
+    import typing
+    from pathlib import Path
+
+    from api.schemas import TrajectoryRequest
+
+    html = (Path(__file__).resolve().parents[2] / "api" / "studio" / "index.html").read_text()
+    menu = re.search(r'<select id="watch-preset">(.*?)</select>', html, re.S).group(1)
+    offered = re.findall(r'<option value="([^"]*)">', menu)
+    (literal, _none) = typing.get_args(TrajectoryRequest.model_fields["sim_preset"].annotation)
+    assert offered == ["", *typing.get_args(literal)]
