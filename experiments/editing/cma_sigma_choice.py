@@ -38,6 +38,8 @@ def choose(folder: Path = HERE) -> dict:
     for s, fig in figs.items():
         if fig.get("sigma0") != s or fig.get("budget") != 64 or fig.get("starts") != 4:
             raise SystemExit(f"sigma_{s}.json was not made with the screen's settings")
+        if any(c not in fig.get("constraints", {}) for c in CONSTRAINTS):
+            raise SystemExit(f"sigma_{s}.json is not complete (a run still going, or stopped)")
         for c in CONSTRAINTS:
             if fig["constraints"][c]["constrained"] != ref["constraints"][c]["constrained"]:
                 raise SystemExit(f"sigma_{s}.json: the constrained values of {c} differ")

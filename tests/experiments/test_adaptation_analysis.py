@@ -193,6 +193,13 @@ def test_the_sigma0_rule(tmp_path):
     write({0.1: 0.30, 0.05: 0.31, 0.2: 0.29, 0.4: 0.2}, constrained=0.21)
     with pytest.raises(SystemExit, match="constrained values"):
         choose(tmp_path)
+    # a file written after its first constraint only (the tool writes as it goes)
+    write({0.1: 0.30, 0.05: 0.31, 0.2: 0.29, 0.4: 0.2})
+    partial = json.loads((tmp_path / "sigma_0.2.json").read_text())
+    del partial["constraints"]["arms_1357_off"]
+    (tmp_path / "sigma_0.2.json").write_text(json.dumps(partial))
+    with pytest.raises(SystemExit, match="not complete"):
+        choose(tmp_path)
 
 
 def test_the_constraint_names_are_the_simulators():
