@@ -226,6 +226,13 @@ class RayEvaluator(Evaluator):
             ready, _ = ray.wait([*inflight, *started], num_returns=1,
                                 timeout=check_s if bounded else None)
             now = time.monotonic()
+            answered = bool(ready) and ready[0] in started
+            if answered:
+                # a replacement answered: its tasks' clock starts now (if it
+                # died instead, its tasks fail below like any lost worker's)
+                slot = started[ready[0]]
+                del self._starting[slot]
+                busy_since[slot] = now
             if bounded and (not ready or now - last_check >= check_s):
                 # checked on a clock, not only when a poll finds nothing ready:
                 # a steady stream of results must not hide a hung actor
@@ -234,15 +241,7 @@ class RayEvaluator(Evaluator):
                     # its tasks now fail with RayActorError and are resubmitted below
                     self._replace(hung)
                     busy_since[hung] = now
-            if not ready:
-                continue
-            if ready[0] in started:
-                # a replacement answered: its tasks' clock starts now (if it
-                # died instead, its tasks fail below like any lost worker's)
-                slot = started[ready[0]]
-                if self._starting.get(slot, (None,))[0] is ready[0]:
-                    del self._starting[slot]
-                    busy_since[slot] = now
+            if not ready or answered:
                 continue
             (ref,) = ready
             key, controls, attempts, slot, actor = inflight.pop(ref)

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments.confirmation.analyse import holm
+from sim.control import CONSTRAINT_PRESETS
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results" / "adaptation"
@@ -40,8 +41,8 @@ ALPHA = 0.05
 NOISE_LEVEL = "2"
 BUDGET = "256"
 REPORTED_BUDGETS = ("16", "64", "256")
-#: the three constraints (sim.control.CONSTRAINT_PRESETS): a file without all three is incomplete
-CONSTRAINTS = ("muscles_x0.75", "suction_x0.25", "arms_1357_off")
+#: the three constraints: a file without all three is incomplete
+CONSTRAINTS = tuple(CONSTRAINT_PRESETS)
 #: the run the model is bundled from (its id starts so)
 MODEL_PREFIX = "confirm-duo-8000-s200-"
 #: the settings each file must carry (PROTOCOL.md, "The adaptation part", items 2 and 3)
@@ -97,21 +98,6 @@ def paired_differences(a, b) -> np.ndarray:
     return d
 
 
-def _average_ranks(x: np.ndarray) -> np.ndarray:
-    """Ranks 1..n of x, ties given their average rank."""
-    order = np.argsort(x, kind="stable")
-    ranks = np.empty(len(x))
-    xs = x[order]
-    i = 0
-    while i < len(xs):
-        j = i
-        while j + 1 < len(xs) and xs[j + 1] == xs[i]:
-            j += 1
-        ranks[order[i : j + 1]] = 0.5 * (i + j) + 1.0
-        i = j + 1
-    return ranks
-
-
 def signed_rank_exact(d) -> tuple[float, float]:
     """(P(W+ ≥ w), P(W+ ≤ w)) of Wilcoxon's W+ under the sign-flip null.
 
@@ -122,7 +108,10 @@ def signed_rank_exact(d) -> tuple[float, float]:
     d = d[d != 0]
     if len(d) == 0:
         return 1.0, 1.0
-    r2 = np.rint(2.0 * _average_ranks(np.abs(d))).astype(np.int64)  # doubled ranks: integers
+    from scipy.stats import rankdata
+
+    # average ranks of |d| (ties share their mean), doubled: integers
+    r2 = np.rint(2.0 * rankdata(np.abs(d), method="average")).astype(np.int64)
     w = int(r2[d > 0].sum())
     counts = np.zeros(int(r2.sum()) + 1, dtype=object)  # exact integer counts
     counts[0] = 1

@@ -20,10 +20,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from sim.control import CONSTRAINT_PRESETS
+
 HERE = Path(__file__).resolve().parent / "cma_sigma_screen"
 #: the screened σ0, in the order that breaks ties
 GRID = (0.1, 0.05, 0.2, 0.4)
-CONSTRAINTS = ("muscles_x0.75", "suction_x0.25", "arms_1357_off")
+CONSTRAINTS = tuple(CONSTRAINT_PRESETS)
 
 
 def choose(folder: Path = HERE) -> dict:
