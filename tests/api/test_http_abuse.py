@@ -470,13 +470,31 @@ def _largest_edits() -> tuple[bytes, bytes]:
     return edit, keys.encode()
 
 
+PROBE_TIMEOUT_MS = 1000.0
+"""Kubernetes' default probe timeout (``timeoutSeconds: 1``, the Probe API's
+default and its minimum): a health answer slower than this is a failed probe."""
+
+
+def _parse_ms(body: bytes, repeats: int = 3) -> float:
+    """Median wall time [ms] of ``json.loads(body)`` in this process."""
+    took = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        json.loads(body)
+        took.append((time.perf_counter() - start) * 1000)
+    return sorted(took)[repeats // 2]
+
+
 def test_health_answers_fast_while_the_largest_bodies_are_parsed(served):
     """Three clients send the largest valid edit (padded to the body limit,
     3.6 MB by default; 404 once parsed and validated) three times each, and a
     fourth an object of as many short keys as the item limit allows (3.4 MB;
     422 once parsed) twice. Meanwhile ``/v1/health`` on new connections
-    answers in under 100 ms (the median of the probes; the slowest under
-    500 ms).
+    answers within Kubernetes' default probe timeout (``timeoutSeconds`` 1 s)
+    every time, and the median probe waits for no more than two parses of the
+    costliest body (``json.loads`` of the keys, timed in this process in the
+    same run, so the bound follows the machine's speed): the loop is held by
+    one body at a time, not by the queue of them.
 
     Measured (2 shared cores, load average 7, 2026-12-24): json.loads of the
     edit alone 57 ms, of the keys 135 ms (the most costly body within both
@@ -488,7 +506,9 @@ def test_health_answers_fast_while_the_largest_bodies_are_parsed(served):
     and no item bound (the keys object then fills the 16 MB: 700,000 keys):
     the slowest probe took 1,266 ms and 3 of the 9 edits got 408 (their
     bodies not read within the 2 s deadline while the loop was held); the
-    median, 58 ms, still passed."""
+    median, 58 ms, still passed. An earlier absolute median bound (100 ms, a
+    measured figure, not a requirement) failed a clean-clone CI run at 120 ms
+    (slowest 239 ms) on a slower machine."""
     url, _ = served
     edit, keys = _largest_edits()
     headers = {"X-API-Key": KEY, "content-type": "application/json"}
@@ -502,6 +522,7 @@ def test_health_answers_fast_while_the_largest_bodies_are_parsed(served):
                 answers.append(client.post("/v1/edits", content=body).status_code)
 
     idle = sorted(_raw_get(f"{url}/v1/health")[1] * 1000 for _ in range(5))
+    parse_ms = _parse_ms(keys)
     with ThreadPoolExecutor(4) as pool:
         senders = [pool.submit(send, edit, 3) for _ in range(3)] + [pool.submit(send, keys, 2)]
         sending.wait(10)
@@ -515,7 +536,9 @@ def test_health_answers_fast_while_the_largest_bodies_are_parsed(served):
     median = took[len(took) // 2]
     print(f"health idle median {idle[2]:.1f} ms; while {len(edit) / 1e6:.2f} MB edits and "
           f"{len(keys) / 1e6:.2f} MB keys were parsed: {len(probes)} probes, median "
-          f"{median:.1f} ms, slowest {took[-1]:.1f} ms; answers {sorted(answers)}")
+          f"{median:.1f} ms, slowest {took[-1]:.1f} ms (json.loads of the keys here: "
+          f"{parse_ms:.1f} ms); answers {sorted(answers)}")
     assert all(p[0] == 200 for p in probes) and len(probes) >= 5, probes
     assert sorted(answers) == [404] * 9 + [422] * 2
-    assert median < 100 and took[-1] < 500
+    assert took[-1] < PROBE_TIMEOUT_MS, took
+    assert median < 2 * parse_ms, (median, parse_ms)
