@@ -11,7 +11,9 @@ test (the protocol allows no interim test). The DiBO-protocol part
 (``results/dibo_protocol/*.json``) gets its own table and tests, per function,
 in ``analysis_dibo.json`` and between README's ``dibo`` markers; the frame
 part (``results/confirm-duo_frame-*.json`` against the main part's ``cma``
-and ``duo``) in ``analysis_frame.json`` and between the ``frame`` markers.
+and ``duo``) in ``analysis_frame.json`` and between the ``frame`` markers;
+the extra 8,000-evaluation runs (reported, not tested) beside the hand-made
+gait in ``analysis_extra.json`` and between the ``extra`` markers.
 """
 
 from __future__ import annotations
@@ -322,6 +324,50 @@ def table_dibo(out: dict) -> str:
     return "\n".join(lines)
 
 
+def analyse_extra() -> dict:
+    """The extra 8,000-evaluation runs (the protocol's "Extra runs": reported,
+    not tested): each one's best f, that control's f at ``paper``, and whether
+    it is above the hand-made gait's f at ``paper`` (the issue's goal for our
+    DUO; a FAILED re-simulation is not above). A run off the protocol's code
+    is void, as in the main part."""
+    entries = [e for e in confirm_entries() if e.evals != 2000]
+    runs = [json.loads(e.result.read_text()) for e in entries if e.result.is_file()]
+    mark_void(runs)
+    ref = _reference_gait()
+    done = {r["name"]: r for r in runs}
+    rows = []
+    for e in entries:
+        r = done.get(e.name)
+        row: dict = {"name": e.name, "label": e.label, "seed": e.seed, "evals": e.evals,
+                     "in": r is not None}
+        if r is not None:
+            paper = _paper(r.get("best_f_paper"))
+            row.update(best_f=r["best_f"], best_f_paper=r.get("best_f_paper"),
+                       void=r["void"], void_reason=r["void_reason"],
+                       above_hand_made_at_paper=bool(not r["void"] and paper > ref["paper"]))
+        rows.append(row)
+    out = {"reference_gait": ref, "runs": rows}
+    (HERE / "analysis_extra.json").write_text(json.dumps(out, indent=1) + "\n")
+    return out
+
+
+def table_extra(out: dict) -> str:
+    """The extra runs' table (markdown): reported, not tested."""
+    ref = out["reference_gait"]
+    lines = ["| run | evaluations | best f (medium40) | its f at paper | above the hand-made "
+             f"gait at paper ({ref['paper']:.4f}) |", "|---|---|---|---|---|"]
+    for r in out["runs"]:
+        if not r["in"]:
+            lines.append(f"| `{r['name']}` | {r['evals']:,} | not in yet | | |")
+            continue
+        paper = "FAILED" if r["best_f_paper"] is None else f"{r['best_f_paper']:.4f}"
+        verdict = (f"void: {r['void_reason']}" if r["void"]
+                   else "yes" if r["above_hand_made_at_paper"] else "no")
+        lines.append(f"| `{r['name']}` | {r['evals']:,} | {r['best_f']:.4f} | {paper} "
+                     f"| {verdict} |")
+    return "\n".join(lines) + "\n"
+
+
 def analyse_frame() -> dict:
     """The frame part: ``duo_frame`` (its own commit, ``FRAME_COMMIT``)
     against the main part's valid ``cma`` and ``duo`` runs, best f and its f
@@ -375,4 +421,5 @@ def main() -> None:
     write_readme_table(out)
     write_readme_table(analyse_dibo(), "dibo", table_dibo)
     write_readme_table(analyse_frame(), "frame", table_frame)
+    write_readme_table(analyse_extra(), "extra", table_extra)
     print(json.dumps({k: v for k, v in out.items() if k != "runs"}, indent=1))

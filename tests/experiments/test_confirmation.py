@@ -251,3 +251,39 @@ def test_the_frame_analysis_waits_for_all_three_and_voids_other_code(tmp_path, m
         "cma": "win", "duo": "win"}
     assert max(t["p_holm"] for t in out["tests"]["best_f"].values()) == pytest.approx(2 / 12870)
     assert "`duo_frame` against" in an.table_frame(out)
+
+
+def test_the_extra_runs_are_read_against_the_hand_made_gait_at_paper(tmp_path, monkeypatch):
+    """The 8,000-evaluation runs are reported, not tested: a run is above the
+    hand-made gait only by its best control's f at ``paper`` (not at
+    medium40), a FAILED re-simulation is not above, and a run off the
+    protocol's code is void. Fails if medium40's value decides, or a void run
+    counts."""
+    monkeypatch.setattr(q, "RESULTS", tmp_path)
+    monkeypatch.setattr(an, "HERE", tmp_path)
+    (tmp_path / "reference_gait.json").write_text(json.dumps({"medium40": 0.41, "paper": 0.40}))
+    extra = [e for e in q.confirm_entries() if e.evals != 2000]
+    assert sorted(e.label for e in extra) == ["cma", "duo"] and {e.evals for e in extra} == {8000}
+
+    def write(e, best, paper, commit=an.PROTOCOL_COMMIT):
+        e.result.parent.mkdir(parents=True, exist_ok=True)
+        e.result.write_text(json.dumps({
+            "name": e.name, "label": e.label, "seed": e.seed, "best_f": best,
+            "best_f_paper": paper, "sim_digests": ["d"], "git_describe": [commit]}))
+
+    duo, cma = sorted(extra, key=lambda e: e.label != "duo")
+    write(duo, 0.45, 0.39)           # above at medium40, below at paper
+    out = an.analyse_extra()
+    rows = {r["label"]: r for r in out["runs"]}
+    assert rows["duo"]["above_hand_made_at_paper"] is False and not rows["cma"]["in"]
+    write(duo, 0.43, 0.42)
+    write(cma, 0.50, None)           # FAILED at paper
+    rows = {r["label"]: r for r in an.analyse_extra()["runs"]}
+    assert rows["duo"]["above_hand_made_at_paper"] is True
+    assert rows["cma"]["above_hand_made_at_paper"] is False
+    write(duo, 0.43, 0.42, commit="fff0000")
+    out = an.analyse_extra()
+    rows = {r["label"]: r for r in out["runs"]}
+    assert rows["duo"]["void"] and rows["duo"]["above_hand_made_at_paper"] is False
+    text = an.table_extra(out)
+    assert "FAILED" in text and "void:" in text
