@@ -329,20 +329,23 @@ def analyse_extra() -> dict:
     not tested): each one's best f, that control's f at ``paper``, and whether
     it is above the hand-made gait's f at ``paper`` (the issue's goal for our
     DUO; a FAILED re-simulation is not above). A run off the protocol's code
-    is void, as in the main part."""
+    is void, as in the main part (its simulator digest is compared with the
+    main part's runs as well, so that one extra run alone is checked too)."""
     entries = [e for e in confirm_entries() if e.evals != 2000]
-    runs = [json.loads(e.result.read_text()) for e in entries if e.result.is_file()]
-    mark_void(runs)
+    extra = {e.name: json.loads(e.result.read_text()) for e in entries if e.result.is_file()}
+    main = [json.loads(e.result.read_text()) for e in confirm_entries()
+            if e.evals == 2000 and e.result.is_file()]
+    mark_void(main + list(extra.values()))
     ref = _reference_gait()
-    done = {r["name"]: r for r in runs}
     rows = []
     for e in entries:
-        r = done.get(e.name)
+        r = extra.get(e.name)
         row: dict = {"name": e.name, "label": e.label, "seed": e.seed, "evals": e.evals,
                      "in": r is not None}
         if r is not None:
             paper = _paper(r.get("best_f_paper"))
-            row.update(best_f=r["best_f"], best_f_paper=r.get("best_f_paper"),
+            row.update(best_f=r["best_f"],
+                       best_f_paper=None if not np.isfinite(paper) else paper,
                        void=r["void"], void_reason=r["void_reason"],
                        above_hand_made_at_paper=bool(not r["void"] and paper > ref["paper"]))
         rows.append(row)

@@ -490,11 +490,9 @@ def test_health_answers_fast_while_the_largest_bodies_are_parsed(served):
     3.6 MB by default; 404 once parsed and validated) three times each, and a
     fourth an object of as many short keys as the item limit allows (3.4 MB;
     422 once parsed) twice. Meanwhile ``/v1/health`` on new connections
-    answers within Kubernetes' default probe timeout (``timeoutSeconds`` 1 s)
-    every time, and the median probe waits for no more than two parses of the
-    costliest body (``json.loads`` of the keys, timed in this process in the
-    same run, so the bound follows the machine's speed): the loop is held by
-    one body at a time, not by the queue of them.
+    answers every time, and within Kubernetes' default probe timeout
+    (``timeoutSeconds`` 1 s: a slower answer is a failed probe), and every
+    body is read and answered (no 408).
 
     Measured (2 shared cores, load average 7, 2026-12-24): json.loads of the
     edit alone 57 ms, of the keys 135 ms (the most costly body within both
@@ -506,9 +504,12 @@ def test_health_answers_fast_while_the_largest_bodies_are_parsed(served):
     and no item bound (the keys object then fills the 16 MB: 700,000 keys):
     the slowest probe took 1,266 ms and 3 of the 9 edits got 408 (their
     bodies not read within the 2 s deadline while the loop was held); the
-    median, 58 ms, still passed. An earlier absolute median bound (100 ms, a
-    measured figure, not a requirement) failed a clean-clone CI run at 120 ms
-    (slowest 239 ms) on a slower machine."""
+    median, 58 ms, still passed. Again on 2026-12-25 (load 5): 2 of 9 edits got
+    408 and the slowest probe took 2,317 ms (json.loads of the 16 MB keys:
+    2.0 s), against 736 ms slowest with the defaults in the same conditions.
+    The median is printed, not bounded: it never told the two apart, and an
+    earlier 100 ms bound (a measured figure, not a requirement) failed a
+    clean-clone CI run at 120 ms (slowest 239 ms) on a slower machine."""
     url, _ = served
     edit, keys = _largest_edits()
     headers = {"X-API-Key": KEY, "content-type": "application/json"}
@@ -522,7 +523,7 @@ def test_health_answers_fast_while_the_largest_bodies_are_parsed(served):
                 answers.append(client.post("/v1/edits", content=body).status_code)
 
     idle = sorted(_raw_get(f"{url}/v1/health")[1] * 1000 for _ in range(5))
-    parse_ms = _parse_ms(keys)
+    parse_ms = _parse_ms(keys)  # for the printed figures: this machine's speed
     with ThreadPoolExecutor(4) as pool:
         senders = [pool.submit(send, edit, 3) for _ in range(3)] + [pool.submit(send, keys, 2)]
         sending.wait(10)
@@ -541,4 +542,3 @@ def test_health_answers_fast_while_the_largest_bodies_are_parsed(served):
     assert all(p[0] == 200 for p in probes) and len(probes) >= 5, probes
     assert sorted(answers) == [404] * 9 + [422] * 2
     assert took[-1] < PROBE_TIMEOUT_MS, took
-    assert median < 2 * parse_ms, (median, parse_ms)

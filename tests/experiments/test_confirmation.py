@@ -256,34 +256,48 @@ def test_the_frame_analysis_waits_for_all_three_and_voids_other_code(tmp_path, m
 def test_the_extra_runs_are_read_against_the_hand_made_gait_at_paper(tmp_path, monkeypatch):
     """The 8,000-evaluation runs are reported, not tested: a run is above the
     hand-made gait only by its best control's f at ``paper`` (not at
-    medium40), a FAILED re-simulation is not above, and a run off the
-    protocol's code is void. Fails if medium40's value decides, or a void run
-    counts."""
+    medium40), a FAILED (or NaN) re-simulation is not above, and a run off
+    the protocol's code or with another simulator digest than the main
+    part's is void. Fails if medium40's value or reference decides, if a 2,000
+    run is listed, or if a void run counts."""
     monkeypatch.setattr(q, "RESULTS", tmp_path)
+    monkeypatch.setattr(an, "RESULTS", tmp_path)
     monkeypatch.setattr(an, "HERE", tmp_path)
     (tmp_path / "reference_gait.json").write_text(json.dumps({"medium40": 0.41, "paper": 0.40}))
     extra = [e for e in q.confirm_entries() if e.evals != 2000]
     assert sorted(e.label for e in extra) == ["cma", "duo"] and {e.evals for e in extra} == {8000}
 
-    def write(e, best, paper, commit=an.PROTOCOL_COMMIT):
+    def write(e, best, paper, commit=an.PROTOCOL_COMMIT, digest="d"):
         e.result.parent.mkdir(parents=True, exist_ok=True)
         e.result.write_text(json.dumps({
             "name": e.name, "label": e.label, "seed": e.seed, "best_f": best,
-            "best_f_paper": paper, "sim_digests": ["d"], "git_describe": [commit]}))
+            "best_f_paper": paper, "sim_digests": [digest], "git_describe": [commit]}))
 
+    for e in [e for e in q.confirm_entries() if e.evals == 2000][:3]:
+        write(e, 0.1, 0.1)           # main-part runs: the common digest is theirs
     duo, cma = sorted(extra, key=lambda e: e.label != "duo")
     write(duo, 0.45, 0.39)           # above at medium40, below at paper
     out = an.analyse_extra()
+    assert [r["name"] for r in out["runs"]] == [e.name for e in extra]
     rows = {r["label"]: r for r in out["runs"]}
     assert rows["duo"]["above_hand_made_at_paper"] is False and not rows["cma"]["in"]
-    write(duo, 0.43, 0.42)
+    write(duo, 0.43, 0.405)          # above the paper reference, below medium40's
     write(cma, 0.50, None)           # FAILED at paper
-    rows = {r["label"]: r for r in an.analyse_extra()["runs"]}
+    out = an.analyse_extra()
+    rows = {r["label"]: r for r in out["runs"]}
     assert rows["duo"]["above_hand_made_at_paper"] is True
     assert rows["cma"]["above_hand_made_at_paper"] is False
+    text = an.table_extra(out)
+    assert f"| `{duo.name}` | 8,000 | 0.4300 | 0.4050 | yes |" in text
+    assert f"| `{cma.name}` | 8,000 | 0.5000 | FAILED | no |" in text
+    write(cma, 0.50, float("nan"))
+    assert {r["label"]: r for r in an.analyse_extra()["runs"]}["cma"]["best_f_paper"] is None
+    cma.result.unlink()
+    write(duo, 0.43, 0.42, digest="other")   # the one extra run, off the main part's digest
+    rows = {r["label"]: r for r in an.analyse_extra()["runs"]}
+    assert rows["duo"]["void"] and rows["duo"]["above_hand_made_at_paper"] is False
     write(duo, 0.43, 0.42, commit="fff0000")
     out = an.analyse_extra()
     rows = {r["label"]: r for r in out["runs"]}
     assert rows["duo"]["void"] and rows["duo"]["above_hand_made_at_paper"] is False
-    text = an.table_extra(out)
-    assert "FAILED" in text and "void:" in text
+    assert "| void: " in an.table_extra(out)
