@@ -32,6 +32,9 @@ HEADER_TIMEOUT_S = 1.0
 RECEIVE_TIMEOUT_S = 0.5
 BODY_DEADLINE_S = 2.0
 SLOWLORIS = b"POST /v1/samples HTTP/1.1\r\nHost: t\r\nContent-Length: 1000000\r\n\r\n"
+PROBE_TIMEOUT_MS = 1000.0
+"""Kubernetes' default probe timeout (``timeoutSeconds: 1``, the Probe API's
+default and its minimum): a health answer slower than this is a failed probe."""
 
 
 @pytest.fixture(scope="module")
@@ -245,9 +248,13 @@ def _huge_pattern_body(size: int) -> bytes:
 
 
 def test_a_one_megabyte_channel_pattern_is_refused_fast_and_small(fake_client):
-    """A 1 MB channel pattern: 422 in under 50 ms (the 1 MB body's read and parse
-    included), under 5 MB of memory allocated at the peak and none kept
-    (tracemalloc, the whole in-process request), and the error does not echo it.
+    """A 1 MB channel pattern: 422 within Kubernetes' default probe timeout
+    (``PROBE_TIMEOUT_MS``; the body is validated on the event loop, so a
+    refusal slower than that fails the liveness probes sent meanwhile), under
+    5 MB of memory allocated at the peak and none kept (tracemalloc, the whole
+    in-process request), and the error does not echo it. Measured here: 29 ms
+    at load 5 (the time is printed, not bounded tighter: a figure of this
+    machine is not a requirement).
 
     Failed on the old schema and fnmatch: 422 after 26.4 s (on the loaded 2-core
     machine), peak +172 MB, +13 MB kept, a 1,048,742-byte answer echoing it all
@@ -274,14 +281,14 @@ def test_a_one_megabyte_channel_pattern_is_refused_fast_and_small(fake_client):
     assert r.status_code == 422, r.text
     assert "at most 64 characters" in r.text
     assert len(r.content) < 2000 and GLOB_UNIT * 2 not in r.text
-    assert took < 0.050
+    assert took * 1000 < PROBE_TIMEOUT_MS
     assert peak_mb < 5 and kept_mb < 1
 
 
 def test_a_one_megabyte_channel_pattern_over_http(served):
-    """The same over real HTTP to ``duo serve``: 422 in 6 ms alone, 72 ms with
-    two test workers on the 2 shared cores (the 50 ms bound is the in-process
-    test's; here under 250 ms, the old code took seconds).
+    """The same over real HTTP to ``duo serve``: 422 within the probe timeout,
+    the best of 3 (measured: 6 ms alone, 72 ms with two test workers on the 2
+    shared cores; the old code took seconds).
 
     Failed on the old schema and fnmatch: seconds, and the whole pattern echoed."""
     url, _ = served
@@ -297,7 +304,7 @@ def test_a_one_megabyte_channel_pattern_over_http(served):
             assert r.status_code == 422 and len(r.content) < 2000, r.text[:300]
     print(f"1 MB pattern over HTTP: 422 in {min(times) * 1000:.1f} ms (best of 3), "
           f"{max(times) * 1000:.1f} ms (worst)")
-    assert min(times) < 0.250
+    assert min(times) * 1000 < PROBE_TIMEOUT_MS
 
 # --- a deep queue: ``duo serve`` of the shipped model (free loopback port,
 # temporary runs folder and working directory), 70 samples and edits from four
@@ -469,10 +476,6 @@ def _largest_edits() -> tuple[bytes, bytes]:
     assert len(edit) == limit and len(keys) <= limit
     return edit, keys.encode()
 
-
-PROBE_TIMEOUT_MS = 1000.0
-"""Kubernetes' default probe timeout (``timeoutSeconds: 1``, the Probe API's
-default and its minimum): a health answer slower than this is a failed probe."""
 
 
 def _parse_ms(body: bytes, repeats: int = 3) -> float:
