@@ -31,13 +31,13 @@ demo: $(STAMP)
 # and xdist reports, and may run, only one case per id) and the abuse tests,
 # whose latency bounds (health under 100 ms while 2,000 slow clients are
 # held) measure the server, not a second test file sharing the two cores.
-# TEST_WORKERS=0 runs everything serially. The 20 slowest tests are printed.
+# TEST_WORKERS=0 runs everything serially.
 TEST_WORKERS ?= 2
 FUZZ := tests/api/test_schema_fuzz.py
 ALONE := tests/api/test_http_abuse.py
 test: $(STAMP)
 	$(BIN)/python -m sim.warm --jobs 2
-	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile --durations=20 --ignore=$(FUZZ) --ignore=$(ALONE)
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile --ignore=$(FUZZ) --ignore=$(ALONE)
 	$(BIN)/python -m pytest $(ALONE) $(FUZZ)
 
 test-slow: $(STAMP)
