@@ -2,7 +2,8 @@
 
     python -m experiments.duo_variants.sampler_contraction [--quick] [--json PATH]
         [--rows 1000] [--dim 216] [--steps 1000,500]
-        [--variants local,local-noclip,local-effective,long] [--laws uniform,offcentre,faces]
+        [--variants local,local-noclip,local-effective,local-probit,long]
+        [--laws uniform,offcentre,faces]
 
 A generative optimiser can only move where its samples go. If the trained
 DDPM draws controls with a smaller amplitude than the data it was fitted on,
@@ -15,7 +16,12 @@ The test: fit DUO (``local`` preset; ``--steps`` denoiser, surrogate Adam
 steps, ``long`` = 10,000 / 5,000; ``local-noclip``: ``local`` with neither the
 forward nor the reverse chain clipped to the box, which the paper's equations
 do; ``local-effective``: the denoiser taught the noise the clipped state
-carries, ``noise_target = "effective"``) on ``--rows`` controls of known law and
+carries, ``noise_target = "effective"``; ``local-probit``: the denoisers fitted
+and sampled, unclipped, in probit coordinates x = Φ⁻¹((u + 1)/2) / Φ⁻¹(1 - δ),
+δ = 10⁻³, and mapped back by u = 2Φ(x Φ⁻¹(1 - δ)) - 1, so that no state is
+ever clipped, uniform controls become Gaussian and the faces ±1 sit at
+x = ±1; the logit/probit map of bounded data is the one RealNVP uses for
+pixels, Dinh et al. 2017, sec. 4.1) on ``--rows`` controls of known law and
 draw as many samples at the data's own conditions ȳ with guidance w = 0 (the
 model's estimate of the data law itself). Two laws:
 
@@ -79,10 +85,37 @@ def _print(name: str, s: dict[str, float], extra: str = "") -> None:
           f"location ratio {s['location_ratio']:.2f}{extra}", flush=True)
 
 
-def _draw(opt, y: np.ndarray) -> np.ndarray:
+PROBIT_DELTA = 1e-3
+"""How far inside the box the faces are put before the probit map (u = ±1
+would map to ±∞)."""
+
+
+def _probit_scale() -> float:
+    from scipy.stats import norm
+
+    return float(norm.ppf(1.0 - PROBIT_DELTA))
+
+
+def to_probit(u: np.ndarray) -> np.ndarray:
+    """u in [-1, 1] -> x = Φ⁻¹((u + 1)/2) / Φ⁻¹(1 - δ), in [-1, 1] (±1 at the faces)."""
+    from scipy.stats import norm
+
+    p = np.clip((u + 1.0) / 2.0, PROBIT_DELTA, 1.0 - PROBIT_DELTA)
+    return norm.ppf(p) / _probit_scale()
+
+
+def from_probit(x: np.ndarray) -> np.ndarray:
+    """The inverse map, x (any real) -> u = 2Φ(x Φ⁻¹(1 - δ)) - 1, in (-1, 1)."""
+    from scipy.stats import norm
+
+    return 2.0 * norm.cdf(x * _probit_scale()) - 1.0
+
+
+def _draw(opt, y: np.ndarray, clip: bool = True) -> np.ndarray:
     """One sample per data row at that row's ȳ, guidance 0, through the
     optimizer's own scheduler (so a variant's clipping applies); rows are
-    dealt to the E members in turn. (n, d), clipped to the box at the end."""
+    dealt to the E members in turn. (n, d), clipped to the box at the end
+    (unless ``clip`` is False: the probit variant's states are unbounded)."""
     import torch
 
     from duo import sampling
@@ -93,7 +126,8 @@ def _draw(opt, y: np.ndarray) -> np.ndarray:
     gen = torch.Generator().manual_seed(1)
     out = sampling.sample(opt._denoiser, opt.scheduler, y_bar.contiguous(),
                           guidance_scale=0.0, generator=gen)
-    return np.clip(out.numpy().reshape(n, -1).astype(np.float64), -1.0, 1.0)
+    out = out.numpy().reshape(n, -1).astype(np.float64)
+    return np.clip(out, -1.0, 1.0) if clip else out
 
 
 def main() -> None:
@@ -111,7 +145,7 @@ def main() -> None:
     steps = {"local": (d_steps, s_steps), "long": (10_000, 5_000)}
     if args.quick:
         steps = {"local": (300, 100), "long": (1500, 100)}
-    steps["local-noclip"] = steps["local-effective"] = steps["local"]
+    steps["local-noclip"] = steps["local-effective"] = steps["local-probit"] = steps["local"]
     figures: dict = {"rows": rows, "dim": dim, "cells": []}
     for law in args.laws.split(","):
         u, y = _law(law, rows, dim, np.random.default_rng(0))
@@ -128,11 +162,12 @@ def main() -> None:
             cfg = DUOConfig.preset("local", dim=dim, seed=0, threads=2,
                                    denoiser_steps=ds, surrogate_steps=ss, **extra)
             opt = DUO(cfg)
-            if name.endswith("noclip"):
+            probit = name.endswith("probit")
+            if name.endswith("noclip") or probit:
                 opt.scheduler.clip = 1e6  # neither the forward nor the reverse chain clips
-            opt.tell(u, y)
+            opt.tell(to_probit(u) if probit else u, y)
             opt.fit()
-            draw = _draw(opt, y)
+            draw = from_probit(_draw(opt, y, clip=False)) if probit else _draw(opt, y)
             s = _stats(draw, u)
             s["fit_sample_s"] = time.perf_counter() - t0
             figures["cells"].append({"law": law, "variant": name, "steps": [ds, ss],
