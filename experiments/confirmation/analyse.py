@@ -74,6 +74,8 @@ def exact_mw_greater(a, b) -> float:
     conditional test, without ties it equals scipy's ``method="exact"``)."""
     a, b = list(map(float, a)), list(map(float, b))
     pooled = np.array(a + b)
+    if np.isnan(pooled).any():  # NaN compares false both ways: it would add 0 to U
+        raise ValueError("a value is NaN: FAILED values must be -inf before the test")
     na = len(a)
     if na == 0 or not b:
         raise ValueError("both groups need at least one value")
@@ -109,13 +111,40 @@ def verdicts(ours: list[float], others: dict[str, list[float]]) -> dict[str, dic
     return out
 
 
-def mark_void(runs: list[dict], commit: str | None = PROTOCOL_COMMIT) -> None:
+def check_planned(runs: list[dict], entries) -> None:
+    """Refuse (ValueError) a result that is not the run its entry plans: another
+    seed, label or name, or another number of evaluations. Such a file is a
+    mix-up, not a run of the protocol; a person decides what it is."""
+    planned = {e.name: e for e in entries}
+    for r in runs:
+        e = planned.get(r["name"])
+        if e is None or (r["label"], r["seed"], r["evals"]) != (e.label, e.seed, e.evals):
+            raise ValueError(f"result {r['name']!r} (label {r['label']!r}, seed {r['seed']}, "
+                             f"{r['evals']} evaluations) is not a planned run")
+
+
+def mark_void(runs: list[dict], commit: str | None = PROTOCOL_COMMIT,
+              compare_digests: bool = True) -> None:
     """Set ``void`` (with ``void_reason``) on runs that did not execute the
     protocol's code: iterations disagreeing on the simulator digest, a
-    ``git describe`` other than exactly the protocol's commit, or a simulator
-    digest different from the other runs'. Void runs are shown, never tested."""
-    digests = [r["sim_digests"][0] for r in runs if len(r.get("sim_digests", [])) == 1]
-    common = max(set(digests), key=digests.count) if digests else None
+    ``git describe`` other than exactly the protocol's commit, or (the main
+    part's rule, ``compare_digests``) a simulator digest different from the
+    other runs'. The other runs' digest is the one most of the runs with the
+    right commit and one digest share; a tie between digests is refused
+    (ValueError), not decided by set order. Void runs are shown, never tested."""
+    def own_ok(r: dict) -> bool:
+        return len(r.get("sim_digests", [])) == 1 and r.get("git_describe") == [commit]
+
+    common = None
+    if compare_digests:
+        digests = sorted(r["sim_digests"][0] for r in runs if own_ok(r))
+        counts = {d: digests.count(d) for d in digests}
+        if counts:
+            top = max(counts.values())
+            leaders = [d for d, c in counts.items() if c == top]
+            if len(leaders) > 1:
+                raise ValueError(f"no majority simulator digest among the runs: {counts}")
+            common = leaders[0]
     for r in runs:
         why = []
         if len(r.get("sim_digests", [])) != 1:
@@ -130,8 +159,9 @@ def mark_void(runs: list[dict], commit: str | None = PROTOCOL_COMMIT) -> None:
 
 def load() -> dict[str, list[dict]]:
     """Valid (non-void) runs by label; void runs are under the key ``"void"``."""
-    everything = [json.loads(e.result.read_text()) for e in confirm_entries()
-                  if e.evals == 2000 and e.result.is_file()]
+    entries = [e for e in confirm_entries() if e.evals == 2000]
+    everything = [json.loads(e.result.read_text()) for e in entries if e.result.is_file()]
+    check_planned(everything, entries)
     mark_void(everything)
     by_label: dict[str, list[dict]] = {k: [] for k in (*LABELS, "void")}
     for r in everything:
@@ -181,7 +211,9 @@ def _figures(by_label: dict[str, list[dict]], ref: dict) -> None:
                 ax.plot(x, y, color=colours[label], lw=1.0, alpha=0.8,
                         label=f"{label} ({len(runs)})" if i == 0 else None)
         ax.axhline(ref["medium40"], color="k", ls="--", lw=1,
-                   label=f"hand-made gait {ref['medium40']:.3f}")
+                   label=f"hand-made gait {ref['medium40']:.3f} (medium40)")
+        ax.axhline(ref["paper"], color="k", ls=":", lw=1,
+                   label=f"hand-made gait {ref['paper']:.3f} (paper)")
         ax.set_xlabel("evaluations" if kind == "evals" else "wall time [min] (shared machine)")
         ax.set_ylabel("best f so far (medium40)")
         ax.legend(fontsize=8, loc="lower right")
@@ -197,8 +229,8 @@ def _both_metrics(ours: list[dict], others: dict[str, list[dict]]) -> dict:
     return {
         "best_f": verdicts([r["best_f"] for r in ours],
                            {k: [r["best_f"] for r in v] for k, v in others.items()}),
-        "best_f_paper": verdicts([_paper(r.get("best_f_paper")) for r in ours],
-                                 {k: [_paper(r.get("best_f_paper")) for r in v]
+        "best_f_paper": verdicts([_paper(r["best_f_paper"]) for r in ours],
+                                 {k: [_paper(r["best_f_paper"]) for r in v]
                                   for k, v in others.items()}),
     }
 
@@ -242,6 +274,9 @@ def analyse() -> dict:
     if all(complete.values()):
         tests = _both_metrics(by_label[OURS], {k: by_label[k] for k in BASELINES})
     out["tests"] = tests
+    # the question's answer: a win at medium40 against every one of the five
+    out["ours_beats_every_baseline"] = (
+        all(t["verdict"] == "win" for t in tests["best_f"].values()) if tests else None)
     (HERE / "analysis.json").write_text(json.dumps(out, indent=1) + "\n")
     if any(by_label.values()):
         _figures(by_label, ref)
@@ -263,15 +298,21 @@ def table(out: dict) -> str:
     ref = out["reference_gait"]
     lines.append(f"| hand-made gait | | {ref['medium40']:.4f} | | {ref['paper']:.4f} | |")
     lines.append("")
-    return "\n".join(lines + _tests_block(out, "ours", BASELINES)) + "\n"
+    lines += _tests_block(out, "ours", BASELINES)
+    if out.get("ours_beats_every_baseline") is not None:
+        yes = "yes" if out["ours_beats_every_baseline"] else "no"
+        lines += ["", f"**Our DUO wins against every baseline at medium40 (after Holm): {yes}.**"]
+    return "\n".join(lines) + "\n"
 
 
 def analyse_dibo() -> dict:
     """The DiBO-protocol part: per function, our DUO against each of
     ``DIBO_BASELINES`` (Holm over those three), best f at 10,000 evaluations."""
-    everything = [json.loads(e.result.read_text()) for e in dibo_entries()
-                  if e.result.is_file()]
-    mark_void(everything, DIBO_COMMIT)
+    entries = list(dibo_entries())
+    everything = [json.loads(e.result.read_text()) for e in entries if e.result.is_file()]
+    check_planned(everything, entries)
+    # the part's void rules: its commit, one digest per run (no digest vote)
+    mark_void(everything, DIBO_COMMIT, compare_digests=False)
     out: dict = {"commit": DIBO_COMMIT, "published_dibo": DIBO_PUBLISHED, "functions": {},
                  "void": [{"name": r["name"], "reason": r["void_reason"]}
                           for r in everything if r["void"]]}
@@ -287,30 +328,39 @@ def analyse_dibo() -> dict:
             tests = verdicts([r["best_f"] for r in runs[OURS]],
                              {k: [r["best_f"] for r in runs[k]] for k in DIBO_BASELINES})
         dibo = [r["best_f"] for r in runs["dibo_faithful"]]
-        goal = (None if not complete["dibo_faithful"]
+        part = {"runs": runs, "complete": complete, "tests": tests}
+        if fn == "ackley":  # the goal is defined on Ackley-200 only: a median >= -1.28
+            part["dibo_within_2x_of_published"] = (
+                None if not complete["dibo_faithful"]
                 else bool(np.median(dibo) >= 2.0 * DIBO_PUBLISHED[fn]))
-        out["functions"][fn] = {"runs": runs, "complete": complete, "tests": tests,
-                                "dibo_within_2x_of_published": goal}
+        out["functions"][fn] = part
     (HERE / "analysis_dibo.json").write_text(json.dumps(out, indent=1) + "\n")
     return out
 
 
 def table_dibo(out: dict) -> str:
     """The DiBO-protocol part's pre-registered table (markdown)."""
-    lines = ["| function | method | seeds in | best f at 10,000 per seed | median |",
-             "|---|---|---|---|---|"]
+    lines = ["| function | method | seeds in | best f at 10,000 per seed | median | mean |",
+             "|---|---|---|---|---|---|"]
     for fn, part in out["functions"].items():
         for label in DIBO_LABELS:
             runs = part["runs"][label]
             vals = ", ".join(f"{r['seed']}: {r['best_f']:.4g}" for r in runs)
-            med = f"{np.median([r['best_f'] for r in runs]):.4g}" if runs else ""
+            f = [r["best_f"] for r in runs]
+            med, mean = (f"{np.median(f):.4g}", f"{np.mean(f):.4g}") if runs else ("", "")
             lines.append(f"| {fn}-200 | `{label}` | {len(runs)} of {len(SEEDS_OTHER)} | {vals} "
-                         f"| {med} |")
-        lines.append(f"| {fn}-200 | DiBO, published | | | {out['published_dibo'][fn]:g} |")
+                         f"| {med} | {mean} |")
+        lines.append(f"| {fn}-200 | DiBO, published (mean of its seeds 0-3) | | | | "
+                     f"{out['published_dibo'][fn]:g} |")
     for v in out.get("void", []):
-        lines.append(f"| void: `{v['name']}` | | | {v['reason']} | |")
+        lines.append(f"| void: `{v['name']}` | | | {v['reason']} | | |")
     lines.append("")
     for fn, part in out["functions"].items():
+        if part.get("dibo_within_2x_of_published") is not None:
+            yes = "yes" if part["dibo_within_2x_of_published"] else "no"
+            lines += [f"**{fn}-200: `dibo_faithful`'s median within 2× of the published "
+                      f"{out['published_dibo'][fn]:g} (≥ {2 * out['published_dibo'][fn]:g}): "
+                      f"{yes}.**", ""]
         if part["tests"]:
             lines += [f"| {fn}-200: ours against | p (Holm) | verdict |", "|---|---|---|"]
             lines += [f"| `{k}` | {t['p_holm']:.4g} | {t['verdict']} |"
@@ -333,6 +383,7 @@ def analyse_extra() -> dict:
     main part's runs as well, so that one extra run alone is checked too)."""
     entries = [e for e in confirm_entries() if e.evals != 2000]
     extra = {e.name: json.loads(e.result.read_text()) for e in entries if e.result.is_file()}
+    check_planned(list(extra.values()), entries)
     main = [json.loads(e.result.read_text()) for e in confirm_entries()
             if e.evals == 2000 and e.result.is_file()]
     mark_void(main + list(extra.values()))
@@ -375,8 +426,11 @@ def analyse_frame() -> dict:
     """The frame part: ``duo_frame`` (its own commit, ``FRAME_COMMIT``)
     against the main part's valid ``cma`` and ``duo`` runs, best f and its f
     at ``paper``, Holm over the two; no test before all 24 runs are in."""
-    frame = [json.loads(e.result.read_text()) for e in frame_entries() if e.result.is_file()]
-    mark_void(frame, FRAME_COMMIT)
+    entries = list(frame_entries())
+    frame = [json.loads(e.result.read_text()) for e in entries if e.result.is_file()]
+    check_planned(frame, entries)
+    # the part's void rules: its commit, one digest per run (no digest vote)
+    mark_void(frame, FRAME_COMMIT, compare_digests=False)
     main = load()
     runs = {FRAME_LABEL: [r for r in frame if not r["void"]],
             **{k: main[k] for k in FRAME_BASELINES}}
@@ -391,6 +445,9 @@ def analyse_frame() -> dict:
     if all(complete.values()):
         tests = _both_metrics(runs[FRAME_LABEL], {k: runs[k] for k in FRAME_BASELINES})
     out["tests"] = tests
+    # the amendment's item 5: a win against both at medium40 makes the frame the default
+    out["frame_becomes_default"] = (
+        all(tests["best_f"][k]["verdict"] == "win" for k in FRAME_BASELINES) if tests else None)
     (HERE / "analysis_frame.json").write_text(json.dumps(out, indent=1) + "\n")
     return out
 
@@ -407,7 +464,12 @@ def table_frame(out: dict) -> str:
     for v in out.get("void", []):
         lines.append(f"| void: `{v['name']}` | | {v['reason']} | | | |")
     lines.append("")
-    return "\n".join(lines + _tests_block(out, f"`{FRAME_LABEL}`", FRAME_BASELINES)) + "\n"
+    lines += _tests_block(out, f"`{FRAME_LABEL}`", FRAME_BASELINES)
+    if out.get("frame_becomes_default") is not None:
+        yes = "yes" if out["frame_becomes_default"] else "no"
+        lines += ["", "**A win against both at medium40, so the frame becomes the default: "
+                  f"{yes}.**"]
+    return "\n".join(lines) + "\n"
 
 
 def write_readme_table(out: dict, marker: str = "table", render=table) -> None:

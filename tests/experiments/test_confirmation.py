@@ -119,6 +119,53 @@ def test_runs_off_the_protocols_code_are_void_and_never_tested():
     assert "git describe" in runs[4]["void_reason"]
 
 
+def test_the_digest_vote_counts_only_runs_of_the_right_commit_and_refuses_a_tie():
+    """The other runs' digest is the majority among runs with the protocol's
+    commit and one digest; runs off the commit do not vote, and a tie is
+    refused rather than settled by set order. Failed on the earlier vote
+    (every run voted, ``max(set(...))``): the two off-commit "b" runs
+    outvoted the right ones and voided the good "a" runs for their digest."""
+    good = {"sim_digests": ["a"], "git_describe": [an.PROTOCOL_COMMIT]}
+    stale = {"sim_digests": ["b"], "git_describe": ["fff0000"]}
+    runs = [dict(good), dict(good), dict(stale), dict(stale), dict(stale)]
+    an.mark_void(runs)
+    assert [r["void"] for r in runs] == [False, False, True, True, True]
+    assert "differs" not in runs[0]["void_reason"]
+    tie = [dict(good), {"sim_digests": ["b"], "git_describe": [an.PROTOCOL_COMMIT]}]
+    with pytest.raises(ValueError, match="no majority"):
+        an.mark_void(tie)
+    an.mark_void(tie, compare_digests=False)  # the DiBO and frame parts: no vote
+    assert [r["void"] for r in tie] == [False, False]
+
+
+def test_a_result_that_is_not_its_planned_run_is_refused(tmp_path, monkeypatch):
+    """A result file whose label, seed or number of evaluations is not its
+    entry's is a mix-up: the analysis stops with its name instead of testing
+    it. Fails if a 1,000-evaluation run (or another seed's file) counts."""
+    monkeypatch.setattr(q, "RESULTS", tmp_path)
+    monkeypatch.setattr(an, "HERE", tmp_path)
+    e = next(e for e in q.confirm_entries() if e.evals == 2000)
+    row = {"name": e.name, "label": e.label, "seed": e.seed, "evals": 1000, "best_f": 0.1,
+           "best_f_paper": 0.1, "sim_digests": ["d"], "git_describe": [an.PROTOCOL_COMMIT]}
+    e.result.parent.mkdir(parents=True, exist_ok=True)
+    e.result.write_text(json.dumps(row))
+    with pytest.raises(ValueError, match="not a planned run"):
+        an.load()
+    e.result.write_text(json.dumps({**row, "evals": 2000, "seed": e.seed + 1}))
+    with pytest.raises(ValueError, match="not a planned run"):
+        an.load()
+    e.result.write_text(json.dumps({**row, "evals": 2000}))
+    assert [r["name"] for r in an.load()[e.label]] == [e.name]
+
+
+def test_a_nan_value_is_refused_by_the_test():
+    """NaN compares false both ways, so it would add nothing to U and pass
+    silently; FAILED values enter the test as -inf instead."""
+    with pytest.raises(ValueError, match="NaN"):
+        an.exact_mw_greater([0.1, float("nan")], [0.0, 0.2])
+    assert an.exact_mw_greater([0.1, 0.3], [-np.inf, 0.2]) == pytest.approx(2 / 6)  # U = 3 of 4
+
+
 def test_the_dibo_part_runs_four_fresh_seeds_of_four_methods_on_both_functions():
     """The pinned DiBO-protocol part: seeds 100-103, both functions, the four
     methods, 10,000 evaluations of the configured 200-d function in-process,
@@ -177,7 +224,7 @@ def test_the_dibo_analysis_tests_only_complete_families_and_voids_other_code(
         off = e.function == "rastrigin" and e.seed == 100 and e.label == "duo_paper"
         e.result.parent.mkdir(parents=True, exist_ok=True)
         e.result.write_text(json.dumps({
-            "name": e.name, "label": e.label, "seed": e.seed,
+            "name": e.name, "label": e.label, "seed": e.seed, "evals": e.evals,
             "best_f": best + 0.01 * (e.seed - 100),
             "sim_digests": ["d"], "git_describe": ["fff0000" if off else "abc1234"]}))
     out = an.analyse_dibo()
@@ -190,8 +237,11 @@ def test_the_dibo_analysis_tests_only_complete_families_and_voids_other_code(
         "cma": "win", "duo_paper": "win", "dibo_faithful": "win"}
     assert max(t["p_holm"] for t in ack["tests"].values()) == pytest.approx(3 / 70)
     assert ack["dibo_within_2x_of_published"] is False  # -1.985 against -0.64
+    assert "dibo_within_2x_of_published" not in ras  # the goal is Ackley's only
     text = an.table_dibo(out)
     assert "rastrigin-200 incomplete" in text and "ackley-200: ours against" in text
+    assert "| median | mean |" in text and "| -1.985 | -1.985 |" in text
+    assert "ackley-200: `dibo_faithful`'s median within 2× of the published -0.64" in text
 
 
 def test_the_frame_part_is_the_adopted_duo_plus_exactly_the_screened_frame():
@@ -231,7 +281,7 @@ def test_the_frame_analysis_waits_for_all_three_and_voids_other_code(tmp_path, m
     def write(e, best, commit):
         e.result.parent.mkdir(parents=True, exist_ok=True)
         e.result.write_text(json.dumps({
-            "name": e.name, "label": e.label, "seed": e.seed, "best_f": best,
+            "name": e.name, "label": e.label, "seed": e.seed, "evals": e.evals, "best_f": best,
             "best_f_paper": best, "sim_digests": ["d"], "git_describe": [commit]}))
 
     main = [e for e in q.confirm_entries() if e.evals == 2000 and e.label in ("cma", "duo")]
@@ -250,7 +300,9 @@ def test_the_frame_analysis_waits_for_all_three_and_voids_other_code(tmp_path, m
     assert {k: t["verdict"] for k, t in out["tests"]["best_f"].items()} == {
         "cma": "win", "duo": "win"}
     assert max(t["p_holm"] for t in out["tests"]["best_f"].values()) == pytest.approx(2 / 12870)
+    assert out["frame_becomes_default"] is True
     assert "`duo_frame` against" in an.table_frame(out)
+    assert "so the frame becomes the default: yes" in an.table_frame(out)
 
 
 def test_the_extra_runs_are_read_against_the_hand_made_gait_at_paper(tmp_path, monkeypatch):
@@ -270,7 +322,7 @@ def test_the_extra_runs_are_read_against_the_hand_made_gait_at_paper(tmp_path, m
     def write(e, best, paper, commit=an.PROTOCOL_COMMIT, digest="d"):
         e.result.parent.mkdir(parents=True, exist_ok=True)
         e.result.write_text(json.dumps({
-            "name": e.name, "label": e.label, "seed": e.seed, "best_f": best,
+            "name": e.name, "label": e.label, "seed": e.seed, "evals": e.evals, "best_f": best,
             "best_f_paper": paper, "sim_digests": [digest], "git_describe": [commit]}))
 
     for e in [e for e in q.confirm_entries() if e.evals == 2000][:3]:
