@@ -216,6 +216,7 @@ def _figures(by_label: dict[str, list[dict]], ref: dict) -> None:
                    label=f"hand-made gait {ref['paper']:.3f} (paper)")
         ax.set_xlabel("evaluations" if kind == "evals" else "wall time [min] (shared machine)")
         ax.set_ylabel("best f so far (medium40)")
+        ax.set_ylim(bottom=-0.3)  # the first batches' lows (down to -1.6) are cut off
         ax.legend(fontsize=8, loc="lower right")
         ax.grid(alpha=0.3)
         fig.tight_layout()
