@@ -2,7 +2,7 @@
 
     python -m experiments.duo_variants.sampler_contraction [--quick] [--json PATH]
         [--rows 1000] [--dim 216] [--steps 1000,500]
-        [--variants local,local-noclip,local-effective,local-probit,long]
+        [--variants local,local-noclip,local-effective,local-probit,local-probit1,long]
         [--laws uniform,offcentre,faces]
 
 A generative optimiser can only move where its samples go. If the trained
@@ -20,8 +20,11 @@ carries, ``noise_target = "effective"``; ``local-probit``: the denoisers fitted
 and sampled, unclipped, in probit coordinates x = Φ⁻¹((u + 1)/2) / Φ⁻¹(1 - δ),
 δ = 10⁻³, and mapped back by u = 2Φ(x Φ⁻¹(1 - δ)) - 1, so that no state is
 ever clipped, uniform controls become Gaussian and the faces ±1 sit at
-x = ±1; the logit/probit map of bounded data is the one RealNVP uses for
-pixels, Dinh et al. 2017, sec. 4.1) on ``--rows`` controls of known law and
+x = ±1, analogous to the logit map RealNVP applies to bounded pixels, Dinh et
+al. 2017, sec. 4.1; ``local-probit1``: the same without the division, so
+that uniform data have unit variance like the chain's starting noise; its
+rows lie outside the box, so they are handed to the model directly, past
+``tell``'s box check) on ``--rows`` controls of known law and
 draw as many samples at the data's own conditions ȳ with guidance w = 0 (the
 model's estimate of the data law itself). Two laws:
 
@@ -76,13 +79,17 @@ def _stats(u: np.ndarray, ref: np.ndarray) -> dict[str, float]:
         # the samples' mean projected on the data's: 1 = in place, < 1 = pulled
         # toward the origin (meaningful where the data's mean is off the origin)
         "location_ratio": float(u.mean(0) @ ref.mean(0) / (ref.mean(0) @ ref.mean(0))),
+        # the share of coordinates on the other side of 0 than the data's mean
+        # (meaningful where the data's mean is far off the origin: the faces law)
+        "wrong_side": float(np.mean(np.sign(u) != np.sign(ref.mean(0)))),
     }
 
 
 def _print(name: str, s: dict[str, float], extra: str = "") -> None:
     print(f"  {name:16s} RMS {s['rms']:.3f} mean |u| {s['mean_abs']:.3f} "
           f"std ratio {s['std_ratio']:.2f} mean shift {s['mean_shift']:.3f} "
-          f"location ratio {s['location_ratio']:.2f}{extra}", flush=True)
+          f"location ratio {s['location_ratio']:.2f} wrong side {s['wrong_side']:.2f}{extra}",
+          flush=True)
 
 
 PROBIT_DELTA = 1e-3
@@ -96,19 +103,21 @@ def _probit_scale() -> float:
     return float(norm.ppf(1.0 - PROBIT_DELTA))
 
 
-def to_probit(u: np.ndarray) -> np.ndarray:
-    """u in [-1, 1] -> x = Φ⁻¹((u + 1)/2) / Φ⁻¹(1 - δ), in [-1, 1] (±1 at the faces)."""
+def to_probit(u: np.ndarray, scaled: bool = True) -> np.ndarray:
+    """u in [-1, 1] -> x = Φ⁻¹((u + 1)/2) / Φ⁻¹(1 - δ), in [-1, 1] (±1 at the
+    faces); without the division (``scaled=False``) in ±Φ⁻¹(1 - δ)."""
     from scipy.stats import norm
 
     p = np.clip((u + 1.0) / 2.0, PROBIT_DELTA, 1.0 - PROBIT_DELTA)
-    return norm.ppf(p) / _probit_scale()
+    return norm.ppf(p) / (_probit_scale() if scaled else 1.0)
 
 
-def from_probit(x: np.ndarray) -> np.ndarray:
-    """The inverse map, x (any real) -> u = 2Φ(x Φ⁻¹(1 - δ)) - 1, in (-1, 1)."""
+def from_probit(x: np.ndarray, scaled: bool = True) -> np.ndarray:
+    """The inverse map, x (any real) -> u = 2Φ(x Φ⁻¹(1 - δ)) - 1 (or 2Φ(x) - 1
+    unscaled), in (-1, 1)."""
     from scipy.stats import norm
 
-    return 2.0 * norm.cdf(x * _probit_scale()) - 1.0
+    return 2.0 * norm.cdf(x * (_probit_scale() if scaled else 1.0)) - 1.0
 
 
 def _draw(opt, y: np.ndarray, clip: bool = True) -> np.ndarray:
@@ -145,8 +154,11 @@ def main() -> None:
     steps = {"local": (d_steps, s_steps), "long": (10_000, 5_000)}
     if args.quick:
         steps = {"local": (300, 100), "long": (1500, 100)}
-    steps["local-noclip"] = steps["local-effective"] = steps["local-probit"] = steps["local"]
-    figures: dict = {"rows": rows, "dim": dim, "cells": []}
+    for name in ("local-noclip", "local-effective", "local-probit", "local-probit1"):
+        steps[name] = steps["local"]
+    from duo.served import code_version
+
+    figures: dict = {"rows": rows, "dim": dim, "code": code_version(), "cells": []}
     for law in args.laws.split(","):
         u, y = _law(law, rows, dim, np.random.default_rng(0))
         data = _stats(u, u)
@@ -162,12 +174,16 @@ def main() -> None:
             cfg = DUOConfig.preset("local", dim=dim, seed=0, threads=2,
                                    denoiser_steps=ds, surrogate_steps=ss, **extra)
             opt = DUO(cfg)
-            probit = name.endswith("probit")
+            probit, scaled = "probit" in name, not name.endswith("probit1")
             if name.endswith("noclip") or probit:
                 opt.scheduler.clip = 1e6  # neither the forward nor the reverse chain clips
-            opt.tell(to_probit(u) if probit else u, y)
+            if probit and not scaled:  # rows outside the box: past tell's box check
+                opt._u, opt._y = to_probit(u, scaled=False), y.astype(np.float64)
+            else:
+                opt.tell(to_probit(u) if probit else u, y)
             opt.fit()
-            draw = from_probit(_draw(opt, y, clip=False)) if probit else _draw(opt, y)
+            draw = (from_probit(_draw(opt, y, clip=False), scaled=scaled) if probit
+                    else _draw(opt, y))
             s = _stats(draw, u)
             s["fit_sample_s"] = time.perf_counter() - t0
             figures["cells"].append({"law": law, "variant": name, "steps": [ds, ss],

@@ -24,3 +24,12 @@ def test_the_inverse_returns_the_control_inside_the_faces_margin():
     assert np.all(np.abs(back) <= 1.0 - 2.0 * sc.PROBIT_DELTA + 1e-12)
     # any real x maps into the box
     assert np.all(np.abs(sc.from_probit(np.array([-50.0, -2.0, 0.0, 3.0, 50.0]))) <= 1.0)
+
+
+def test_the_unscaled_map_has_unit_variance_and_the_same_inverse():
+    u = np.random.default_rng(1).uniform(-1.0, 1.0, (200_000, 2))
+    x = sc.to_probit(u, scaled=False)
+    assert abs(x.std() - 1.0) < 0.01
+    np.testing.assert_allclose(x, sc.to_probit(u) * sc._probit_scale(), rtol=1e-12)
+    np.testing.assert_allclose(sc.from_probit(x, scaled=False), sc.from_probit(sc.to_probit(u)),
+                               atol=1e-12)
