@@ -268,7 +268,7 @@ def analyse() -> dict:
     complete = {k: len(v) == len(planned_seeds(k)) for k, v in by_label.items()}
     out: dict = {"reference_gait": ref, "cma_config": chosen_cma(), "complete": complete,
                  "runs": {k: [{"seed": r["seed"], "best_f": r["best_f"],
-                               "best_f_paper": r.get("best_f_paper")}
+                               "best_f_paper": r["best_f_paper"]}
                               for r in v] for k, v in by_label.items()},
                  "void": [{"name": r["name"], "reason": r["void_reason"]} for r in void]}
     tests: dict = {}
@@ -395,7 +395,7 @@ def analyse_extra() -> dict:
         row: dict = {"name": e.name, "label": e.label, "seed": e.seed, "evals": e.evals,
                      "in": r is not None}
         if r is not None:
-            paper = _paper(r.get("best_f_paper"))
+            paper = _paper(r["best_f_paper"])
             row.update(best_f=r["best_f"],
                        best_f_paper=None if not np.isfinite(paper) else paper,
                        void=r["void"], void_reason=r["void_reason"],
@@ -438,7 +438,7 @@ def analyse_frame() -> dict:
     complete = {k: len(v) == len(SEEDS_MAIN) for k, v in runs.items()}
     out: dict = {"commit": FRAME_COMMIT, "cma_config": chosen_cma(), "complete": complete,
                  "runs": {k: sorted(({"seed": r["seed"], "best_f": r["best_f"],
-                                      "best_f_paper": r.get("best_f_paper")} for r in v),
+                                      "best_f_paper": r["best_f_paper"]} for r in v),
                                     key=lambda r: r["seed"]) for k, v in runs.items()},
                  "void": [{"name": r["name"], "reason": r["void_reason"]}
                           for r in frame if r["void"]]}

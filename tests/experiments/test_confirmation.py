@@ -166,6 +166,42 @@ def test_a_nan_value_is_refused_by_the_test():
     assert an.exact_mw_greater([0.1, 0.3], [-np.inf, 0.2]) == pytest.approx(2 / 6)  # U = 3 of 4
 
 
+def test_the_main_answer_needs_a_win_against_every_baseline(tmp_path, monkeypatch):
+    """"Our DUO wins against every baseline" is computed once every seed is
+    in: all five verdicts at medium40 must be wins. Fails with ``any`` for
+    ``all``, with the paper metric deciding, or with a tie counted as a win."""
+    monkeypatch.setattr(q, "RESULTS", tmp_path)
+    monkeypatch.setattr(q, "CHOICE", tmp_path / "choice.json")
+    monkeypatch.setattr(an, "RESULTS", tmp_path)
+    monkeypatch.setattr(an, "HERE", tmp_path)
+    (tmp_path / "choice.json").write_text(json.dumps({"chosen": "cma_p20_s03"}))
+    (tmp_path / "reference_gait.json").write_text(json.dumps({"medium40": 0.41, "paper": 0.4}))
+
+    def write_all(cma_best):
+        for e in [e for e in q.confirm_entries() if e.evals == 2000]:
+            best = 1.0 + 0.01 * e.seed if e.label == "duo" else (
+                cma_best(e.seed) if e.label == "cma" else 0.01 * e.seed)
+            e.result.parent.mkdir(parents=True, exist_ok=True)
+            e.result.write_text(json.dumps({
+                "name": e.name, "label": e.label, "seed": e.seed, "evals": e.evals,
+                "best_f": best, "best_f_paper": 0.5, "sim_digests": ["d"],
+                "git_describe": [an.PROTOCOL_COMMIT], "best_so_far": [best],
+                "iterations": [{"n": 1, "finished_wall_s": 1.0}]}))
+
+    write_all(lambda seed: 0.0)  # every baseline below every duo seed
+    out = an.analyse()
+    assert {t["verdict"] for t in out["tests"]["best_f"].values()} == {"win"}
+    assert out["tests"]["best_f_paper"]["cma"]["verdict"] == "tie"  # all 0.5 at paper
+    assert out["ours_beats_every_baseline"] is True
+    assert "every baseline at medium40 (after Holm): yes" in an.table(out)
+    write_all(lambda seed: 1.0 + 0.01 * seed + (0.005 if seed % 2 else -0.005))  # interleaved
+    out = an.analyse()
+    assert out["tests"]["best_f"]["cma"]["verdict"] == "tie"
+    assert out["tests"]["best_f"]["random"]["verdict"] == "win"
+    assert out["ours_beats_every_baseline"] is False
+    assert "every baseline at medium40 (after Holm): no" in an.table(out)
+
+
 def test_the_dibo_part_runs_four_fresh_seeds_of_four_methods_on_both_functions():
     """The pinned DiBO-protocol part: seeds 100-103, both functions, the four
     methods, 10,000 evaluations of the configured 200-d function in-process,
@@ -225,7 +261,7 @@ def test_the_dibo_analysis_tests_only_complete_families_and_voids_other_code(
         e.result.parent.mkdir(parents=True, exist_ok=True)
         e.result.write_text(json.dumps({
             "name": e.name, "label": e.label, "seed": e.seed, "evals": e.evals,
-            "best_f": best + 0.01 * (e.seed - 100),
+            "best_f": best + {100: 0.0, 101: 0.01, 102: 0.02, 103: 0.1}[e.seed],
             "sim_digests": ["d"], "git_describe": ["fff0000" if off else "abc1234"]}))
     out = an.analyse_dibo()
     ack, ras = out["functions"]["ackley"], out["functions"]["rastrigin"]
@@ -240,7 +276,7 @@ def test_the_dibo_analysis_tests_only_complete_families_and_voids_other_code(
     assert "dibo_within_2x_of_published" not in ras  # the goal is Ackley's only
     text = an.table_dibo(out)
     assert "rastrigin-200 incomplete" in text and "ackley-200: ours against" in text
-    assert "| median | mean |" in text and "| -1.985 | -1.985 |" in text
+    assert "| median | mean |" in text and "| -1.985 | -1.968 |" in text
     assert "ackley-200: `dibo_faithful`'s median within 2× of the published -0.64" in text
 
 
@@ -303,6 +339,16 @@ def test_the_frame_analysis_waits_for_all_three_and_voids_other_code(tmp_path, m
     assert out["frame_becomes_default"] is True
     assert "`duo_frame` against" in an.table_frame(out)
     assert "so the frame becomes the default: yes" in an.table_frame(out)
+    for e in main:  # cma now interleaved with duo_frame: a win against duo alone
+        if e.label == "cma":
+            write(e, 0.3 + 0.001 * e.seed + (0.0005 if e.seed % 2 else -0.0005),
+                  an.PROTOCOL_COMMIT)
+    write(frames[0], 0.3 + 0.001 * 100, "abc1234")
+    out = an.analyse_frame()
+    assert out["tests"]["best_f"]["duo"]["verdict"] == "win"
+    assert out["tests"]["best_f"]["cma"]["verdict"] == "tie"
+    assert out["frame_becomes_default"] is False
+    assert "so the frame becomes the default: no" in an.table_frame(out)
 
 
 def test_the_extra_runs_are_read_against_the_hand_made_gait_at_paper(tmp_path, monkeypatch):
