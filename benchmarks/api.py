@@ -9,12 +9,19 @@ what the service layer costs on top of the model.
 
     python -m benchmarks.api [--quick] [--json PATH] [--torch-threads N]
     python -m benchmarks.api --frames [--quick] [--json PATH]
+    python -m benchmarks.api --refusals [--quick] [--json PATH]
 
 ``--frames`` measures ``POST /v1/trajectories`` instead (the studio's frames
 endpoint): ms per request for one control at the optimisation preset
 ``medium`` (the shipped model, real uvicorn), toward 0 degrees (2
 simulations, one recorded) and 90 degrees (3), against the same simulations
 called in-process.
+
+``--refusals`` measures how fast the service refuses an edit whose channel
+pattern is 1 MB long (422, the pattern over its 64-character limit): ms per
+request over real HTTP, against ``json.loads`` of the same body in-process
+(the least any server must spend on it). The API's tests bound it only by
+the 1 s probe timeout; this is where its speed is tracked.
 
 Then the resident memory and load time of serving a paper-size model from a
 run's checkpoint against a bundle (``benchmarks.serving_memory``).
@@ -115,6 +122,9 @@ def main() -> None:
     p.add_argument(
         "--frames", action="store_true", help="measure POST /v1/trajectories instead"
     )
+    p.add_argument(
+        "--refusals", action="store_true", help="measure the refusal of a 1 MB channel pattern"
+    )
     args = p.parse_args()
     if args.frames:
         _frames(args)
@@ -142,6 +152,9 @@ def main() -> None:
     settings = ApiSettings(api_keys=(KEY,), max_samples=N_SAMPLES)
     app = create_app(settings, Services(models=ModelRegistry([served]), catalog=None, jobs=None))
 
+    if args.refusals:
+        _refusals(args, app)
+        return
     reps = 5 if args.quick else 20
     y = duo.y_range[1]
     duo.sample(N_SAMPLES, y, seed=0)  # warm-up
@@ -200,6 +213,43 @@ def main() -> None:
         },
         args.json,
     )
+
+
+def _refusals(args, app) -> None:
+    """ms to refuse a 1 MB channel pattern over HTTP, against json.loads of it."""
+    import json
+
+    from api.server import serve_in_thread
+
+    pattern = "arm*" + "*?a?z*?" * (2**20 // 7)
+    body = json.dumps({"controls": [[0.0] * 216],
+                       "constraints": [{"channels": [pattern], "value": 0.0}]}).encode()
+    reps = 5 if args.quick else 20
+    ref = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        json.loads(body)
+        ref.append(time.perf_counter() - t0)
+    reference = _percentiles(ref)
+    lat = []
+    with serve_in_thread(app) as url:
+        with httpx.Client(base_url=url, headers={"X-API-Key": KEY}, timeout=60.0) as c:
+            c.get("/v1/health")  # the connection is open before the clock starts
+            for _ in range(reps + 1):
+                t0 = time.perf_counter()
+                r = c.post("/v1/edits", content=body,
+                           headers={"content-type": "application/json"})
+                lat.append(time.perf_counter() - t0)
+                if r.status_code != 422:
+                    raise SystemExit(f"expected 422, got {r.status_code}: {r.text[:200]}")
+    row = _percentiles(lat[1:])  # the first request is a warm-up
+    ratio = row["p50_ms"] / reference["p50_ms"]
+    print(f"1 MB channel pattern ({len(body) / 1e6:.2f} MB body), {reps} requests: refused "
+          f"422 in p50 {row['p50_ms']:.1f} ms, p99 {row['p99_ms']:.1f} ms over HTTP; "
+          f"json.loads of the body p50 {reference['p50_ms']:.1f} ms; ratio {ratio:.1f}")
+    emit({"benchmark": "api_refusals", "quick": args.quick, "body_bytes": len(body),
+          "reference_json_loads": reference, "refusal_http": row,
+          "p50_vs_reference": ratio}, args.json)
 
 
 def _frames(args) -> None:

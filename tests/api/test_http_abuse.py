@@ -254,7 +254,8 @@ def test_a_one_megabyte_channel_pattern_is_refused_fast_and_small(fake_client):
     5 MB of memory allocated at the peak and none kept (tracemalloc, the whole
     in-process request), and the error does not echo it. Measured here: 29 ms
     at load 5 (the time is printed, not bounded tighter: a figure of this
-    machine is not a requirement).
+    machine is not a requirement; its speed is tracked by
+    ``python -m benchmarks.api --refusals``, against ``json.loads`` of the body).
 
     Failed on the old schema and fnmatch: 422 after 26.4 s (on the loaded 2-core
     machine), peak +172 MB, +13 MB kept, a 1,048,742-byte answer echoing it all
