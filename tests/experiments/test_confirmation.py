@@ -163,6 +163,8 @@ def test_a_nan_value_is_refused_by_the_test():
     silently; FAILED values enter the test as -inf instead."""
     with pytest.raises(ValueError, match="NaN"):
         an.exact_mw_greater([0.1, float("nan")], [0.0, 0.2])
+    with pytest.raises(ValueError, match="NaN"):
+        an.exact_mw_greater([0.1, 0.3], [0.0, float("nan")])
     assert an.exact_mw_greater([0.1, 0.3], [-np.inf, 0.2]) == pytest.approx(2 / 6)  # U = 3 of 4
 
 
@@ -262,7 +264,8 @@ def test_the_dibo_analysis_tests_only_complete_families_and_voids_other_code(
         e.result.write_text(json.dumps({
             "name": e.name, "label": e.label, "seed": e.seed, "evals": e.evals,
             "best_f": best + {100: 0.0, 101: 0.01, 102: 0.02, 103: 0.1}[e.seed],
-            "sim_digests": ["d"], "git_describe": ["fff0000" if off else "abc1234"]}))
+            "sim_digests": ["e" if e.label == "cma" and e.seed == 101 else "d"],
+            "git_describe": ["fff0000" if off else "abc1234"]}))
     out = an.analyse_dibo()
     ack, ras = out["functions"]["ackley"], out["functions"]["rastrigin"]
     assert [v["name"] for v in out["void"]] == ["dibo-duo_paper-rastrigin-s100"]
@@ -278,6 +281,12 @@ def test_the_dibo_analysis_tests_only_complete_families_and_voids_other_code(
     assert "rastrigin-200 incomplete" in text and "ackley-200: ours against" in text
     assert "| median | mean |" in text and "| -1.985 | -1.968 |" in text
     assert "ackley-200: `dibo_faithful`'s median within 2× of the published -0.64" in text
+    # a file whose seed is not its entry's stops the analysis
+    e = next(e for e in q.dibo_entries() if e.label == "duo" and e.function == "ackley")
+    row = json.loads(e.result.read_text())
+    e.result.write_text(json.dumps({**row, "seed": row["seed"] + 1}))
+    with pytest.raises(ValueError, match="not a planned run"):
+        an.analyse_dibo()
 
 
 def test_the_frame_part_is_the_adopted_duo_plus_exactly_the_screened_frame():
@@ -326,6 +335,9 @@ def test_the_frame_analysis_waits_for_all_three_and_voids_other_code(tmp_path, m
     frames = q.frame_entries()
     for e in frames:
         write(e, 0.3 + 0.001 * e.seed, "fff0000" if e.seed == 100 else "abc1234")
+    write(frames[1], 0.3 + 0.001 * frames[1].seed, "abc1234")  # (digest below)
+    row = json.loads(frames[1].result.read_text())
+    frames[1].result.write_text(json.dumps({**row, "sim_digests": ["e"]}))  # no vote here
     out = an.analyse_frame()
     assert [v["name"] for v in out["void"]] == ["confirm-duo_frame-s100"]
     assert not out["tests"] and not out["complete"][q.FRAME_LABEL]
@@ -349,6 +361,10 @@ def test_the_frame_analysis_waits_for_all_three_and_voids_other_code(tmp_path, m
     assert out["tests"]["best_f"]["cma"]["verdict"] == "tie"
     assert out["frame_becomes_default"] is False
     assert "so the frame becomes the default: no" in an.table_frame(out)
+    row = json.loads(frames[2].result.read_text())
+    frames[2].result.write_text(json.dumps({**row, "evals": 1000}))
+    with pytest.raises(ValueError, match="not a planned run"):
+        an.analyse_frame()
 
 
 def test_the_extra_runs_are_read_against_the_hand_made_gait_at_paper(tmp_path, monkeypatch):
@@ -395,6 +411,13 @@ def test_the_extra_runs_are_read_against_the_hand_made_gait_at_paper(tmp_path, m
     rows = {r["label"]: r for r in an.analyse_extra()["runs"]}
     assert rows["duo"]["void"] and rows["duo"]["above_hand_made_at_paper"] is False
     write(duo, 0.43, 0.42, commit="fff0000")
+    out = an.analyse_extra()
+    assert {r["label"]: r for r in out["runs"]}["duo"]["void"]
+    row = json.loads(duo.result.read_text())
+    duo.result.write_text(json.dumps({**row, "label": "cma"}))
+    with pytest.raises(ValueError, match="not a planned run"):
+        an.analyse_extra()
+    duo.result.write_text(json.dumps(row))
     out = an.analyse_extra()
     rows = {r["label"]: r for r in out["runs"]}
     assert rows["duo"]["void"] and rows["duo"]["above_hand_made_at_paper"] is False
