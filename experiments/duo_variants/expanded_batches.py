@@ -5,9 +5,10 @@
 
 Reads the last batch (100 controls and their stored f at ``medium40``) of
 each named confirmation run from its store, ``DIR/<run>/duo.sqlite`` (the
-frozen checkout's ``runs/confirmation``; the stores are not committed), scales every control as clip(u / ρ) for each ρ in
-``1 / --factors`` (ρ = 0.9 and 0.8: undoing a pull toward the centre of that
-size, ``sampler_contraction``), re-simulates them at ``medium40`` (λ 0.5, arm
+frozen checkout's ``runs/confirmation``; the stores are not committed),
+scales every control as clip(u / ρ) for each ρ in ``1 / --factors``
+(ρ = 0.9 and 0.8: undoing a pull toward the centre of that size,
+``sampler_contraction``), re-simulates them at ``medium40`` (λ 0.5, arm
 lengths) and prints, per run and factor, the batch's median, the mean of its
 10 best and its best, beside the stored batch's and the run's incumbent
 before the batch. A descriptive screen on stored batches, not an optimiser.
@@ -21,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments._common import emit, parser
+
 
 def _last_batch(store: Path) -> tuple[np.ndarray, np.ndarray, float]:
     con = sqlite3.connect(f"file:{store}?mode=ro", uri=True)
