@@ -84,7 +84,8 @@ class BudgetSpec(_Spec):
     )
     evals_per_iteration: int = Field(16, ge=1, description="I: candidates evaluated per iteration")
     initial_evals: int | None = Field(
-        None, ge=1, description="size of the initial dataset D_0 (uniform random); None = I"
+        None, ge=1, description="size of the initial dataset D_0 (uniform random; DUO's "
+        "initial_sigma option centres it); None = I"
     )
 
     @property

@@ -210,6 +210,13 @@ class DUOConfig:
     #: contracting sampler (the elite frame) keeps sampling the whole box.
     #: 0 = off; at most 0.5
     uniform_share: float = 0.0
+    #: D_0's law (ours, off by default; the paper does not say how D_0 is
+    #: drawn): None = uniform on the box [-1, 1]^d, like every method's D_0;
+    #: a float σ in (0, 1] = N(0, σ² I) clipped to the box, the law of the
+    #: first generation of a CMA-ES started at the box's centre with step
+    #: σ0 = σ (its bound handling aside), so that DUO starts from the same
+    #: prior about where controls are good as that baseline (numpy stream)
+    initial_sigma: float | None = None
 
     def __post_init__(self) -> None:
         positive_ints = (
@@ -313,6 +320,14 @@ class DUOConfig:
             raise ValueError(
                 f"DUOConfig.uniform_share must be in [0, 0.5], got {self.uniform_share!r}"
             )
+        if self.initial_sigma is not None and not (
+                isinstance(self.initial_sigma, (int, float))
+                and not isinstance(self.initial_sigma, bool)
+                and 0.0 < self.initial_sigma <= 1.0):
+            raise ValueError(
+                "DUOConfig.initial_sigma must be None (a uniform D_0) or a number in (0, 1], "
+                f"got {self.initial_sigma!r}"
+            )
         if not isinstance(self.device, str) or not _DEVICE.fullmatch(self.device):
             raise ValueError(f"DUOConfig.device must be one of {DEVICES}, got {self.device!r}")
 
@@ -398,7 +413,7 @@ class DUOConfig:
 #: start, batch, lr, the target grid's size and Δ_epi's samples per member
 #: are not fixed: the paper defers them to its code. The project's options
 #: that change the algorithm (refinement, the elite frame and its warm fold,
-#: the uniform share) are off in it.
+#: the uniform share, the centred D_0) are off in it.
 PAPER_ALGORITHM: dict[str, Any] = {
     "diffusion_steps": 64,
     "beta_start": None,
@@ -420,4 +435,5 @@ PAPER_ALGORITHM: dict[str, Any] = {
     "elite_frame": False,
     "frame_warm_fold": False,
     "uniform_share": 0.0,
+    "initial_sigma": None,
 }

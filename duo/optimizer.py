@@ -6,7 +6,9 @@ from every denoiser, scores them by α = α_control + η α_target and returns
 the top I; ``tell`` appends the evaluated pairs, giving D_{ℓ+1}.
 
 Rules that are ours (see docs/optimizer.md):
-  * D_0: the first ``ask`` with no successful data returns uniform controls.
+  * D_0: the first ``ask`` with no successful data returns uniform controls
+    (or, with ``initial_sigma`` = σ, N(0, σ² I) clipped to the box: the
+    first generation of a centre-started CMA-ES).
   * Failed evaluations (NaN, or ±inf) are stored as NaN. For training, the
     "impute_min" rule gives them the smallest successful value in the data
     (the region is taught as bad without widening y's range); "drop"
@@ -314,15 +316,23 @@ class DUO(Optimizer):
 
     # ------------------------------------------------------------- proposing
     def ask(self, n: int) -> np.ndarray:
-        """n candidates (n, d): uniform while no successful data, else fit (if the
-        data changed) and :meth:`propose`."""
+        """n candidates (n, d): the initial design while no successful data
+        (:meth:`initial_design`), else fit (if the data changed) and :meth:`propose`."""
         if not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"ask: n must be an integer >= 1, got {n!r}")
         if not np.isfinite(self._y).any():
-            return self._rng.uniform(-1.0, 1.0, size=(int(n), self.dim))
+            return self.initial_design(int(n))
         if not self.is_fitted:
             self.fit()
         return self.propose(int(n))
+
+    def initial_design(self, n: int) -> np.ndarray:
+        """D_0's controls (n, d), from the numpy stream: uniform on [-1, 1]^d, or
+        with ``initial_sigma`` = σ, N(0, σ² I) clipped to the box."""
+        sigma = self.config.initial_sigma
+        if sigma is None:
+            return self._rng.uniform(-1.0, 1.0, size=(n, self.dim))
+        return np.clip(self._rng.normal(0.0, float(sigma), size=(n, self.dim)), -1.0, 1.0)
 
     @_computes
     def propose(self, n: int) -> np.ndarray:
