@@ -44,11 +44,15 @@ def _build_random(config: RunConfig, dim: int) -> Optimizer:
     from duo.random_search import RandomSearch
 
     opt = config.optimizer
-    if opt.options:
+    unknown = set(opt.options) - {"sigma"}
+    if unknown:
         raise ConfigError(
-            f"optimizer.options: random search takes no options, got {sorted(opt.options)}"
+            f"optimizer.options: random search takes only sigma, got {sorted(unknown)}"
         )
-    return RandomSearch(dim, seed=config.seed)
+    try:
+        return RandomSearch(dim, seed=config.seed, **opt.options)
+    except ValueError as err:
+        raise ConfigError(f"optimizer.options: {err}") from err
 
 
 def _build_cma(config: RunConfig, dim: int) -> Optimizer:
@@ -154,7 +158,8 @@ METHODS: dict[str, MethodSpec] = {
                    "a 10,000-candidate pool, local search on every one, the top 1 % kept, "
                    "log r + alpha log p_prior; network size from optimizer.preset)",
                    _build_dibo, preset_options=True),
-        MethodSpec("random", "uniform random search (duo.random_search; no options)",
+        MethodSpec("random", "random search (duo.random_search: uniform; option sigma: "
+                   "N(0, sigma^2) clipped to the box)",
                    _build_random, baseline=True),
         MethodSpec("cma", "CMA-ES (duo.cma_es; options: popsize, sigma0)", _build_cma,
                    baseline=True),

@@ -1,4 +1,10 @@
-"""Uniform random search on [-1, 1]^d: the reference every method must beat."""
+"""Random search on [-1, 1]^d: the reference every method must beat.
+
+Uniform by default; with ``sigma`` = σ every candidate is drawn from
+N(0, σ² I) clipped to the box, the law of a centre-started CMA-ES's first
+generation (x0 = 0, σ0 = σ) held fixed: the control for an optimizer that
+is given the prior that good controls lie near the centre (DUO's
+``initial_sigma``)."""
 
 from __future__ import annotations
 
@@ -10,15 +16,21 @@ from duo.base import Optimizer
 
 
 class RandomSearch(Optimizer):
-    """Proposes i.i.d. uniform candidates; keeps the evaluated data.
+    """Proposes i.i.d. candidates, uniform or (``sigma``) clipped-Gaussian
+    about the centre; keeps the evaluated data.
 
     Failed evaluations (NaN) are kept in the data and ignored by ``best``.
     """
 
-    def __init__(self, dim: int, seed: int = 0) -> None:
+    def __init__(self, dim: int, seed: int = 0, sigma: float | None = None) -> None:
         if dim < 1:
             raise ValueError(f"dim must be >= 1, got {dim}")
+        if sigma is not None and not (
+                isinstance(sigma, (int, float)) and not isinstance(sigma, bool)
+                and 0.0 < sigma <= 1.0):
+            raise ValueError(f"sigma must be None (uniform) or a number in (0, 1], got {sigma!r}")
         self.dim = dim
+        self.sigma = None if sigma is None else float(sigma)
         self._rng = np.random.default_rng(seed)
         self._u = np.zeros((0, dim))
         self._y = np.zeros(0)
@@ -26,7 +38,9 @@ class RandomSearch(Optimizer):
     def ask(self, n: int) -> np.ndarray:
         if n < 1:
             raise ValueError(f"ask: n must be >= 1, got {n}")
-        return self._rng.uniform(-1.0, 1.0, size=(n, self.dim))
+        if self.sigma is None:
+            return self._rng.uniform(-1.0, 1.0, size=(n, self.dim))
+        return np.clip(self._rng.normal(0.0, self.sigma, size=(n, self.dim)), -1.0, 1.0)
 
     def tell(self, controls: np.ndarray, values: np.ndarray) -> None:
         u, y = self.check_told(controls, values, self.dim)
