@@ -1,0 +1,1 @@
+"""Exploratory screen: a centred initial design for DUO on the octopus."""
