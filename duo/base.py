@@ -94,3 +94,21 @@ class Optimizer(abc.ABC):
         if u.ndim != 2 or u.shape[1] != dim:
             raise ValueError(f"load_state_dict: data has shape {u.shape}, expected (N, {dim})")
         return u.copy(), np.asarray(state["y"], dtype=np.float64).copy()
+
+
+def check_centre_sigma(name: str, sigma: object) -> None:
+    """Raise ValueError unless ``sigma`` is None (a uniform design) or a number in (0, 1]."""
+    if sigma is not None and not (
+            isinstance(sigma, (int, float)) and not isinstance(sigma, bool)
+            and 0.0 < sigma <= 1.0):
+        raise ValueError(f"{name} must be None (uniform) or a number in (0, 1], got {sigma!r}")
+
+
+def draw_in_box(rng: np.random.Generator, n: int, dim: int,
+                sigma: float | None = None) -> np.ndarray:
+    """n i.i.d. controls (n, dim) in the box [-1, 1]^dim from ``rng``: uniform,
+    or with ``sigma`` = σ, N(0, σ² I) clipped to the box (the first generation
+    of a CMA-ES started at the centre with σ0 = σ, its bound handling aside)."""
+    if sigma is None:
+        return rng.uniform(-1.0, 1.0, size=(n, dim))
+    return np.clip(rng.normal(0.0, float(sigma), size=(n, dim)), -1.0, 1.0)

@@ -34,6 +34,8 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
+from duo.base import check_centre_sigma
+
 ABLATIONS = (None, "target_ymax", "no_control_score", "no_target_score")
 FAILED_RULES = ("impute_min", "drop")
 Y_TRANSFORMS = ("minmax", "rank")
@@ -320,14 +322,7 @@ class DUOConfig:
             raise ValueError(
                 f"DUOConfig.uniform_share must be in [0, 0.5], got {self.uniform_share!r}"
             )
-        if self.initial_sigma is not None and not (
-                isinstance(self.initial_sigma, (int, float))
-                and not isinstance(self.initial_sigma, bool)
-                and 0.0 < self.initial_sigma <= 1.0):
-            raise ValueError(
-                "DUOConfig.initial_sigma must be None (a uniform D_0) or a number in (0, 1], "
-                f"got {self.initial_sigma!r}"
-            )
+        check_centre_sigma("DUOConfig.initial_sigma", self.initial_sigma)
         if not isinstance(self.device, str) or not _DEVICE.fullmatch(self.device):
             raise ValueError(f"DUOConfig.device must be one of {DEVICES}, got {self.device!r}")
 

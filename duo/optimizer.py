@@ -41,7 +41,7 @@ import torch
 from contract.threads import torch_threads
 from duo import acquisition as acq
 from duo import sampling
-from duo.base import Optimizer
+from duo.base import Optimizer, draw_in_box
 from duo.config import DUOConfig
 from duo.networks import EnsembleDenoiser, EnsembleSurrogate
 from duo.refine import refine
@@ -329,10 +329,7 @@ class DUO(Optimizer):
     def initial_design(self, n: int) -> np.ndarray:
         """D_0's controls (n, d), from the numpy stream: uniform on [-1, 1]^d, or
         with ``initial_sigma`` = σ, N(0, σ² I) clipped to the box."""
-        sigma = self.config.initial_sigma
-        if sigma is None:
-            return self._rng.uniform(-1.0, 1.0, size=(n, self.dim))
-        return np.clip(self._rng.normal(0.0, float(sigma), size=(n, self.dim)), -1.0, 1.0)
+        return draw_in_box(self._rng, n, self.dim, self.config.initial_sigma)
 
     @_computes
     def propose(self, n: int) -> np.ndarray:

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from duo.base import Optimizer
+from duo.base import Optimizer, check_centre_sigma, draw_in_box
 
 
 class RandomSearch(Optimizer):
@@ -25,10 +25,7 @@ class RandomSearch(Optimizer):
     def __init__(self, dim: int, seed: int = 0, sigma: float | None = None) -> None:
         if dim < 1:
             raise ValueError(f"dim must be >= 1, got {dim}")
-        if sigma is not None and not (
-                isinstance(sigma, (int, float)) and not isinstance(sigma, bool)
-                and 0.0 < sigma <= 1.0):
-            raise ValueError(f"sigma must be None (uniform) or a number in (0, 1], got {sigma!r}")
+        check_centre_sigma("sigma", sigma)
         self.dim = dim
         self.sigma = None if sigma is None else float(sigma)
         self._rng = np.random.default_rng(seed)
@@ -38,9 +35,7 @@ class RandomSearch(Optimizer):
     def ask(self, n: int) -> np.ndarray:
         if n < 1:
             raise ValueError(f"ask: n must be >= 1, got {n}")
-        if self.sigma is None:
-            return self._rng.uniform(-1.0, 1.0, size=(n, self.dim))
-        return np.clip(self._rng.normal(0.0, self.sigma, size=(n, self.dim)), -1.0, 1.0)
+        return draw_in_box(self._rng, n, self.dim, self.sigma)
 
     def tell(self, controls: np.ndarray, values: np.ndarray) -> None:
         u, y = self.check_told(controls, values, self.dim)
