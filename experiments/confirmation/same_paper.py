@@ -18,22 +18,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import sqlite3
 from pathlib import Path
 
 import numpy as np
 
 
 def _unrounded(stores: Path, result: dict) -> np.ndarray:
-    con = sqlite3.connect(f"file:{stores / result['name'] / 'duo.sqlite'}?mode=ro", uri=True)
-    try:
-        rows = con.execute(
-            "SELECT control FROM evaluations WHERE run_id = ? AND status IN "
-            "('COMPLETE', 'FAILED') ORDER BY iteration, candidate", (result["run_id"],)
-        ).fetchall()
-    finally:
-        con.close()
-    return np.frombuffer(rows[result["best_index"]][0], dtype="<f8").copy()
+    from coordinator.read_api import evaluation_arrays
+    from coordinator.store import COMPLETE, FAILED
+
+    a = evaluation_arrays(stores / result["name"], result["run_id"])
+    done = np.isin(a.status, (COMPLETE, FAILED))  # in proposal order, as best_index counts
+    return a.controls[done][result["best_index"]].copy()
 
 
 def main() -> None:

@@ -16,7 +16,6 @@ before the batch. A descriptive screen on stored batches, not an optimiser.
 
 from __future__ import annotations
 
-import sqlite3
 from pathlib import Path
 
 import numpy as np
@@ -24,18 +23,16 @@ import numpy as np
 from experiments._common import emit, parser
 
 
-def _last_batch(store: Path) -> tuple[np.ndarray, np.ndarray, float]:
-    con = sqlite3.connect(f"file:{store}?mode=ro", uri=True)
-    try:
-        rows = con.execute("SELECT iteration, control, y, status FROM evaluations "
-                           "ORDER BY iteration, candidate").fetchall()
-    finally:
-        con.close()
-    it = np.array([r[0] for r in rows])
-    y = np.array([r[2] if r[3] == "COMPLETE" and r[2] is not None else -np.inf for r in rows])
-    last = it == it.max()
-    u = np.stack([np.frombuffer(r[1], dtype="<f8") for r in rows])
-    return u[last], y[last], float(y[~last].max())
+def _last_batch(run_dir: Path) -> tuple[np.ndarray, np.ndarray, float]:
+    """The last iteration's controls and f (failed as -inf), and the best f before it."""
+    from coordinator.read_api import evaluation_arrays, list_runs
+    from coordinator.store import COMPLETE
+
+    (run,) = list_runs(run_dir)
+    a = evaluation_arrays(run_dir, run.id)
+    y = np.where((a.status == COMPLETE) & np.isfinite(a.y), a.y, -np.inf)
+    last = a.iteration == a.iteration.max()
+    return a.controls[last], y[last], float(y[~last].max())
 
 
 def _summary(f: np.ndarray) -> dict[str, float]:
@@ -55,7 +52,7 @@ def main() -> None:
     factors = [float(v) for v in args.factors.split(",")]
     out = []
     for name in args.runs.split(","):
-        u, y, incumbent = _last_batch(args.stores / name / "duo.sqlite")
+        u, y, incumbent = _last_batch(args.stores / name)
         row = {"run": name, "incumbent": incumbent, "stored": _summary(y),
                "mean_abs_u": float(np.abs(u).mean())}
         print(f"{name}: incumbent {incumbent:+.3f}; last batch mean |u| "
