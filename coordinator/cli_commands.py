@@ -392,7 +392,7 @@ def report(
     typer.echo(f"report: {index}")
 
 
-db_app = typer.Typer(help="The run store: check, back up, upgrade.", no_args_is_help=True)
+db_app = typer.Typer(help="The run store: check, back up, snapshot, upgrade.", no_args_is_help=True)
 
 
 def _db_file(path: Path) -> Path:
@@ -435,22 +435,39 @@ def db_backup(
     online backup API; copying a live WAL database file can tear it)."""
     import sqlite3
 
+    from coordinator.snapshot import online_copy
+
     db = _db_file(path)
     if out.exists():
         _fail(StorageError(f"{out} exists; choose a new file"), 1)
     tmp = out.with_name(out.name + ".partial")
     try:
-        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=30) as src:
-            dst = sqlite3.connect(tmp)
-            try:
-                src.backup(dst)
-            finally:
-                dst.close()
+        online_copy(db, tmp)
         tmp.replace(out)
     except sqlite3.DatabaseError as err:
         tmp.unlink(missing_ok=True)
         _fail(StorageError(f"backup of {db} failed: {err}"), 1)
     typer.echo(f"{db} -> {out}")
+
+
+@db_app.command("snapshot")
+def db_snapshot(
+    path: Annotated[Path, typer.Argument(help="the run folder (duo.sqlite or its folder)")],
+    out: Annotated[Path, typer.Argument(help="the new folder to write the snapshot to")],
+) -> None:
+    """A resumable copy of a store, even while runs write to it: the database
+    (SQLite's online backup) plus each run's config, versions and live
+    checkpoints, verified against their recorded SHA-256. Resume from it with
+    `duo run --resume RUN --run-dir OUT`, at any path."""
+    from coordinator.snapshot import snapshot_store
+
+    db = _db_file(path)
+    try:
+        res = snapshot_store(db, out)
+    except StorageError as err:
+        _fail(err, 1)
+    typer.echo(f"{db} -> {res.out}: {res.runs} run(s), {res.checkpoints} checkpoint(s), "
+               f"{res.bytes / 1e6:.1f} MB")
 
 
 @db_app.command("upgrade")
