@@ -454,6 +454,14 @@ def db_backup(
 def db_snapshot(
     path: Annotated[Path, typer.Argument(help="the run folder (duo.sqlite or its folder)")],
     out: Annotated[Path, typer.Argument(help="the new folder to write the snapshot to")],
+    skip_unresumable: Annotated[
+        bool,
+        typer.Option(
+            "--skip-unresumable",
+            help="copy a run whose latest checkpoint is missing or altered without it "
+            "(its data kept, not resumable) instead of refusing the snapshot",
+        ),
+    ] = False,
 ) -> None:
     """A resumable copy of a store, even while runs write to it: the database
     (SQLite's online backup) plus each run's config, versions and live
@@ -463,9 +471,15 @@ def db_snapshot(
 
     db = _db_file(path)
     try:
-        res = snapshot_store(db, out)
+        res = snapshot_store(db, out, skip_unresumable=skip_unresumable)
     except StorageError as err:
         _fail(err, 1)
+    for rel in res.dropped:
+        typer.echo(f"note: {rel} was pruned or altered since the backup: marked deleted "
+                   "in the snapshot (not a latest checkpoint; nothing reads it)", err=True)
+    for run_id in res.unresumable:
+        typer.echo(f"warning: run {run_id} copied without its latest checkpoint: "
+                   "not resumable from the snapshot", err=True)
     typer.echo(f"{db} -> {res.out}: {res.runs} run(s), {res.checkpoints} checkpoint(s), "
                f"{res.bytes / 1e6:.1f} MB")
 

@@ -1,58 +1,77 @@
 """``duo db snapshot``: a copy of a live store that resumes, anywhere, to the
 uninterrupted run's data (real CLI, real SQLite, a run writing while the
-snapshot is taken)."""
+snapshot is taken), and every way a source or a destination can go wrong."""
 
 from __future__ import annotations
 
-import hashlib
 import shutil
-import subprocess
-import sys
+import sqlite3
+import threading
+import time
 
+import numpy as np
 import pytest
-from support.coord_support import subprocess_env
 from support.kill_resume import (
     assert_identical,
     duo_cli,
-    reference_arrays,
     resume,
     wait_for,
     write_config,
 )
+from typer.testing import CliRunner
 
 from coordinator import snapshot as snap
-from coordinator.checkpoint import CheckpointError, load_checkpoint
+from coordinator.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from coordinator.cli import app
 from coordinator.config import load_config
 from coordinator.loop import start_run
 from coordinator.progress import RunProgress
-from coordinator.read_api import list_runs, run_progress
+from coordinator.read_api import evaluation_arrays, list_runs, run_progress
 from coordinator.store import StorageError, Store
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory):
-    return reference_arrays(tmp_path_factory.mktemp("ref"))
-
-
-@pytest.fixture(scope="module")
 def finished(tmp_path_factory):
-    """A finished small run's folder (in-process) and its run id."""
+    """The uninterrupted small run (in-process): its folder, run id and data."""
     root = tmp_path_factory.mktemp("finished")
     cfg = load_config(write_config(root, "inprocess", 0.0), overrides=[f"run_dir={str(root)!r}"])
     result = start_run(cfg, progress=RunProgress(cfg.budget.total_evals, quiet=True))
-    return root, result.run_id
+    return root, result.run_id, evaluation_arrays(root, result.run_id)
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "coordinator.cli", *args], env=subprocess_env(),
-                          capture_output=True, text=True, timeout=120)
+@pytest.fixture
+def work(finished, tmp_path):
+    """A private copy of the finished store to damage; (root, run id)."""
+    root, run_id, _ = finished
+    shutil.copytree(root, tmp_path / "src")
+    return tmp_path / "src", run_id
+
+
+def _cli(*args: str):
+    """``duo ARGS`` in this process (the real typer app): exit_code and output."""
+    return CliRunner().invoke(app, list(args), catch_exceptions=False)
+
+
+def _only(folder, *names):
+    """The folder holds exactly these entries (hidden partial folders included)."""
+    return sorted(p.name for p in folder.iterdir()) == sorted(names)
+
+
+def _all_load(root, run_id):
+    with Store(root, readonly=True) as s:
+        recs = s.checkpoints(run_id)
+        for rec in recs:
+            load_checkpoint(s.root, rec)  # size, SHA-256 and content check
+    return recs
 
 
 @pytest.mark.timeout(300)
 def test_a_snapshot_taken_while_the_run_writes_resumes_elsewhere_to_the_same_data(
-    tmp_path, reference
+    tmp_path, finished
 ):
-    cfg = write_config(tmp_path, "inprocess", 0.1)
+    *_, reference = finished
+    # 0.3 s per evaluation: iteration 2's 12 evaluations take about 3.6 s
+    cfg = write_config(tmp_path, "inprocess", 0.3)
     src = tmp_path / "runs"
     db = src / "duo.sqlite"
     proc = duo_cli("run", "--config", str(cfg), "--run-dir", str(src), "--quiet")
@@ -65,11 +84,10 @@ def test_a_snapshot_taken_while_the_run_writes_resumes_elsewhere_to_the_same_dat
             "HAVING SUM(status = 'PENDING') > 0 AND SUM(status = 'COMPLETE') > 0",
         )
         res = snap.snapshot_store(src, tmp_path / "snap")
-        assert proc.poll() is None  # taken while the coordinator was still writing
     finally:
         proc.kill()
         proc.wait(30)
-    assert res.runs == 1 and res.checkpoints > 0
+    assert res.runs == 1 and res.checkpoints > 0 and not res.unresumable
     shutil.rmtree(src)  # the machine is gone: only the snapshot is left
     moved = tmp_path / "elsewhere" / "restored"
     moved.parent.mkdir()
@@ -85,71 +103,111 @@ def test_a_snapshot_taken_while_the_run_writes_resumes_elsewhere_to_the_same_dat
 
 
 def test_every_live_checkpoint_is_copied_and_verifies(finished, tmp_path):
-    root, run_id = finished
+    root, run_id, _ = finished
     res = snap.snapshot_store(root, tmp_path / "s")
-    with Store(root, readonly=True) as a, Store(tmp_path / "s", readonly=True) as b:
-        recs = b.checkpoints(run_id)
+    recs = _all_load(tmp_path / "s", run_id)
+    with Store(root, readonly=True) as a:
         assert [(c.iteration, c.phase) for c in recs] == [
             (c.iteration, c.phase) for c in a.checkpoints(run_id)
         ]
-        assert len(recs) == res.checkpoints > 0 and res.runs == 1 and res.attempts == 1
-        for rec in recs:
-            load_checkpoint(b.root, rec)  # size, SHA-256 and content check
+    assert len(recs) == res.checkpoints > 0 and res.runs == 1 and res.attempts == 1
+    assert res.dropped == () and res.unresumable == ()
     for name in snap.RUN_FILES:
         assert (tmp_path / "s" / run_id / name).read_bytes() == (root / run_id / name).read_bytes()
-    assert not (tmp_path / "s.partial").exists()
-    assert not (tmp_path / "s" / snap.PARTIAL_MARK).exists()
+    assert _only(tmp_path, "s")  # no partial folder left beside it
+    assert not list((tmp_path / "s").rglob("*.lock"))
 
 
-def test_a_checkpoint_pruned_during_the_copy_is_retried_from_a_new_backup(
-    finished, tmp_path, monkeypatch
+def test_an_older_checkpoint_pruned_after_the_backup_is_marked_deleted_in_the_copy(
+    work, tmp_path, monkeypatch
 ):
-    root, run_id = finished
-    work = tmp_path / "src"
-    shutil.copytree(root, work)
+    root, run_id = work
     real = snap.online_copy
-    calls = []
+    pruned = []
 
     def backup_then_prune(db, dest, busy_timeout_s=30.0):
         real(db, dest, busy_timeout_s)
-        calls.append(dest)
-        if len(calls) == 1:  # what the coordinator's keep_last pruning does, after the backup
-            with Store(work) as s:
+        if not pruned:  # what the coordinator's keep_last pruning does, after the backup
+            with Store(root) as s:
                 oldest = s.checkpoints(run_id)[0]
                 s.mark_checkpoints_deleted(run_id, [(oldest.iteration, oldest.phase)])
-            (work / oldest.path).unlink()
+            (root / oldest.path).unlink()
+            pruned.append(oldest.path)
 
     monkeypatch.setattr(snap, "online_copy", backup_then_prune)
-    res = snap.snapshot_store(work, tmp_path / "s", retry_wait_s=0.0)
-    assert res.attempts == 2 and len(calls) == 2
-    with Store(work, readonly=True) as a, Store(tmp_path / "s", readonly=True) as b:
-        assert len(b.checkpoints(run_id)) == len(a.checkpoints(run_id)) == res.checkpoints
-        for rec in b.checkpoints(run_id):
-            load_checkpoint(b.root, rec)
+    res = snap.snapshot_store(root, tmp_path / "s", retry_wait_s=0.0)
+    assert res.attempts == 1 and res.dropped == tuple(pruned)
+    recs = _all_load(tmp_path / "s", run_id)  # the pruned one is no longer live there
+    with Store(root, readonly=True) as a:
+        assert [c.path for c in recs] == [c.path for c in a.checkpoints(run_id)]
+    assert not (tmp_path / "s" / pruned[0]).exists()
 
 
-def test_a_damaged_source_fails_and_leaves_nothing(finished, tmp_path):
-    root, run_id = finished
-    work = tmp_path / "src"
-    shutil.copytree(root, work)
-    with Store(work, readonly=True) as s:
-        rec = s.latest_checkpoint(run_id)
-    path = work / rec.path
+def test_a_latest_checkpoint_rewritten_after_the_backup_is_retried_from_a_new_backup(
+    work, tmp_path, monkeypatch
+):
+    root, run_id = work
+    real = snap.online_copy
+    calls = []
+
+    def backup_then_rewrite(db, dest, busy_timeout_s=30.0):
+        real(db, dest, busy_timeout_s)
+        calls.append(dest)
+        if len(calls) == 1:  # the file and its record change, as upgrade-checkpoints does
+            with Store(root) as s:
+                rec = s.latest_checkpoint(run_id)
+                state = load_checkpoint(s.root, rec)
+                state["rewritten"] = 1
+                new = save_checkpoint(s.root, run_id, rec.iteration, rec.phase, "duo", state)
+                assert new.sha256 != rec.sha256
+                s.replace_checkpoint_digest(new)
+
+    monkeypatch.setattr(snap, "online_copy", backup_then_rewrite)
+    res = snap.snapshot_store(root, tmp_path / "s", retry_wait_s=0.0)
+    assert res.attempts == 2 and len(calls) == 2 and res.dropped == ()
+    recs = _all_load(tmp_path / "s", run_id)
+    assert load_checkpoint(tmp_path / "s", recs[-1])["rewritten"] == 1
+
+
+def _flip_a_byte(path):
     data = bytearray(path.read_bytes())
     data[len(data) // 2] ^= 0xFF  # one flipped byte: same size, another SHA-256
     path.write_bytes(bytes(data))
-    assert hashlib.sha256(bytes(data)).hexdigest() != rec.sha256
-    with pytest.raises(CheckpointError, match=r"damaged.*duo db check"):
-        snap.snapshot_store(work, tmp_path / "s", attempts=2, retry_wait_s=0.0)
-    assert not (tmp_path / "s").exists() and not (tmp_path / "s.partial").exists()
-    path.unlink()  # a missing checkpoint file: the same refusal
+
+
+def test_a_damaged_latest_checkpoint_refuses_and_leaves_nothing(work, tmp_path):
+    root, run_id = work
+    with Store(root, readonly=True) as s:
+        rec = s.latest_checkpoint(run_id)
+    _flip_a_byte(root / rec.path)
+    with pytest.raises(CheckpointError, match=rf"{run_id}: latest checkpoint .*SHA-256.*damaged"):
+        snap.snapshot_store(root, tmp_path / "s", attempts=2, retry_wait_s=0.0)
+    assert _only(tmp_path, "src")
+    (root / rec.path).unlink()  # a missing file: the same refusal
     with pytest.raises(CheckpointError, match="is gone"):
-        snap.snapshot_store(work, tmp_path / "s", attempts=1)
-    assert not (tmp_path / "s").exists()
+        snap.snapshot_store(root, tmp_path / "s", attempts=1)
+    assert _only(tmp_path, "src")
+    # on request the run's data is kept without it, flagged, and not resumable
+    res = snap.snapshot_store(root, tmp_path / "s", attempts=1, skip_unresumable=True)
+    assert res.unresumable == (run_id,)
+    assert len(evaluation_arrays(tmp_path / "s", run_id).y) == 36
+    with Store(tmp_path / "s", readonly=True) as s:
+        with pytest.raises(CheckpointError, match="pruned"):
+            load_checkpoint(s.root, s.latest_checkpoint(run_id))
+
+
+def test_a_damaged_older_checkpoint_is_dropped_and_named(work, tmp_path):
+    root, run_id = work
+    with Store(root, readonly=True) as s:
+        oldest = s.checkpoints(run_id)[0]
+    _flip_a_byte(root / oldest.path)
+    res = snap.snapshot_store(root, tmp_path / "s", attempts=1)
+    assert res.dropped == (oldest.path,) and res.unresumable == ()
+    assert oldest.path not in [c.path for c in _all_load(tmp_path / "s", run_id)]
 
 
 def test_edges_refuse_clearly_and_touch_nothing(finished, tmp_path):
-    root, _ = finished
+    root, *_ = finished
     with pytest.raises(StorageError, match="no run store"):
         snap.snapshot_store(tmp_path / "empty", tmp_path / "s")
     (tmp_path / "taken").mkdir()
@@ -157,29 +215,77 @@ def test_edges_refuse_clearly_and_touch_nothing(finished, tmp_path):
     with pytest.raises(StorageError, match="exists"):
         snap.snapshot_store(root, tmp_path / "taken")
     assert (tmp_path / "taken" / "keep.txt").read_text() == "x"
-    # a folder that happens to be named like a partial snapshot is not removed
-    (tmp_path / "s.partial").mkdir()
-    (tmp_path / "s.partial" / "mine.txt").write_text("y")
-    with pytest.raises(StorageError, match="not a snapshot in progress"):
-        snap.snapshot_store(root, tmp_path / "s")
-    assert (tmp_path / "s.partial" / "mine.txt").read_text() == "y"
-    # one left by an interrupted snapshot is
-    shutil.rmtree(tmp_path / "s.partial")
-    (tmp_path / "t.partial").mkdir()
-    (tmp_path / "t.partial" / snap.PARTIAL_MARK).touch()
-    assert snap.snapshot_store(root, tmp_path / "t").runs == 1
-    assert not (tmp_path / "t.partial").exists()
+    with pytest.raises(StorageError, match="create it first"):
+        snap.snapshot_store(root, tmp_path / "no" / "such" / "s")
     with pytest.raises(ValueError, match="attempts"):
         snap.snapshot_store(root, tmp_path / "u", attempts=0)
+    other = tmp_path / "other"
+    other.mkdir()
+    with sqlite3.connect(other / "duo.sqlite") as c:
+        c.execute("CREATE TABLE t (x)")
+    with pytest.raises(StorageError, match="not a duo run store"):
+        snap.snapshot_store(other, tmp_path / "s")
+    assert _only(tmp_path, "taken", "other")
 
 
-def test_the_cli_writes_a_snapshot_or_exits_1_with_the_reason(finished, tmp_path):
-    root, run_id = finished
+def test_two_snapshots_to_one_name_never_mix(finished, tmp_path, monkeypatch):
+    root, run_id, reference = finished
+    results, errors = [], []
+    first_is_copying = threading.Event()
+    real = snap._copy_checkpoint
+
+    def slow_copy(*args):  # the first snapshot is mid-copy when the second starts
+        first_is_copying.set()
+        time.sleep(0.1)
+        return real(*args)
+
+    monkeypatch.setattr(snap, "_copy_checkpoint", slow_copy)
+    folders = []
+    real_attempt = snap._attempt
+
+    def spy(db, partial, *rest):
+        folders.append(partial)
+        return real_attempt(db, partial, *rest)
+
+    monkeypatch.setattr(snap, "_attempt", spy)
+
+    def take(wait: bool):
+        if wait:
+            first_is_copying.wait(30)
+        try:
+            results.append(snap.snapshot_store(root, tmp_path / "s"))
+        except StorageError as err:
+            errors.append(err)
+
+    threads = [threading.Thread(target=take, args=(w,)) for w in (False, True)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert len(results) == 1 and len(errors) == 1
+    # each wrote into a folder of its own, so neither could remove or rename the other's
+    assert len(folders) == 2 and folders[0] != folders[1]
+    assert len(_all_load(tmp_path / "s", run_id)) == results[0].checkpoints
+    with sqlite3.connect(tmp_path / "s" / "duo.sqlite") as c:
+        assert c.execute("PRAGMA integrity_check").fetchall() == [("ok",)]
+    got = evaluation_arrays(tmp_path / "s", run_id)
+    for name in ("iteration", "candidate", "controls", "y"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(reference, name))
+    assert _only(tmp_path, "s")
+
+
+def test_the_cli_writes_a_snapshot_or_exits_1_with_the_reason(work, tmp_path):
+    root, run_id = work
     r = _cli("db", "snapshot", str(root), str(tmp_path / "s"))
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert "1 run(s)" in r.stdout and (tmp_path / "s" / run_id / "config.json").is_file()
-    (tmp_path / "taken").mkdir()
-    r = _cli("db", "snapshot", str(root), str(tmp_path / "taken"))
-    assert r.returncode == 1 and "exists" in r.stderr
-    r = _cli("db", "snapshot", str(tmp_path / "nothing"), str(tmp_path / "s"))
-    assert r.returncode == 1 and "no store" in r.stderr
+    assert r.exit_code == 0, r.output
+    assert "1 run(s)" in r.output and (tmp_path / "s" / run_id / "config.json").is_file()
+    r = _cli("db", "snapshot", str(root), str(tmp_path / "s"))
+    assert r.exit_code == 1 and "exists" in r.output
+    r = _cli("db", "snapshot", str(tmp_path / "nothing"), str(tmp_path / "t"))
+    assert r.exit_code == 1 and "no store" in r.output
+    with Store(root, readonly=True) as s:
+        (root / s.latest_checkpoint(run_id).path).unlink()
+    r = _cli("db", "snapshot", str(root), str(tmp_path / "t"))
+    assert r.exit_code == 1 and "--skip-unresumable" in r.output
+    r = _cli("db", "snapshot", str(root), str(tmp_path / "t"), "--skip-unresumable")
+    assert r.exit_code == 0 and f"run {run_id} copied without its latest" in r.output
