@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 from support.coord_support import assert_same_data, subprocess_env
+from support.kill_resume import write_config
 
 from coordinator.config import load_config
 from coordinator.loop import LivenessWatch, liveness, resume_run, start_run
@@ -44,9 +45,7 @@ batch_size = 2
 
 
 def _write(folder: Path, backend: str, delay: float) -> Path:
-    path = folder / f"{backend}.toml"
-    path.write_text(CONFIG.format(backend=backend, delay=delay))
-    return path
+    return write_config(folder, backend, delay, CONFIG)
 
 
 def _sigint_default() -> None:

@@ -118,23 +118,36 @@ def test_every_live_checkpoint_is_copied_and_verifies(finished, tmp_path):
     assert not list((tmp_path / "s").rglob("*.lock"))
 
 
+def _after_the_first_backup(monkeypatch, action):
+    """Run ``action`` right after the snapshot's first database backup, as a
+    writer would between the backup and the copy; returns the backups taken."""
+    real = snap.online_copy
+    calls = []
+
+    def backup_then_act(db, dest, busy_timeout_s=30.0):
+        real(db, dest, busy_timeout_s)
+        calls.append(dest)
+        if len(calls) == 1:
+            action()
+
+    monkeypatch.setattr(snap, "online_copy", backup_then_act)
+    return calls
+
+
 def test_an_older_checkpoint_pruned_after_the_backup_is_marked_deleted_in_the_copy(
     work, tmp_path, monkeypatch
 ):
     root, run_id = work
-    real = snap.online_copy
     pruned = []
 
-    def backup_then_prune(db, dest, busy_timeout_s=30.0):
-        real(db, dest, busy_timeout_s)
-        if not pruned:  # what the coordinator's keep_last pruning does, after the backup
-            with Store(root) as s:
-                oldest = s.checkpoints(run_id)[0]
-                s.mark_checkpoints_deleted(run_id, [(oldest.iteration, oldest.phase)])
-            (root / oldest.path).unlink()
-            pruned.append(oldest.path)
+    def prune():  # what the coordinator's keep_last pruning does, after the backup
+        with Store(root) as s:
+            oldest = s.checkpoints(run_id)[0]
+            s.mark_checkpoints_deleted(run_id, [(oldest.iteration, oldest.phase)])
+        (root / oldest.path).unlink()
+        pruned.append(oldest.path)
 
-    monkeypatch.setattr(snap, "online_copy", backup_then_prune)
+    _after_the_first_backup(monkeypatch, prune)
     res = snap.snapshot_store(root, tmp_path / "s", retry_wait_s=0.0)
     assert res.attempts == 1 and res.dropped == tuple(pruned)
     recs = _all_load(tmp_path / "s", run_id)  # the pruned one is no longer live there
@@ -147,22 +160,17 @@ def test_a_latest_checkpoint_rewritten_after_the_backup_is_retried_from_a_new_ba
     work, tmp_path, monkeypatch
 ):
     root, run_id = work
-    real = snap.online_copy
-    calls = []
 
-    def backup_then_rewrite(db, dest, busy_timeout_s=30.0):
-        real(db, dest, busy_timeout_s)
-        calls.append(dest)
-        if len(calls) == 1:  # the file and its record change, as upgrade-checkpoints does
-            with Store(root) as s:
-                rec = s.latest_checkpoint(run_id)
-                state = load_checkpoint(s.root, rec)
-                state["rewritten"] = 1
-                new = save_checkpoint(s.root, run_id, rec.iteration, rec.phase, "duo", state)
-                assert new.sha256 != rec.sha256
-                s.replace_checkpoint_digest(new)
+    def rewrite():  # the file and its record change, as upgrade-checkpoints does
+        with Store(root) as s:
+            rec = s.latest_checkpoint(run_id)
+            state = load_checkpoint(s.root, rec)
+            state["rewritten"] = 1
+            new = save_checkpoint(s.root, run_id, rec.iteration, rec.phase, "duo", state)
+            assert new.sha256 != rec.sha256
+            s.replace_checkpoint_digest(new)
 
-    monkeypatch.setattr(snap, "online_copy", backup_then_rewrite)
+    calls = _after_the_first_backup(monkeypatch, rewrite)
     res = snap.snapshot_store(root, tmp_path / "s", retry_wait_s=0.0)
     assert res.attempts == 2 and len(calls) == 2 and res.dropped == ()
     recs = _all_load(tmp_path / "s", run_id)

@@ -48,9 +48,10 @@ batch_size = 2
 TOTAL_EVALS = 36
 
 
-def write_config(folder: Path, backend: str, delay: float) -> Path:
+def write_config(folder: Path, backend: str, delay: float, template: str = CONFIG) -> Path:
+    """``template`` with its backend and per-evaluation delay [s], as FOLDER/BACKEND.toml."""
     path = folder / f"{backend}.toml"
-    path.write_text(CONFIG.format(backend=backend, delay=delay))
+    path.write_text(template.format(backend=backend, delay=delay))
     return path
 
 
