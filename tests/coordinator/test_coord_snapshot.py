@@ -236,6 +236,15 @@ def test_edges_refuse_clearly_and_touch_nothing(finished, tmp_path):
     assert _only(tmp_path, "taken", "other")
 
 
+def test_a_snapshot_inside_the_store_folder_copies_the_runs_only(work):
+    root, run_id = work
+    first = snap.snapshot_store(root, root / "snap-1")
+    second = snap.snapshot_store(root, root / "snap-2")  # the first one is not copied into it
+    assert first.runs == second.runs == 1 and second.checkpoints == first.checkpoints
+    assert sorted(p.name for p in (root / "snap-2").iterdir()) == ["duo.sqlite", run_id]
+    _all_load(root / "snap-2", run_id)
+
+
 def test_two_snapshots_to_one_name_never_mix(finished, tmp_path, monkeypatch):
     root, run_id, reference = finished
     results, errors = [], []
