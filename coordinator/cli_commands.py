@@ -466,22 +466,35 @@ def db_snapshot(
     """A resumable copy of a store, even while runs write to it: the database
     (SQLite's online backup) plus each run's config, versions and live
     checkpoints, verified against their recorded SHA-256. Resume from it with
-    `duo run --resume RUN --run-dir OUT`, at any path."""
+    `duo run --resume RUN --run-dir OUT`, at any path. Exit codes: 0 written,
+    1 refused (nothing written), 3 written with runs that cannot be resumed."""
+    import signal
+    import sys
+
     from coordinator.snapshot import snapshot_store
 
+    def _stop(signum, _frame):  # unwind, so that the half-written copy is removed
+        sys.exit(128 + signum)
+
     db = _db_file(path)
+    before = {sig: signal.signal(sig, _stop) for sig in (signal.SIGTERM, signal.SIGHUP)}
     try:
         res = snapshot_store(db, out, skip_unresumable=skip_unresumable)
     except StorageError as err:
         _fail(err, 1)
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
     for rel in res.dropped:
         typer.echo(f"note: {rel} was pruned or altered since the backup: marked deleted "
                    "in the snapshot (not a latest checkpoint; nothing reads it)", err=True)
     for run_id in res.unresumable:
-        typer.echo(f"warning: run {run_id} copied without its latest checkpoint: "
+        typer.echo(f"warning: run {run_id} copied without a usable latest checkpoint: "
                    "not resumable from the snapshot", err=True)
     typer.echo(f"{db} -> {res.out}: {res.runs} run(s), {res.checkpoints} checkpoint(s), "
                f"{res.bytes / 1e6:.1f} MB")
+    if res.unresumable:
+        raise typer.Exit(3)
 
 
 @db_app.command("upgrade")

@@ -14,13 +14,14 @@ in *that copy*, the run folder's two JSON files and every live checkpoint the
 copy records, each verified against the size and SHA-256 the copy records.
 A checkpoint file is always in place before its row is committed
 (:func:`coordinator.checkpoint.save_checkpoint` renames, then the loop
-records), so the backup never names a file that is not there yet. Between
-the backup and the copy the running coordinator may prune its older
-checkpoints (``checkpoint.keep_last``): an older one found gone or changed
-is marked deleted in the copy, which is what the pruning commits a moment
-later; nothing reads it. Only a run's *latest* checkpoint is what a resume
-loads: if that one is gone or changed the attempt starts again from a new
-backup (files already copied and still recorded are kept).
+records), so the backup never names a file that is not there yet. A
+run's *latest* checkpoint is what a resume loads: each run's is copied
+first, right after the backup, and if one is gone or changed the attempt
+starts again from a new backup (files already copied and still recorded are
+kept). Between the backup and the copy the running coordinator may also
+prune older checkpoints (``checkpoint.keep_last``): an older one found gone
+or changed is marked deleted in the copy, which is what the pruning commits
+a moment later; nothing reads it.
 
 The snapshot is written to a private hidden folder beside ``out`` and
 renamed to ``out`` when complete (files and folders fsynced first), so
@@ -35,6 +36,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import re
 import shutil
 import sqlite3
 import tempfile
@@ -44,11 +46,14 @@ from pathlib import Path
 
 from coordinator.checkpoint import CheckpointError, checkpoint_relpath
 from coordinator.store import StorageError
-from coordinator.store.records import TOLD
+from coordinator.store.records import TOLD, CheckpointPhase
 from coordinator.store.store import DB_NAME, store_path
 
 #: files of a run folder copied besides its checkpoints (a resume reads versions.json)
 RUN_FILES = ("config.json", "versions.json")
+#: run ids as :func:`coordinator.loop.new_run_id` writes them
+RUN_ID = re.compile(r"[\w-]+")
+PHASES = frozenset(p.value for p in CheckpointPhase)
 
 
 @dataclass(frozen=True)
@@ -64,8 +69,9 @@ class SnapshotResult:
         dropped: older checkpoints (relative paths) gone or changed since the
             backup, marked deleted in the snapshot (pruned by the running
             coordinator in the meantime, or damaged in the source).
-        unresumable: runs whose latest checkpoint could not be copied, kept
-            with their data but not resumable (only with ``skip_unresumable``).
+        unresumable: runs kept with their data that cannot be resumed from the
+            snapshot: their latest checkpoint was already deleted in the
+            source, or (only with ``skip_unresumable``) could not be copied.
     """
 
     out: Path
@@ -78,11 +84,11 @@ class SnapshotResult:
 
 
 class _LatestMoved(Exception):
-    """A run's latest checkpoint, as the backup records it, is gone or changed."""
+    """Runs whose latest checkpoint, as the backup records it, is gone or changed."""
 
-    def __init__(self, run_id: str, why: str) -> None:
-        super().__init__(f"run {run_id}: {why}")
-        self.run_id = run_id
+    def __init__(self, why: dict[str, str]) -> None:
+        super().__init__("; ".join(f"run {r}: latest checkpoint {w}" for r, w in why.items()))
+        self.runs = tuple(why)
 
 
 def _ro_uri(db: Path) -> str:
@@ -121,6 +127,14 @@ def _fsync(path: Path) -> None:
         os.close(fd)
 
 
+def _check_tables(db: Path) -> None:
+    """Refuse a SQLite file without the store's tables before copying it."""
+    with contextlib.closing(sqlite3.connect(_ro_uri(db), uri=True, timeout=30)) as conn:
+        names = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    if not {"runs", "checkpoints"} <= names:
+        raise StorageError(f"{db} is not a duo run store (no runs and checkpoints tables)")
+
+
 def _records(db: Path) -> tuple[list[str], dict[str, list[tuple]]]:
     """Run ids and, per run, checkpoint rows (iteration, phase, path, sha256,
     size, deleted) in resume order (plain SQL on columns every schema
@@ -134,23 +148,43 @@ def _records(db: Path) -> tuple[list[str], dict[str, list[tuple]]]:
             ).fetchall()
     except sqlite3.DatabaseError as err:
         raise StorageError(f"not a duo run store ({err})") from None
+    for run_id in runs:
+        _check_run_id(run_id)
     per_run: dict[str, list[tuple]] = {run: [] for run in runs}
-    for run_id, *rest in rows:
-        per_run.setdefault(run_id, []).append(tuple(rest))
+    for run_id, iteration, phase, *rest in rows:
+        _check_run_id(run_id)
+        if type(iteration) is not int or iteration < 0 or phase not in PHASES:
+            raise StorageError(
+                f"run {run_id}: checkpoint row ({iteration!r}, {phase!r}) is not the coordinator's"
+            )
+        per_run.setdefault(run_id, []).append((iteration, phase, *rest))
     for recs in per_run.values():
         recs.sort(key=lambda r: (r[0], r[1] == TOLD))
     return runs, per_run
 
 
-def _copy_checkpoint(src_root: Path, partial: Path, run_id: str, rec: tuple) -> str | None:
+def _check_run_id(run_id: object) -> None:
+    """A run id names a folder in the snapshot: letters, digits, '-' and '_'
+    only (what the coordinator generates), never a path."""
+    if not isinstance(run_id, str) or not RUN_ID.fullmatch(run_id):
+        raise StorageError(f"run id {run_id!r} is not the coordinator's; not copied")
+
+
+def _copy_checkpoint(
+    src_root: Path, partial: Path, run_id: str, rec: tuple, verified: dict[Path, tuple[int, str]]
+) -> str | None:
     """Copy one recorded checkpoint into the snapshot and verify it; None when
-    done, else why it cannot be (gone, or not what the store recorded)."""
+    done, else why it cannot be (gone, or not what the store recorded).
+    ``verified`` (file -> (size, SHA-256)) carries what earlier attempts copied."""
     iteration, phase, rel, sha, size, _ = rec
-    if rel != checkpoint_relpath(run_id, iteration, phase):
-        raise StorageError(f"run {run_id}: checkpoint path {rel!r} is not the coordinator's")
     dst = partial / rel
-    if dst.is_file() and _sha256(dst) == (size, sha):
+    if rel != checkpoint_relpath(run_id, iteration, phase) or not dst.resolve().is_relative_to(
+        partial.resolve()
+    ):
+        raise StorageError(f"run {run_id}: checkpoint path {rel!r} is not the coordinator's")
+    if verified.get(dst) == (size, sha) and dst.is_file():
         return None  # copied by an earlier attempt, still what the store records
+    verified.pop(dst, None)
     dst.parent.mkdir(parents=True, exist_ok=True)
     try:
         shutil.copyfile(src_root / rel, dst)
@@ -163,24 +197,35 @@ def _copy_checkpoint(src_root: Path, partial: Path, run_id: str, rec: tuple) -> 
         return (f"{rel}: {got[0]} bytes with SHA-256 {got[1][:12]}…, the store recorded "
                 f"{size} bytes, {sha[:12]}…")
     _fsync(dst)
+    verified[dst] = got
     return None
 
 
 def _attempt(
-    db: Path, partial: Path, skip_unresumable: bool
+    db: Path, partial: Path, verified: dict[Path, tuple[int, str]], give_up_on_moved: bool
 ) -> tuple[int, int, list[str], list[str]]:
     """One backup and the copy of what it records: (runs, checkpoints, dropped,
-    unresumable). Raises _LatestMoved or sqlite3.OperationalError (retry)."""
+    unresumable). Each run's latest checkpoint is copied first, right after the
+    backup. Raises _LatestMoved (naming every such run) unless
+    ``give_up_on_moved``, or sqlite3.OperationalError; both mean retry."""
     snap_db = partial / DB_NAME
     for suffix in ("", "-wal", "-shm", "-journal"):
         Path(f"{snap_db}{suffix}").unlink(missing_ok=True)
     online_copy(db, snap_db)
     runs, per_run = _records(snap_db)
     src_root = db.parent
+    moved: dict[str, str] = {}
+    live = {run_id: [r for r in per_run.get(run_id, []) if not r[5]] for run_id in runs}
+    for run_id in runs:  # what a resume loads, while the backup is newest
+        recs = per_run.get(run_id, [])
+        if recs and not recs[-1][5]:
+            why = _copy_checkpoint(src_root, partial, run_id, recs[-1], verified)
+            if why is not None:
+                moved[run_id] = why
+    if moved and not give_up_on_moved:
+        raise _LatestMoved(moved)
     dropped: list[str] = []
-    unresumable: list[str] = []
     dead: list[tuple[str, int, str]] = []  # (run, iteration, phase) to mark deleted in the copy
-    keep: set[Path] = set()
     for run_id in runs:
         folder = partial / run_id
         folder.mkdir(exist_ok=True)
@@ -189,23 +234,20 @@ def _attempt(
                 shutil.copyfile(src_root / run_id / name, folder / name)
                 _fsync(folder / name)
         recs = per_run.get(run_id, [])
-        for i, rec in enumerate(recs):
-            if rec[5]:  # deleted in the backup: neither copied nor read
-                continue
-            why = _copy_checkpoint(src_root, partial, run_id, rec)
-            if why is None:
-                keep.add(partial / rec[2])
-            elif i < len(recs) - 1:
+        if run_id in moved:
+            dead.append((run_id, recs[-1][0], recs[-1][1]))
+        for rec in live[run_id]:
+            if rec is recs[-1]:
+                continue  # copied above
+            if _copy_checkpoint(src_root, partial, run_id, rec, verified) is not None:
                 dropped.append(rec[2])
                 dead.append((run_id, rec[0], rec[1]))
-            elif skip_unresumable:
-                unresumable.append(run_id)
-                dead.append((run_id, rec[0], rec[1]))
-            else:
-                raise _LatestMoved(run_id, f"latest checkpoint {why}")
+    dead_paths = {partial / checkpoint_relpath(r, i, ph) for r, i, ph in dead}
+    keep = {partial / rec[2] for run_id in runs for rec in live[run_id]} - dead_paths
     for stray in partial.glob("*/checkpoints/*"):
         if stray not in keep:
             stray.unlink()
+            verified.pop(stray, None)
     if dead:
         with contextlib.closing(sqlite3.connect(snap_db)) as conn, conn:
             conn.executemany(
@@ -216,6 +258,9 @@ def _attempt(
     for d in [partial, *(p for p in partial.glob("*") if p.is_dir()),
               *(p for p in partial.glob("*/checkpoints") if p.is_dir())]:
         _fsync(d)
+    # a run is not resumable from the snapshot when its latest checkpoint could
+    # not be copied, or was already deleted in the source (nothing to resume from)
+    unresumable = [r for r in runs if r in moved or (per_run.get(r) and per_run[r][-1][5])]
     return len(runs), len(keep), dropped, unresumable
 
 
@@ -233,10 +278,12 @@ def snapshot_store(
         out: the snapshot folder to create; it must not exist, its parent must.
         attempts: backups to try while a run's latest checkpoint changes under the copy.
         retry_wait_s: pause between attempts [s].
-        skip_unresumable: keep going when a run's latest checkpoint stays gone
-            or altered (that run's data is copied, it is listed in
-            ``unresumable`` and cannot be resumed from the snapshot); by
-            default that refuses the whole snapshot.
+        skip_unresumable: on the last attempt only, keep going when a run's
+            latest checkpoint is still gone or altered (that run's data is
+            copied, it is listed in ``unresumable`` and cannot be resumed
+            from the snapshot); by default that refuses the whole snapshot.
+            Earlier attempts retry as without it, so a checkpoint that a live
+            run replaced during the copy never makes a healthy run unresumable.
 
     Raises:
         StorageError: no store at ``run_dir``, not a duo store, ``out`` exists
@@ -260,10 +307,13 @@ def snapshot_store(
     except OSError as err:
         raise StorageError(f"cannot write in {out.parent}: {err}") from err
     try:
+        _check_tables(db)
         last: Exception | None = None
+        verified: dict[Path, tuple[int, str]] = {}
         for attempt in range(1, attempts + 1):
+            give_up = skip_unresumable and attempt == attempts
             try:
-                runs, n_ckpt, dropped, unresumable = _attempt(db, partial, skip_unresumable)
+                runs, n_ckpt, dropped, unresumable = _attempt(db, partial, verified, give_up)
             except (_LatestMoved, sqlite3.OperationalError) as err:
                 last = err  # a busy or changing source: a later backup is newer and consistent
                 if attempt < attempts:
@@ -280,8 +330,8 @@ def snapshot_store(
             raise StorageError(f"{db} cannot be backed up ({attempts} attempts): {last}")
         raise CheckpointError(
             f"no consistent snapshot of {db} in {attempts} attempts: {last}. If no run is "
-            "writing to the store, it is damaged: `duo db check` it, restore the file, or "
-            "pass --skip-unresumable to copy that run's data without its checkpoints"
+            "writing to the store, that file is damaged or was deleted: restore it from a "
+            "backup, or pass --skip-unresumable to copy that run's data without it"
         )
     except sqlite3.DatabaseError as err:
         raise StorageError(f"{db} cannot be backed up: {err}") from err

@@ -4,10 +4,10 @@ snapshot is taken), and every way a source or a destination can go wrong."""
 
 from __future__ import annotations
 
+import hashlib
 import shutil
 import sqlite3
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -171,10 +171,56 @@ def test_a_latest_checkpoint_rewritten_after_the_backup_is_retried_from_a_new_ba
             s.replace_checkpoint_digest(new)
 
     calls = _after_the_first_backup(monkeypatch, rewrite)
-    res = snap.snapshot_store(root, tmp_path / "s", retry_wait_s=0.0)
-    assert res.attempts == 2 and len(calls) == 2 and res.dropped == ()
+    copied = []
+    real_copy = snap.shutil.copyfile
+
+    def counting_copy(src, dst, *a, **k):
+        copied.append(str(dst))
+        return real_copy(src, dst, *a, **k)
+
+    monkeypatch.setattr(snap.shutil, "copyfile", counting_copy)
+    # --skip-unresumable changes nothing here: only the last attempt gives up
+    res = snap.snapshot_store(root, tmp_path / "s", retry_wait_s=0.0, skip_unresumable=True)
+    assert res.attempts == 2 and len(calls) == 2 and res.dropped == () and res.unresumable == ()
+    ckpts = [c for c in copied if "/checkpoints/" in c]
+    # the first attempt stops at the changed latest file, before the older ones;
+    # the second copies the new latest and each older file once
+    assert len(ckpts) == len(set(ckpts)) + 1
     recs = _all_load(tmp_path / "s", run_id)
     assert load_checkpoint(tmp_path / "s", recs[-1])["rewritten"] == 1
+
+
+def test_a_retry_keeps_what_it_copied_of_the_other_runs(finished, tmp_path, monkeypatch):
+    root, run_id, _ = finished
+    work = tmp_path / "src"
+    shutil.copytree(root, work)
+    cfg = load_config(write_config(tmp_path, "inprocess", 0.0),
+                      overrides=[f"run_dir={str(work)!r}"])
+    second = start_run(cfg, progress=RunProgress(cfg.budget.total_evals, quiet=True)).run_id
+    with Store(work, readonly=True) as s:  # the one whose latest changes is copied second
+        assert [r.id for r in s.list_runs()][-1] == second
+        first_latest = s.latest_checkpoint(run_id).path
+
+    def rewrite():
+        with Store(work) as s:
+            rec = s.latest_checkpoint(second)
+            state = load_checkpoint(s.root, rec)
+            state["rewritten"] = 1
+            s.replace_checkpoint_digest(
+                save_checkpoint(s.root, second, rec.iteration, rec.phase, "duo", state)
+            )
+
+    _after_the_first_backup(monkeypatch, rewrite)
+    copied = []
+    real_copy = snap.shutil.copyfile
+    monkeypatch.setattr(
+        snap.shutil, "copyfile", lambda a, b, *r, **k: (copied.append(str(b)), real_copy(a, b))[1]
+    )
+    res = snap.snapshot_store(work, tmp_path / "s", retry_wait_s=0.0)
+    assert res.attempts == 2 and res.runs == 2
+    assert sum(c.endswith(first_latest) for c in copied) == 1  # not copied again
+    _all_load(tmp_path / "s", run_id)
+    _all_load(tmp_path / "s", second)
 
 
 def _flip_a_byte(path):
@@ -199,9 +245,15 @@ def test_a_damaged_latest_checkpoint_refuses_and_leaves_nothing(work, tmp_path):
     res = snap.snapshot_store(root, tmp_path / "s", attempts=1, skip_unresumable=True)
     assert res.unresumable == (run_id,)
     assert len(evaluation_arrays(tmp_path / "s", run_id).y) == 36
-    with Store(tmp_path / "s", readonly=True) as s:
-        with pytest.raises(CheckpointError, match="pruned"):
-            load_checkpoint(s.root, s.latest_checkpoint(run_id))
+    db = tmp_path / "s" / "duo.sqlite"
+    before = hashlib.sha256(db.read_bytes()).hexdigest()
+    r = _cli("run", "--resume", run_id, "--run-dir", str(tmp_path / "s"), "--extend-to", "3",
+             "--quiet")
+    assert r.exit_code == 1 and "checkpoint" in r.output
+    assert hashlib.sha256(db.read_bytes()).hexdigest() == before  # refused, nothing written
+    # and a snapshot of that snapshot says so without being asked
+    again = snap.snapshot_store(tmp_path / "s", tmp_path / "s2", attempts=1)
+    assert again.unresumable == (run_id,)
 
 
 def test_a_damaged_older_checkpoint_is_dropped_and_named(work, tmp_path):
@@ -236,6 +288,25 @@ def test_edges_refuse_clearly_and_touch_nothing(finished, tmp_path):
     assert _only(tmp_path, "taken", "other")
 
 
+@pytest.mark.parametrize(
+    "sql",
+    [
+        "UPDATE runs SET id = '../evil'",  # a run id that is a path
+        "UPDATE checkpoints SET phase = '/../../x' WHERE id = (SELECT max(id) FROM checkpoints)",
+        "UPDATE checkpoints SET path = '../../x.pt' WHERE id = (SELECT max(id) FROM checkpoints)",
+        "UPDATE checkpoints SET iteration = 'one' WHERE id = (SELECT max(id) FROM checkpoints)",
+    ],
+)
+def test_rows_that_are_not_the_coordinators_are_refused(work, tmp_path, sql):
+    root, _ = work
+    with sqlite3.connect(root / "duo.sqlite") as c:
+        c.execute("PRAGMA foreign_keys = OFF")
+        c.execute(sql)
+    with pytest.raises(StorageError, match="not the coordinator's"):
+        snap.snapshot_store(root, tmp_path / "s")
+    assert _only(tmp_path, "src")  # nothing written beside the snapshot either
+
+
 def test_a_snapshot_inside_the_store_folder_copies_the_runs_only(work):
     root, run_id = work
     first = snap.snapshot_store(root, root / "snap-1")
@@ -251,9 +322,11 @@ def test_two_snapshots_to_one_name_never_mix(finished, tmp_path, monkeypatch):
     first_is_copying = threading.Event()
     real = snap._copy_checkpoint
 
+    both_in = threading.Event()
+
     def slow_copy(*args):  # the first snapshot is mid-copy when the second starts
         first_is_copying.set()
-        time.sleep(0.1)
+        both_in.wait(30)
         return real(*args)
 
     monkeypatch.setattr(snap, "_copy_checkpoint", slow_copy)
@@ -262,6 +335,8 @@ def test_two_snapshots_to_one_name_never_mix(finished, tmp_path, monkeypatch):
 
     def spy(db, partial, *rest):
         folders.append(partial)
+        if len(folders) == 2:
+            both_in.set()
         return real_attempt(db, partial, *rest)
 
     monkeypatch.setattr(snap, "_attempt", spy)
@@ -305,4 +380,5 @@ def test_the_cli_writes_a_snapshot_or_exits_1_with_the_reason(work, tmp_path):
     r = _cli("db", "snapshot", str(root), str(tmp_path / "t"))
     assert r.exit_code == 1 and "--skip-unresumable" in r.output
     r = _cli("db", "snapshot", str(root), str(tmp_path / "t"), "--skip-unresumable")
-    assert r.exit_code == 0 and f"run {run_id} copied without its latest" in r.output
+    assert r.exit_code == 3 and f"run {run_id} copied without a usable latest" in r.output
+    assert (tmp_path / "t" / "duo.sqlite").is_file()
