@@ -404,12 +404,15 @@ def _db_file(path: Path) -> Path:
 
 @db_app.command("check")
 def db_check(path: Annotated[Path, typer.Argument(help="duo.sqlite or its folder")]) -> None:
-    """Check a store: SQLite's full integrity check, then the schema revision.
-
-    Exits 1 on any corruption (it used to exit 0 on overwritten pages)."""
+    """Check a store: SQLite's full integrity check, the schema revision, then
+    every live checkpoint file against its recorded size and SHA-256 (when
+    PATH is a run folder or its duo.sqlite; a database file apart from its
+    folder is checked alone). Exits 1 on any problem."""
     import sqlite3
 
+    from coordinator.snapshot import checkpoint_problems
     from coordinator.store import Store, head_revision
+    from coordinator.store.store import DB_NAME
 
     db = _db_file(path)
     try:
@@ -423,7 +426,19 @@ def db_check(path: Annotated[Path, typer.Argument(help="duo.sqlite or its folder
         Store(path, readonly=True).close()
     except StorageError as err:
         _fail(err, 1)
-    typer.echo(f"{db}: integrity ok; schema revision {head_revision()} (current)")
+    if db.name != DB_NAME:
+        typer.echo(f"{db}: integrity ok; schema revision {head_revision()} (current); "
+                   "checkpoints not checked (a database file apart from its run folders)")
+        return
+    try:
+        n_ok, problems = checkpoint_problems(db)
+    except (StorageError, sqlite3.DatabaseError) as err:
+        _fail(StorageError(f"{db}: {err}"), 1)
+    if problems:
+        _fail(StorageError(f"{db}: {len(problems)} checkpoint problem(s):\n  "
+                           + "\n  ".join(problems)), 1)
+    typer.echo(f"{db}: integrity ok; schema revision {head_revision()} (current); "
+               f"{n_ok} checkpoint(s) match their records")
 
 
 @db_app.command("backup")

@@ -264,6 +264,48 @@ def _attempt(
     return len(runs), len(keep), dropped, unresumable
 
 
+def checkpoint_problems(db: Path) -> tuple[int, list[str]]:
+    """Check every live checkpoint a store records against its file.
+
+    Args:
+        db: the store's ``duo.sqlite`` (its run folders beside it).
+
+    Returns:
+        (checkpoints verified, problems): one line per live checkpoint whose
+        file is missing or whose size or SHA-256 differs from the record, and
+        per run whose latest checkpoint is deleted (such a run cannot be
+        resumed). Reads every file whole.
+
+    Raises:
+        StorageError: not a duo store, or rows that are not the coordinator's.
+    """
+    with tempfile.TemporaryDirectory() as tmp:  # read the rows from a consistent copy
+        copy = Path(tmp) / DB_NAME
+        _check_tables(db)
+        online_copy(db, copy)
+        runs, per_run = _records(copy)
+    ok, problems = 0, []
+    for run_id in runs:
+        recs = per_run.get(run_id, [])
+        if recs and recs[-1][5]:
+            problems.append(f"run {run_id}: its latest checkpoint {recs[-1][2]} was deleted; "
+                            "the run cannot be resumed")
+        for iteration, phase, rel, sha, size, deleted in recs:
+            if deleted:
+                continue
+            path = db.parent / rel
+            if rel != checkpoint_relpath(run_id, iteration, phase):
+                problems.append(f"run {run_id}: checkpoint path {rel!r} is not the coordinator's")
+            elif not path.is_file():
+                problems.append(f"run {run_id}: checkpoint {rel} is missing")
+            elif (got := _sha256(path)) != (size, sha):
+                problems.append(f"run {run_id}: checkpoint {rel} is {got[0]} bytes with SHA-256 "
+                                f"{got[1][:12]}…, the store recorded {size} bytes, {sha[:12]}…")
+            else:
+                ok += 1
+    return ok, problems
+
+
 def snapshot_store(
     run_dir: Path | str,
     out: Path | str,
@@ -330,8 +372,9 @@ def snapshot_store(
             raise StorageError(f"{db} cannot be backed up ({attempts} attempts): {last}")
         raise CheckpointError(
             f"no consistent snapshot of {db} in {attempts} attempts: {last}. If no run is "
-            "writing to the store, that file is damaged or was deleted: restore it from a "
-            "backup, or pass --skip-unresumable to copy that run's data without it"
+            "writing to the store, that file is damaged or was deleted (`duo db check` lists "
+            "every such file): restore it from a backup, or pass --skip-unresumable to copy "
+            "that run's data without it"
         )
     except sqlite3.DatabaseError as err:
         raise StorageError(f"{db} cannot be backed up: {err}") from err

@@ -382,3 +382,23 @@ def test_the_cli_writes_a_snapshot_or_exits_1_with_the_reason(work, tmp_path):
     r = _cli("db", "snapshot", str(root), str(tmp_path / "t"), "--skip-unresumable")
     assert r.exit_code == 3 and f"run {run_id} copied without a usable latest" in r.output
     assert (tmp_path / "t" / "duo.sqlite").is_file()
+
+
+def test_db_check_verifies_every_live_checkpoint_against_its_record(work, tmp_path):
+    root, run_id = work
+    r = _cli("db", "check", str(root))
+    with Store(root, readonly=True) as s:
+        recs = s.checkpoints(run_id)
+    assert r.exit_code == 0 and f"{len(recs)} checkpoint(s) match their records" in r.output
+    _flip_a_byte(root / recs[0].path)
+    r = _cli("db", "check", str(root))
+    assert r.exit_code == 1 and "SHA-256" in r.output
+    assert f"checkpoint {recs[0].path} is" in r.output
+    (root / recs[-1].path).unlink()
+    r = _cli("db", "check", str(root / "duo.sqlite"))
+    assert r.exit_code == 1 and "2 checkpoint problem(s)" in r.output
+    assert f"checkpoint {recs[-1].path} is missing" in r.output
+    # a database file apart from its folders: its checkpoints cannot be looked for
+    shutil.copyfile(root / "duo.sqlite", tmp_path / "copy.sqlite")
+    r = _cli("db", "check", str(tmp_path / "copy.sqlite"))
+    assert r.exit_code == 0 and "checkpoints not checked" in r.output
