@@ -172,7 +172,10 @@ def load_checkpoint(root: Path, record: CheckpointRecord) -> dict[str, Any]:
         f"{record.phase})"
     )
     if record.deleted:
-        raise CheckpointError(f"{where} was pruned (checkpoint.keep_last); cannot resume from it")
+        raise CheckpointError(
+            f"{where} is marked deleted (pruned by checkpoint.keep_last, or left out of a "
+            "`duo db snapshot` that could not copy it); cannot resume from it"
+        )
     if not path.is_file():
         raise CheckpointError(
             f"{where} is missing at {path}; nothing was changed. Restore the file "

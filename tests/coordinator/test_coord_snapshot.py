@@ -249,7 +249,7 @@ def test_a_damaged_latest_checkpoint_refuses_and_leaves_nothing(work, tmp_path):
     before = hashlib.sha256(db.read_bytes()).hexdigest()
     r = _cli("run", "--resume", run_id, "--run-dir", str(tmp_path / "s"), "--extend-to", "3",
              "--quiet")
-    assert r.exit_code == 1 and "checkpoint" in r.output
+    assert r.exit_code == 1 and "marked deleted" in r.output and "duo db snapshot" in r.output
     assert hashlib.sha256(db.read_bytes()).hexdigest() == before  # refused, nothing written
     # and a snapshot of that snapshot says so without being asked
     again = snap.snapshot_store(tmp_path / "s", tmp_path / "s2", attempts=1)
