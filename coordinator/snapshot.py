@@ -34,6 +34,8 @@ code.
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import errno
 import hashlib
 import os
 import re
@@ -107,6 +109,31 @@ def online_copy(db: Path, dest: Path, busy_timeout_s: float = 30.0) -> None:
     with contextlib.closing(sqlite3.connect(_ro_uri(db), uri=True, timeout=busy_timeout_s)) as src:
         with contextlib.closing(sqlite3.connect(dest)) as dst:
             src.backup(dst)
+
+
+def _rename_noreplace(src: Path, dst: Path) -> None:
+    """Rename ``src`` to ``dst``, never over an existing ``dst`` (POSIX
+    ``rename`` replaces an empty folder): Linux's ``renameat2`` with
+    ``RENAME_NOREPLACE``, else a check just before ``os.rename``.
+
+    Raises:
+        FileExistsError: ``dst`` exists.
+    """
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        renameat2 = None
+    if renameat2 is not None:
+        at_fdcwd, rename_noreplace = -100, 1
+        if renameat2(at_fdcwd, os.fsencode(src), at_fdcwd, os.fsencode(dst), rename_noreplace) == 0:
+            return
+        err = ctypes.get_errno()
+        if err not in (errno.ENOSYS, errno.EINVAL):  # EINVAL: the file system lacks the flag
+            raise OSError(err, os.strerror(err), str(dst))
+    if dst.exists() or dst.is_symlink():
+        raise FileExistsError(errno.EEXIST, os.strerror(errno.EEXIST), str(dst))
+    os.rename(src, dst)
 
 
 def _sha256(path: Path) -> tuple[int, str]:
@@ -362,9 +389,12 @@ def snapshot_store(
                     time.sleep(retry_wait_s)
                 continue
             size = sum(p.stat().st_size for p in partial.rglob("*") if p.is_file())
-            if out.exists() or out.is_symlink():
-                raise StorageError(f"{out} appeared while the snapshot was written; not replaced")
-            os.rename(partial, out)
+            try:
+                _rename_noreplace(partial, out)
+            except FileExistsError:
+                raise StorageError(
+                    f"{out} appeared while the snapshot was written; not replaced"
+                ) from None
             _fsync(out.parent)
             return SnapshotResult(out, runs, n_ckpt, size, attempt, tuple(dropped),
                                   tuple(unresumable))

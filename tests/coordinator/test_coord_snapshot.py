@@ -402,3 +402,20 @@ def test_db_check_verifies_every_live_checkpoint_against_its_record(work, tmp_pa
     shutil.copyfile(root / "duo.sqlite", tmp_path / "copy.sqlite")
     r = _cli("db", "check", str(tmp_path / "copy.sqlite"))
     assert r.exit_code == 0 and "checkpoints not checked" in r.output
+
+
+@pytest.mark.parametrize("libc", ["renameat2", "no renameat2 (the fallback check)"])
+def test_the_final_rename_never_replaces_a_folder_that_appeared(tmp_path, monkeypatch, libc):
+    if libc != "renameat2":
+        def no_libc(*_a, **_k):
+            raise OSError("no libc")
+
+        monkeypatch.setattr(snap.ctypes, "CDLL", no_libc)
+    (tmp_path / "done").mkdir()
+    (tmp_path / "done" / "f").write_text("x")
+    (tmp_path / "out").mkdir()  # empty: POSIX rename would silently replace it
+    with pytest.raises(FileExistsError):
+        snap._rename_noreplace(tmp_path / "done", tmp_path / "out")
+    assert (tmp_path / "done" / "f").read_text() == "x" and not list((tmp_path / "out").iterdir())
+    snap._rename_noreplace(tmp_path / "done", tmp_path / "new")
+    assert (tmp_path / "new" / "f").read_text() == "x" and not (tmp_path / "done").exists()
