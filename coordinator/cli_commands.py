@@ -409,14 +409,15 @@ def db_check(path: Annotated[Path, typer.Argument(help="duo.sqlite or its folder
     PATH is a run folder or its duo.sqlite; a database file apart from its
     folder is checked alone). Exits 1 on any problem."""
     import sqlite3
+    from contextlib import closing
 
-    from coordinator.snapshot import checkpoint_problems
+    from coordinator.snapshot import checkpoint_problems, readonly_uri
     from coordinator.store import Store, head_revision
     from coordinator.store.store import DB_NAME
 
     db = _db_file(path)
     try:
-        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=30) as conn:
+        with closing(sqlite3.connect(readonly_uri(db), uri=True, timeout=30)) as conn:
             problems = [row[0] for row in conn.execute("PRAGMA integrity_check")]
     except sqlite3.DatabaseError as err:
         _fail(StorageError(f"{db}: not a readable SQLite database: {err}"), 1)

@@ -93,8 +93,9 @@ class _LatestMoved(Exception):
         self.runs = tuple(why)
 
 
-def _ro_uri(db: Path) -> str:
-    return f"{db.resolve().as_uri()}?mode=ro"  # percent-encoded: '?', '#', '%' in names
+def readonly_uri(db: Path) -> str:
+    """SQLite's read-only URI of ``db``, percent-encoded ('?', '#', '%' in names)."""
+    return f"{db.resolve().as_uri()}?mode=ro"
 
 
 def online_copy(db: Path, dest: Path, busy_timeout_s: float = 30.0) -> None:
@@ -106,7 +107,8 @@ def online_copy(db: Path, dest: Path, busy_timeout_s: float = 30.0) -> None:
         sqlite3.DatabaseError: the source is unreadable or busy for longer than
             ``busy_timeout_s``; ``dest`` may be partly written.
     """
-    with contextlib.closing(sqlite3.connect(_ro_uri(db), uri=True, timeout=busy_timeout_s)) as src:
+    src_conn = sqlite3.connect(readonly_uri(db), uri=True, timeout=busy_timeout_s)
+    with contextlib.closing(src_conn) as src:
         with contextlib.closing(sqlite3.connect(dest)) as dst:
             src.backup(dst)
 
@@ -156,18 +158,22 @@ def _fsync(path: Path) -> None:
 
 def _check_tables(db: Path) -> None:
     """Refuse a SQLite file without the store's tables before copying it."""
-    with contextlib.closing(sqlite3.connect(_ro_uri(db), uri=True, timeout=30)) as conn:
+    with contextlib.closing(sqlite3.connect(readonly_uri(db), uri=True, timeout=30)) as conn:
         names = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
     if not {"runs", "checkpoints"} <= names:
         raise StorageError(f"{db} is not a duo run store (no runs and checkpoints tables)")
 
 
-def _records(db: Path) -> tuple[list[str], dict[str, list[tuple]]]:
+def _records(db: Path, readonly: bool = True) -> tuple[list[str], dict[str, list[tuple]]]:
     """Run ids and, per run, checkpoint rows (iteration, phase, path, sha256,
     size, deleted) in resume order (plain SQL on columns every schema
-    revision has)."""
+    revision has), read in one transaction: a live store's two queries see
+    the same moment. ``readonly=False`` for the snapshot's own copy: a
+    read-only connection would leave its WAL files in the snapshot."""
+    target, uri = (readonly_uri(db), True) if readonly else (str(db), False)
     try:
-        with contextlib.closing(sqlite3.connect(db)) as conn:
+        with contextlib.closing(sqlite3.connect(target, uri=uri, timeout=30)) as conn:
+            conn.execute("BEGIN")
             runs = [r[0] for r in conn.execute("SELECT id FROM runs ORDER BY created_at, id")]
             rows = conn.execute(
                 "SELECT run_id, iteration, phase, path, sha256, size_bytes, deleted "
@@ -239,7 +245,7 @@ def _attempt(
     for suffix in ("", "-wal", "-shm", "-journal"):
         Path(f"{snap_db}{suffix}").unlink(missing_ok=True)
     online_copy(db, snap_db)
-    runs, per_run = _records(snap_db)
+    runs, per_run = _records(snap_db, readonly=False)
     src_root = db.parent
     moved: dict[str, str] = {}
     live = {run_id: [r for r in per_run.get(run_id, []) if not r[5]] for run_id in runs}
@@ -306,11 +312,8 @@ def checkpoint_problems(db: Path) -> tuple[int, list[str]]:
     Raises:
         StorageError: not a duo store, or rows that are not the coordinator's.
     """
-    with tempfile.TemporaryDirectory() as tmp:  # read the rows from a consistent copy
-        copy = Path(tmp) / DB_NAME
-        _check_tables(db)
-        online_copy(db, copy)
-        runs, per_run = _records(copy)
+    _check_tables(db)
+    runs, per_run = _records(db)
     ok, problems = 0, []
     for run_id in runs:
         recs = per_run.get(run_id, [])

@@ -15,6 +15,7 @@ from support.kill_resume import (
     assert_identical,
     duo_cli,
     resume,
+    run_in_process,
     wait_for,
     write_config,
 )
@@ -23,9 +24,6 @@ from typer.testing import CliRunner
 from coordinator import snapshot as snap
 from coordinator.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from coordinator.cli import app
-from coordinator.config import load_config
-from coordinator.loop import start_run
-from coordinator.progress import RunProgress
 from coordinator.read_api import evaluation_arrays, list_runs, run_progress
 from coordinator.store import StorageError, Store
 
@@ -34,9 +32,8 @@ from coordinator.store import StorageError, Store
 def finished(tmp_path_factory):
     """The uninterrupted small run (in-process): its folder, run id and data."""
     root = tmp_path_factory.mktemp("finished")
-    cfg = load_config(write_config(root, "inprocess", 0.0), overrides=[f"run_dir={str(root)!r}"])
-    result = start_run(cfg, progress=RunProgress(cfg.budget.total_evals, quiet=True))
-    return root, result.run_id, evaluation_arrays(root, result.run_id)
+    run_id = run_in_process(root)
+    return root, run_id, evaluation_arrays(root, run_id)
 
 
 @pytest.fixture
@@ -134,6 +131,30 @@ def _after_the_first_backup(monkeypatch, action):
     return calls
 
 
+def _rewrite_latest(root, run_id):
+    """A run's latest checkpoint file and its record change, as upgrade-checkpoints does."""
+    with Store(root) as s:
+        rec = s.latest_checkpoint(run_id)
+        state = load_checkpoint(s.root, rec)
+        state["rewritten"] = 1
+        new = save_checkpoint(s.root, run_id, rec.iteration, rec.phase, "duo", state)
+        assert new.sha256 != rec.sha256
+        s.replace_checkpoint_digest(new)
+
+
+def _count_copies(monkeypatch) -> list[str]:
+    """The destinations of every file the snapshot copies, in order."""
+    copied = []
+    real_copy = snap.shutil.copyfile
+
+    def counting_copy(src, dst, *a, **k):
+        copied.append(str(dst))
+        return real_copy(src, dst, *a, **k)
+
+    monkeypatch.setattr(snap.shutil, "copyfile", counting_copy)
+    return copied
+
+
 def test_an_older_checkpoint_pruned_after_the_backup_is_marked_deleted_in_the_copy(
     work, tmp_path, monkeypatch
 ):
@@ -160,25 +181,8 @@ def test_a_latest_checkpoint_rewritten_after_the_backup_is_retried_from_a_new_ba
     work, tmp_path, monkeypatch
 ):
     root, run_id = work
-
-    def rewrite():  # the file and its record change, as upgrade-checkpoints does
-        with Store(root) as s:
-            rec = s.latest_checkpoint(run_id)
-            state = load_checkpoint(s.root, rec)
-            state["rewritten"] = 1
-            new = save_checkpoint(s.root, run_id, rec.iteration, rec.phase, "duo", state)
-            assert new.sha256 != rec.sha256
-            s.replace_checkpoint_digest(new)
-
-    calls = _after_the_first_backup(monkeypatch, rewrite)
-    copied = []
-    real_copy = snap.shutil.copyfile
-
-    def counting_copy(src, dst, *a, **k):
-        copied.append(str(dst))
-        return real_copy(src, dst, *a, **k)
-
-    monkeypatch.setattr(snap.shutil, "copyfile", counting_copy)
+    calls = _after_the_first_backup(monkeypatch, lambda: _rewrite_latest(root, run_id))
+    copied = _count_copies(monkeypatch)
     # --skip-unresumable changes nothing here: only the last attempt gives up
     res = snap.snapshot_store(root, tmp_path / "s", retry_wait_s=0.0, skip_unresumable=True)
     assert res.attempts == 2 and len(calls) == 2 and res.dropped == () and res.unresumable == ()
@@ -190,32 +194,14 @@ def test_a_latest_checkpoint_rewritten_after_the_backup_is_retried_from_a_new_ba
     assert load_checkpoint(tmp_path / "s", recs[-1])["rewritten"] == 1
 
 
-def test_a_retry_keeps_what_it_copied_of_the_other_runs(finished, tmp_path, monkeypatch):
-    root, run_id, _ = finished
-    work = tmp_path / "src"
-    shutil.copytree(root, work)
-    cfg = load_config(write_config(tmp_path, "inprocess", 0.0),
-                      overrides=[f"run_dir={str(work)!r}"])
-    second = start_run(cfg, progress=RunProgress(cfg.budget.total_evals, quiet=True)).run_id
+def test_a_retry_keeps_what_it_copied_of_the_other_runs(work, tmp_path, monkeypatch):
+    work, run_id = work
+    second = run_in_process(work)
     with Store(work, readonly=True) as s:  # the one whose latest changes is copied second
         assert [r.id for r in s.list_runs()][-1] == second
         first_latest = s.latest_checkpoint(run_id).path
-
-    def rewrite():
-        with Store(work) as s:
-            rec = s.latest_checkpoint(second)
-            state = load_checkpoint(s.root, rec)
-            state["rewritten"] = 1
-            s.replace_checkpoint_digest(
-                save_checkpoint(s.root, second, rec.iteration, rec.phase, "duo", state)
-            )
-
-    _after_the_first_backup(monkeypatch, rewrite)
-    copied = []
-    real_copy = snap.shutil.copyfile
-    monkeypatch.setattr(
-        snap.shutil, "copyfile", lambda a, b, *r, **k: (copied.append(str(b)), real_copy(a, b))[1]
-    )
+    _after_the_first_backup(monkeypatch, lambda: _rewrite_latest(work, second))
+    copied = _count_copies(monkeypatch)
     res = snap.snapshot_store(work, tmp_path / "s", retry_wait_s=0.0)
     assert res.attempts == 2 and res.runs == 2
     assert sum(c.endswith(first_latest) for c in copied) == 1  # not copied again

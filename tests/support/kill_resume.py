@@ -102,11 +102,15 @@ def resume(root: Path, run_id: str) -> str:
     return out
 
 
-def reference_arrays(root: Path):
-    """The uninterrupted run, in-process: same seed, same data (delay does not change values)."""
+def run_in_process(root: Path) -> str:
+    """The uninterrupted run, in-process, into the store at ``root``; its run id."""
     cfg = load_config(write_config(root, "inprocess", 0.0), overrides=[f"run_dir={str(root)!r}"])
-    result = start_run(cfg, progress=RunProgress(cfg.budget.total_evals, quiet=True))
-    return evaluation_arrays(root, result.run_id)
+    return start_run(cfg, progress=RunProgress(cfg.budget.total_evals, quiet=True)).run_id
+
+
+def reference_arrays(root: Path):
+    """The uninterrupted run's data: same seed, same data (delay does not change values)."""
+    return evaluation_arrays(root, run_in_process(root))
 
 
 def assert_identical(root: Path, run_id: str, ref) -> None:
